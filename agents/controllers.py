@@ -1,0 +1,100 @@
+"""Scripted references (no learning): a Pinocchio IK-oracle coordinator and per-segment DLS tracking.
+
+These are the classical baseline the learned policies are measured against. The coordinator is an *oracle*:
+it solves damped-least-squares IK for the whole chain with the arm's true model and hands every segment the
+tip position of that solution as its sub-goal, re-planned from the current pose at every decision step. Each
+segment then tracks its own sub-goal from its local observation alone (a DLS step on its own 6 joints).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from segmented_arm_env import ArmKinematics, ArmSpec
+from segmented_arm_env.config import EnvConfig
+from segmented_arm_env.parallel_env import COORDINATOR, segment_agent
+
+
+def dls_step(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares: ``J^T (J J^T + damping^2 I)^-1 err``."""
+    jjt = jac @ jac.T
+    return jac.T @ np.linalg.solve(jjt + damping**2 * np.eye(len(jjt)), err)
+
+
+def solve_ik(kin: ArmKinematics, goal: np.ndarray, q0: np.ndarray, iters: int = 100, damping: float = 0.05,
+             tol: float = 1e-3, max_step: float = 0.3) -> np.ndarray:
+    """Whole-chain DLS IK for the end effector, within the joint limits, warm-started at ``q0``."""
+    lo, hi = kin.spec.lower, kin.spec.upper
+    q = np.clip(np.asarray(q0, dtype=float).copy(), lo, hi)
+    for _ in range(iters):
+        err = goal - kin.tip_positions(q)[-1]
+        if np.linalg.norm(err) < tol:
+            break
+        dq = dls_step(kin.jacobian(q), err, damping)
+        scale = max(1.0, np.abs(dq).max() / max_step)
+        q = np.clip(q + dq / scale, lo, hi)
+    return q
+
+
+class IKCoordinator:
+    """Oracle coordinator: sub-goals = segment tips of a whole-chain IK solution from the current pose."""
+
+    def __init__(self, cfg: EnvConfig):
+        self.cfg = cfg
+        self.kin = ArmKinematics(cfg.arm)
+        self._plan: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._plan = None
+
+    def act(self, obs: np.ndarray, q: np.ndarray, goal: np.ndarray):
+        n = self.cfg.num_segments
+        acting = obs[6 * n + 6] > 0.5
+        if acting or self._plan is None:
+            self._plan = self.kin.tip_positions(solve_ik(self.kin, goal, q))
+        if self.cfg.coordinator_action == "discrete":
+            raise ValueError("IKCoordinator drives the continuous coordinator action (world-frame tip targets)")
+        return self._plan.astype(np.float32)
+
+
+class DLSSegmentController:
+    """Local tracking from a segment's own observation: one DLS step of its 6 joints toward its sub-goal.
+
+    Needs only the segment's joint angles and its sub-goal error in its base frame, so the same controller runs
+    every segment of an arm of any N.
+    """
+
+    def __init__(self, cfg: EnvConfig, damping: float = 0.05, gain: float = 1.0):
+        self.cfg, self.damping, self.gain = cfg, damping, gain
+        self.kin = ArmKinematics(ArmSpec(num_segments=1, segment=cfg.arm.segment))
+
+    def act_one(self, obs: np.ndarray) -> np.ndarray:
+        q, err = obs[:6].astype(float), obs[12:15].astype(float)
+        dq = self.gain * dls_step(self.kin.jacobian(q), err, self.damping)
+        if self.cfg.action_mode == "absolute":
+            lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper
+            target = np.clip(q + dq, lo, hi)
+            return (2 * (target - lo) / (hi - lo) - 1).astype(np.float32)
+        return np.clip(dq / self.cfg.max_joint_step, -1.0, 1.0).astype(np.float32)
+
+
+class ScriptedController:
+    """IK-oracle coordinator + DLS segments: ``act(observations) -> actions`` for a ``parallel_env``.
+
+    The oracle needs the true joint angles and goal; it reads them from the env it is bound to.
+    """
+
+    def __init__(self, env):
+        self.env = env
+        self.cfg = env.cfg
+        self.coordinator = IKCoordinator(self.cfg)
+        self.segment = DLSSegmentController(self.cfg)
+
+    def reset(self) -> None:
+        self.coordinator.reset()
+
+    def act(self, observations: dict) -> dict:
+        actions = {segment_agent(i): self.segment.act_one(observations[segment_agent(i)])
+                   for i in range(self.cfg.num_segments)}
+        actions[COORDINATOR] = self.coordinator.act(observations[COORDINATOR], self.env.joint_angles, self.env.goal)
+        return actions

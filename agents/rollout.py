@@ -1,0 +1,73 @@
+"""Run a controller in a ``parallel_env``: episode statistics, and a GIF/MP4 of a rollout."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+
+@dataclass
+class EpisodeStats:
+    seed: int
+    success: bool
+    final_error: float
+    steps: int
+    subgoals_reached: float  # fraction of segments within tolerance of their sub-goal at the end
+
+
+def run_episode(env, controller, seed: int, frames: list | None = None) -> EpisodeStats:
+    obs, _ = env.reset(seed=seed)
+    controller.reset()
+    steps, infos = 0, {}
+    if frames is not None:
+        frames.append(env.render())
+    while env.agents:
+        obs, _, _, _, infos = env.step(controller.act(obs))
+        steps += 1
+        if frames is not None:
+            frames.append(env.render())
+    segs = [infos[a] for a in infos if a.startswith("segment_")]
+    return EpisodeStats(seed, bool(segs[0]["is_success"]), float(segs[0]["distance_to_goal"]), steps,
+                        float(np.mean([s["subgoal_reached"] for s in segs])))
+
+
+def evaluate(env, controller, episodes: int, seed: int = 0, progress: bool = True) -> list[EpisodeStats]:
+    return [run_episode(env, controller, seed + k) for k in tqdm(range(episodes), disable=not progress,
+                                                                 desc="episodes", leave=False)]
+
+
+def summary(stats: list[EpisodeStats], num_segments: int) -> dict:
+    return {
+        "episodes": len(stats),
+        "num_segments": num_segments,
+        "success_rate": float(np.mean([s.success for s in stats])),
+        "mean_final_error": float(np.mean([s.final_error for s in stats])),
+        "mean_steps": float(np.mean([s.steps for s in stats])),
+    }
+
+
+def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 25) -> Path:
+    """GIF (or MP4 when imageio-ffmpeg is installed) of rgb frames."""
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".gif":
+        imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps)
+    return path
+
+
+def table(stats: list[EpisodeStats]) -> str:
+    """Markdown table of episodes."""
+    rows = ["| seed | success | final error | steps | sub-goals reached |", "|---|---|---|---|---|"]
+    rows += [f"| {s.seed} | {'yes' if s.success else 'no'} | {s.final_error:.4f} | {s.steps} | "
+             f"{s.subgoals_reached:.2f} |" for s in stats]
+    return "\n".join(rows)
+
+
+__all__ = ["EpisodeStats", "asdict", "evaluate", "run_episode", "summary", "table", "write_video"]

@@ -1,0 +1,44 @@
+"""segmented_arm_env: multi-agent RL for hyper-redundant arms of identical 6-DOF segments.
+
+``parallel_env(**cfg)`` (PettingZoo ParallelEnv), ``env(**cfg)`` (AEC), ``raw_env(**cfg)`` (AEC, unwrapped),
+``gymnasium.make("SegmentedArmReach-v0", ...)`` (flat), ``ArmSpec``/``SegmentSpec``/``ArmKinematics``.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+from .config import EnvConfig, default_config, make_config
+from .flat_env import SegmentedArmReachEnv
+from .kinematics import ArmKinematics
+from .parallel_env import COORDINATOR, SegmentedArmParallelEnv
+from .spec import ArmSpec, SegmentSpec
+
+__version__ = "0.1.0"
+
+
+def parallel_env(**cfg) -> SegmentedArmParallelEnv:
+    """The multi-agent env (PettingZoo ``ParallelEnv``); keywords are :class:`EnvConfig` fields."""
+    return SegmentedArmParallelEnv(**cfg)
+
+
+def raw_env(**cfg) -> parallel_to_aec_wrapper:
+    """The AEC env without wrappers."""
+    return parallel_to_aec_wrapper(parallel_env(**cfg))
+
+
+def env(**cfg) -> OrderEnforcingWrapper:
+    """The AEC env (``parallel_to_aec`` of :func:`parallel_env`)."""
+    return OrderEnforcingWrapper(raw_env(**cfg))
+
+
+if "SegmentedArmReach-v0" not in gymnasium.registry:
+    gymnasium.register(id="SegmentedArmReach-v0", entry_point="segmented_arm_env.flat_env:SegmentedArmReachEnv",
+                       max_episode_steps=None)
+
+__all__ = [
+    "COORDINATOR", "ArmKinematics", "ArmSpec", "EnvConfig", "SegmentSpec", "SegmentedArmParallelEnv",
+    "SegmentedArmReachEnv", "default_config", "env", "make_config", "parallel_env", "raw_env",
+]

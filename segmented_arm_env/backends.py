@@ -1,0 +1,79 @@
+"""Numpy adaptors for the single envs: Pinocchio FK for the engine, and the MuJoCo physics backend."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from .kinematics import ArmKinematics
+from .models import build_mujoco
+from .spec import ArmSpec
+
+
+class PinocchioFK:
+    """The engine's FK callables on numpy arrays, through Pinocchio (whole arm and one lone segment)."""
+
+    def __init__(self, spec: ArmSpec):
+        self.arm = ArmKinematics(spec)
+        self.segment = ArmKinematics(spec.with_segments(1))
+
+    def tip_frames(self, q: np.ndarray) -> np.ndarray:
+        """(K, 6N) -> (K, N, 4, 4)."""
+        if q.shape[0] == 1:
+            self.arm.update(q[0])
+            return self.arm.current_tip_frames()[None]
+        return self.arm.batch_tip_frames(q)
+
+    def segment_frames(self, q: np.ndarray) -> np.ndarray:
+        """(M, 6) -> (M, 4, 4) tip frames of a lone segment."""
+        return self.segment.batch_tip_frames(q)[:, 0]
+
+
+class MujocoBackend:
+    """Position actuators track the commanded angles under gravity for ``frame_skip`` substeps per env step.
+
+    A step that produces NaN or a MuJoCo bad-acceleration warning is undone (the arm is put back, at rest, at
+    the last finite pose) and reported as unstable, so no NaN ever reaches an observation.
+    """
+
+    def __init__(self, spec: ArmSpec, frame_skip: int):
+        self.spec, self.frame_skip = spec, frame_skip
+        self.model = build_mujoco(spec)
+        self.data = mujoco.MjData(self.model)
+        self._last = self.data.qpos.copy()
+        self._n = spec.num_segments
+
+    def __getstate__(self):
+        size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
+        state = np.empty(size)
+        mujoco.mj_getState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        return {"spec": self.spec, "frame_skip": self.frame_skip, "state": state, "last": self._last}
+
+    def __setstate__(self, state):
+        self.__init__(state["spec"], state["frame_skip"])
+        mujoco.mj_setState(self.model, self.data, state["state"], mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(self.model, self.data)
+        self._last = state["last"]
+
+    def reset(self, q: np.ndarray) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = q.reshape(-1)
+        self.data.ctrl[:] = q.reshape(-1)
+        mujoco.mj_forward(self.model, self.data)
+        self._last = self.data.qpos.copy()
+
+    def step(self, q_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = self.data
+        d.ctrl[:] = q_cmd.reshape(-1)
+        warnings = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        mujoco.mj_step(self.model, d, self.frame_skip)
+        unstable = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number != warnings or not (
+            np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        if unstable:
+            mujoco.mj_resetData(self.model, d)
+            d.qpos[:] = self._last
+            d.ctrl[:] = self._last
+            mujoco.mj_forward(self.model, d)
+        else:
+            self._last = d.qpos.copy()
+        return self._last.reshape(1, self._n, 6), np.array([unstable])

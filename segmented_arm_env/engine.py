@@ -1,0 +1,215 @@
+"""The reach task as one batched state machine over B arms: numpy for the single envs, torch for the batch.
+
+The PettingZoo, Gymnasium and rsl-rl views all drive an :class:`ArmEngine`; it owns the episode state
+(joint angles, goals, sub-goals, counters), calls the task maths in :mod:`task` and a backend for the physics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from . import task
+from .config import EnvConfig
+
+Array = Any
+
+
+@dataclass
+class StepResult:
+    """Per-arm (B,) and per-segment (B, N) outcome of one engine step."""
+
+    global_reward: Array
+    segment_reward: Array
+    coordinator_reward: Array
+    distance: Array
+    success: Array
+    subgoal_distance: Array
+    subgoal_reached: Array
+    terminated: Array
+    truncated: Array
+    unstable: Array
+    decided: Array  # the coordinator's action was applied this step
+
+
+class ArmEngine:
+    """B arms of one :class:`EnvConfig`, stepped together.
+
+    ``tip_frames(q)`` maps (K, 6N) joint angles to (K, N, 4, 4) tip frames; ``segment_frames(q)`` maps (M, 6) to
+    (M, 4, 4) tips of a lone segment; ``uniform(shape)`` draws U[0, 1); ``backend`` (None: kinematic, the angles
+    follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q, unstable)``. ``subgoals=False`` skips the
+    sub-goal maths (the flat task).
+    """
+
+    def __init__(self, config: EnvConfig, batch_size: int, xp, like: Array, tip_frames: Callable,
+                 segment_frames: Callable, uniform: Callable, backend: Callable | None = None,
+                 subgoals: bool = True):
+        self.cfg, self.b, self.n, self.xp = config, batch_size, config.num_segments, xp
+        self.tip_frames_fn, self.segment_frames_fn, self.uniform, self.backend = (
+            tip_frames, segment_frames, uniform, backend)
+        self.subgoals = subgoals
+        self.random_subgoals = config.subgoal_source == "random"
+        arm = config.arm
+        self.dtype, self.device = like.dtype, task.device_of(like)
+        self.lower = self.asarray(arm.segment.lower)
+        self.upper = self.asarray(arm.segment.upper)
+        self.identity = self.asarray([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+        idx, owner, present = task.neighbour_tables(self.n, config.neighbor_depth)
+        self.slots = (self.asarray(idx, dtype=xp.int64), self.asarray(owner, dtype=xp.int64),
+                      self.asarray(present)[:, None])
+        self.directions = self.asarray(task.DIRECTIONS)
+        self.fractions = self.asarray([(i + 1) / self.n for i in range(self.n)])
+        self.reach = float(arm.reach)
+        b, n = batch_size, self.n
+
+        def zeros(*shape, dtype=None):
+            return xp.zeros(shape, dtype=dtype or self.dtype, device=self.device)
+
+        self.q_cmd = zeros(b, n, 6)
+        self.q = zeros(b, n, 6)
+        self.goal = zeros(b, 3)
+        self.subgoal_world = zeros(b, n, 3)
+        self.subgoal_local = zeros(b, n, 3)
+        self.subgoal_age = zeros(b, n, dtype=xp.int64)
+        self.steps = zeros(b, dtype=xp.int64)
+        self.since_decision = zeros(b, dtype=xp.int64)
+        self.decision = xp.ones((b,), dtype=xp.bool, device=self.device)
+        self.coord_acc = zeros(b)
+        self._stable = zeros(b, dtype=xp.bool)
+        self._refresh()
+
+    def asarray(self, x, dtype=None) -> Array:
+        return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "xp"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.xp = task.namespace(self.q)
+
+    # ------------------------------------------------------------------ state
+    def _refresh(self) -> None:
+        """Recompute FK-derived quantities after ``q`` changed."""
+        b, n = self.b, self.n
+        self.frames = self.tip_frames_fn(self.q.reshape(b, 6 * n))
+        self.tips = self.frames[..., :3, 3]
+        self.bases = task.base_frames(self.xp, self.frames, self.identity)
+        self.tip_local = task.to_local(self.bases, self.tips)
+        if self.random_subgoals:
+            self.subgoal_world = task.to_world(self.bases, self.subgoal_local)
+
+    def _sample_q(self, k: int, dof: int) -> Array:
+        lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
+        return lo + self.uniform((k, dof)) * (hi - lo)
+
+    def sample_goals(self, k: int) -> Array:
+        """(k, 3) end-effector positions of random valid configurations (always reachable)."""
+        return self.tip_frames_fn(self._sample_q(k, 6 * self.n))[:, -1, :3, 3]
+
+    def _sample_local_subgoals(self, k: int) -> Array:
+        """(k, 3) tips of random configurations of one segment, in its own base frame."""
+        return self.segment_frames_fn(self._sample_q(k, 6))[:, :3, 3]
+
+    def reset(self, ids: Array | None = None, goal: Array | None = None, q: Array | None = None) -> None:
+        """Start new episodes in rows ``ids`` (all rows when None); optional fixed goal (k, 3) / angles (k, N, 6)."""
+        xp, n = self.xp, self.n
+        if ids is None:
+            ids = xp.arange(self.b, device=self.device)
+        k = ids.shape[0]
+        if k == 0:
+            return
+        if q is None:
+            noise = self.cfg.init_noise
+            q = task.clip(xp, (self.uniform((k, n, 6)) * 2.0 - 1.0) * noise, self.lower, self.upper)
+        self.q_cmd[ids] = q
+        self.q[ids] = q
+        if self.backend is not None:
+            self.backend.reset(q)
+        self.goal[ids] = self.sample_goals(k) if goal is None else goal
+        self.steps[ids] = 0
+        self.since_decision[ids] = 0
+        self.decision[ids] = True
+        self.coord_acc[ids] = 0.0
+        self.subgoal_age[ids] = 0
+        if self.random_subgoals:
+            self.subgoal_local[ids] = self._sample_local_subgoals(k * n).reshape(k, n, 3)
+        self._refresh()
+        if not self.random_subgoals:
+            self.subgoal_world[ids] = self.tips[ids]  # hold the pose until the coordinator speaks
+
+    # ------------------------------------------------------------------ step
+    def coordinator_subgoals(self, action: Array) -> Array:
+        """World-frame sub-goals (B, N, 3) from a continuous (B, N, 3) or discrete (B,) coordinator action."""
+        if self.cfg.coordinator_action == "discrete":
+            return task.discrete_subgoals(self.tips, self.directions[action], self.fractions, self.cfg.subgoal_step)
+        return task.clip(self.xp, action, -self.reach, self.reach)
+
+    def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
+        """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
+        xp, cfg = self.xp, self.cfg
+        decided = self.decision & (coordinator_action is not None) & (not self.random_subgoals)
+        if self.subgoals and not self.random_subgoals and coordinator_action is not None:
+            new = self.coordinator_subgoals(coordinator_action)
+            self.subgoal_world = xp.where(decided[:, None, None], new, self.subgoal_world)
+            self.since_decision = xp.where(decided, 0, self.since_decision)
+            self.coord_acc = xp.where(decided, 0.0, self.coord_acc)
+        action = task.clip(xp, segment_actions, -1.0, 1.0)
+        self.q_cmd = task.joint_targets(xp, self.q_cmd, action, self.lower, self.upper, cfg.max_joint_step,
+                                        cfg.action_mode)
+        if self.backend is None:
+            self.q, unstable = self.q_cmd, self._stable
+        else:
+            self.q, unstable = self.backend.step(self.q_cmd)
+        self._refresh()
+        dist = task.distance(self.tips[:, -1], self.goal)
+        success = dist < cfg.goal_tolerance
+        g_reward = task.reach_reward(dist, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus)
+        self.steps = self.steps + 1
+        terminated = success & cfg.terminate_on_success
+        truncated = (self.steps >= cfg.max_cycles) | unstable
+        done = terminated | truncated
+        if self.subgoals:
+            sub_dist = task.distance(self.tips, self.subgoal_world)
+            reached = sub_dist < cfg.goal_tolerance
+            s_reward = task.reach_reward(sub_dist, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus)
+            if self.random_subgoals:
+                self._resample_random(reached)
+            self.since_decision = self.since_decision + 1
+            self.decision = (self.since_decision >= cfg.subgoal_period) | reached.all(-1)
+        else:
+            sub_dist = reached = s_reward = None
+        self.coord_acc = self.coord_acc + g_reward
+        emit = self.decision | done
+        c_reward = xp.where(emit, self.coord_acc, 0.0)
+        self.coord_acc = xp.where(emit, 0.0, self.coord_acc)
+        return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, reached, terminated, truncated,
+                          unstable, decided)
+
+    def _resample_random(self, reached: Array) -> None:
+        xp = self.xp
+        self.subgoal_age = self.subgoal_age + 1
+        renew = reached | (self.subgoal_age >= self.cfg.subgoal_timeout)
+        rows = xp.nonzero(renew.reshape(-1))[0]
+        if rows.shape[0]:
+            flat = self.subgoal_local.reshape(-1, 3)
+            flat[rows] = self._sample_local_subgoals(rows.shape[0])
+            self.subgoal_local = flat.reshape(self.b, self.n, 3)
+            self.subgoal_age = xp.where(renew, 0, self.subgoal_age)
+            self.subgoal_world = task.to_world(self.bases, self.subgoal_local)
+
+    # ------------------------------------------------------------------ views
+    def segment_observations(self) -> Array:
+        sub_local = self.subgoal_local if self.random_subgoals else task.to_local(self.bases, self.subgoal_world)
+        return task.segment_observations(self.xp, self.q, self.tip_local, sub_local, self.subgoal_world - self.tips,
+                                         self.bases, self.slots)
+
+    def coordinator_observations(self) -> Array:
+        acting = self.decision & (not self.random_subgoals)
+        window = task.clip(self.xp, self.since_decision / self.cfg.subgoal_period, 0.0, 1.0)
+        return task.coordinator_observation(self.xp, self.tips, self.goal, self.subgoal_world, acting, window)
+
+    def states(self) -> Array:
+        progress = self.steps / self.cfg.max_cycles
+        return task.global_state(self.xp, self.q, self.tips, self.goal, self.subgoal_world, progress)

@@ -1,0 +1,77 @@
+"""The Gymnasium view: one agent commands all 6N joints (the conventional flat baseline)."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from . import task
+from .config import EnvConfig, make_config
+from .parallel_env import NumpyArm
+from .validation import as_action
+
+
+class SegmentedArmReachEnv(gym.Env):
+    """Reach a random goal with the whole arm. GoalEnv-style dict observation, for HER.
+
+    ``observation``: joint angles (6N) then every tip position (3N, world frame); ``achieved_goal``: the end
+    effector; ``desired_goal``: the global goal. Rewards come from the same task maths as the multi-agent env.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
+
+    def __init__(self, config: EnvConfig | None = None, **kwargs):
+        self.cfg = cfg = make_config(config, **kwargs)
+        self.render_mode = cfg.render_mode
+        n = cfg.num_segments
+        self._arm = NumpyArm(cfg, subgoals=False)
+        self._engine = self._arm.engine
+        r = np.float32(cfg.arm.reach)
+        seg = cfg.arm.segment
+        lo = np.concatenate([np.tile(seg.lower - 0.5, n), np.full(3 * n, -r)]).astype(np.float32)
+        hi = np.concatenate([np.tile(seg.upper + 0.5, n), np.full(3 * n, r)]).astype(np.float32)
+        goal = spaces.Box(-r, r, (3,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": spaces.Box(lo, hi, dtype=np.float32), "achieved_goal": goal, "desired_goal": goal}
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), dtype=np.float32)
+
+    def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray | float:
+        """Vectorised reward of (..., 3) achieved/desired goals (GoalEnv convention, for HER relabelling)."""
+        d = task.distance(np.asarray(achieved_goal, dtype=float), np.asarray(desired_goal, dtype=float))
+        return task.reach_reward(d, self.cfg.goal_tolerance, self.cfg.reward_mode, self.cfg.success_bonus)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._arm.np_random = self.np_random  # one generator: gymnasium's
+        self._arm.reset(None, options)
+        d = float(np.linalg.norm(self._engine.tips[0, -1] - self._engine.goal[0]))
+        return self._obs(), {"is_success": d < self.cfg.goal_tolerance, "distance_to_goal": d,
+                             "physics_unstable": False}
+
+    def step(self, action):
+        a = as_action(action, self.action_space.shape, "action")
+        out = self._engine.step(a.reshape(1, self.cfg.num_segments, 6))
+        info = {"is_success": bool(out.success[0]), "distance_to_goal": float(out.distance[0]),
+                "physics_unstable": bool(out.unstable[0])}
+        if out.unstable[0]:
+            warnings.warn("MuJoCo became unstable; the episode is truncated (info['physics_unstable'])",
+                          RuntimeWarning, stacklevel=2)
+        return (self._obs(), float(out.global_reward[0]), bool(out.terminated[0]), bool(out.truncated[0]), info)
+
+    def _obs(self) -> dict:
+        e = self._engine
+        return {
+            "observation": np.concatenate([e.q[0].reshape(-1), e.tips[0].reshape(-1)]).astype(np.float32),
+            "achieved_goal": e.tips[0, -1].astype(np.float32),
+            "desired_goal": e.goal[0].astype(np.float32),
+        }
+
+    def render(self):
+        return self._arm.render()
+
+    def close(self) -> None:
+        self._arm.close()

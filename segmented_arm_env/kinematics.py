@@ -1,0 +1,72 @@
+"""Forward kinematics and Jacobians of the chained arm, through Pinocchio."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .models import build_pinocchio
+from .spec import ArmSpec
+
+
+class ArmKinematics:
+    """Pinocchio FK of an :class:`ArmSpec`. Picklable (rebuilds its model from the spec)."""
+
+    def __init__(self, spec: ArmSpec):
+        self.spec = spec
+        self.model, self.tip_ids = build_pinocchio(spec)
+        self.data = self.model.createData()
+        self.ee_id = self.tip_ids[-1]
+        self._frames = [self.data.oMf[i] for i in self.tip_ids]  # views into data, refreshed in place
+
+    def __getstate__(self):
+        return {"spec": self.spec}
+
+    def __setstate__(self, state):
+        self.__init__(state["spec"])
+
+    @property
+    def num_segments(self) -> int:
+        return self.spec.num_segments
+
+    def _q(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.model.nq,):
+            raise ValueError(f"q: expected shape ({self.model.nq},), got {q.shape}")
+        return q
+
+    def update(self, q: np.ndarray) -> None:
+        """Run FK and frame placements for q (no checks: the hot path)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+
+    def current_tip_frames(self) -> np.ndarray:
+        """(N, 4, 4) tip frames of the last :meth:`update`."""
+        return np.array([f.homogeneous for f in self._frames])
+
+    def tip_frames(self, q) -> np.ndarray:
+        """(N, 4, 4) world frames of every segment tip."""
+        self.update(self._q(q))
+        return self.current_tip_frames()
+
+    def tip_positions(self, q) -> np.ndarray:
+        """(N, 3) world positions of every segment tip."""
+        self.update(self._q(q))
+        return np.array([f.translation for f in self._frames])
+
+    def jacobian(self, q) -> np.ndarray:
+        """(3, 6N) end-effector position Jacobian in the world frame."""
+        q = self._q(q)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        jac = pin.getFrameJacobian(self.model, self.data, self.ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        return jac[:3].copy()
+
+    def batch_tip_frames(self, qs: np.ndarray) -> np.ndarray:
+        """(B, N, 4, 4) tip frames for a batch of configurations (B, 6N)."""
+        qs = np.asarray(qs, dtype=float).reshape(-1, self.model.nq)
+        out = np.empty((len(qs), self.num_segments, 4, 4))
+        for b, q in enumerate(qs):
+            self.update(q)
+            out[b] = self.current_tip_frames()
+        return out

@@ -1,0 +1,232 @@
+"""The PettingZoo view: a coordinator agent over one agent per segment."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from . import task
+from .backends import MujocoBackend, PinocchioFK
+from .config import EnvConfig, make_config
+from .engine import ArmEngine
+from .validation import as_action, as_discrete, as_point
+
+COORDINATOR = "coordinator_0"
+
+
+def segment_agent(i: int) -> str:
+    return f"segment_{i}"
+
+
+class NumpyArm:
+    """One arm (B = 1) of the engine on numpy, with Pinocchio FK and the configured backend; shared by the views."""
+
+    def __init__(self, cfg: EnvConfig, subgoals: bool = True):
+        self.cfg = cfg
+        self.fk = PinocchioFK(cfg.arm)
+        self.np_random = np.random.default_rng()
+        backend = MujocoBackend(cfg.arm, cfg.frame_skip) if cfg.backend == "mujoco" else None
+        self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.tip_frames, self.fk.segment_frames,
+                                self.uniform, backend, subgoals=subgoals)
+        self.renderer = None
+
+    def uniform(self, shape) -> np.ndarray:
+        return self.np_random.random(shape)
+
+    def reset(self, seed: int | None, options: dict | None) -> None:
+        """Reset; ``options`` may fix ``goal`` (3,) and/or initial joint angles ``q`` (6N,); other keys are ignored."""
+        options = options or {}
+        goal = q = None
+        if options.get("goal") is not None:
+            goal = as_point(options["goal"], "reset options['goal']", self.cfg.arm.reach)[None]
+        if options.get("q") is not None:
+            n = self.cfg.num_segments
+            q = as_action(options["q"], (6 * n,), "reset options['q']", bounds="the joint range").reshape(1, n, 6)
+            lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper
+            if (q < lo).any() or (q > hi).any():
+                raise ValueError("reset options['q']: joint angles outside the joint range")
+        if seed is not None:
+            self.np_random = np.random.default_rng(seed)
+        self.engine.reset(goal=goal, q=q)
+
+    def render(self):
+        if self.cfg.render_mode is None:
+            warnings.warn("render() called with render_mode=None; pass render_mode='rgb_array'", stacklevel=3)
+            return None
+        if self.renderer is None:
+            from .render import ArmRenderer
+
+            self.renderer = ArmRenderer(self.cfg.arm, self.cfg.render_width, self.cfg.render_height,
+                                        self.cfg.render_mode)
+        e = self.engine
+        return self.renderer.render(e.q[0], e.goal[0], e.subgoal_world[0] if e.subgoals else None)
+
+    def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
+
+
+class SegmentedArmParallelEnv(ParallelEnv):
+    """N segment agents with identical spaces, and ``coordinator_0`` that sets their sub-goals.
+
+    Build it with :func:`segmented_arm_env.parallel_env`; every keyword is an :class:`EnvConfig` field.
+    """
+
+    metadata = {"name": "segmented_arm_v0", "render_modes": ["rgb_array", "human"], "render_fps": 25,
+                "is_parallelizable": True}
+
+    def __init__(self, config: EnvConfig | None = None, **kwargs):
+        self.cfg = cfg = make_config(config, **kwargs)
+        self.render_mode = cfg.render_mode
+        n = self.num_segments = cfg.num_segments
+        self.segment_agents = [segment_agent(i) for i in range(n)]
+        self.possible_agents = [COORDINATOR, *self.segment_agents]
+        self._coord_bounds = f"world-frame tip targets within +-{cfg.arm.reach:g}"
+        self.agents: list[str] = []
+        self._arm = NumpyArm(cfg)
+        self._engine = self._arm.engine
+        reach, seg = cfg.arm.reach, cfg.arm.segment
+        big = np.inf  # positions in a segment's frame: unbounded, so the space is the same for every N
+        jlo, jhi = seg.lower - 0.5, seg.upper + 0.5
+        depth = cfg.neighbor_depth
+        slot_lo = np.concatenate([[0.0], jlo, [-big] * 3])
+        slot_hi = np.concatenate([[1.0], jhi, [big] * 3])
+        lo = np.concatenate([jlo, [-big] * 9, np.tile(slot_lo, 2 * depth)]).astype(np.float32)
+        hi = np.concatenate([jhi, [big] * 9, np.tile(slot_hi, 2 * depth)]).astype(np.float32)
+        segment_obs = spaces.Box(lo, hi, dtype=np.float32)
+        r = np.float32(reach)
+        c_lo = np.concatenate([np.full(6 * n + 6, -r), [0.0, 0.0]]).astype(np.float32)
+        c_hi = np.concatenate([np.full(6 * n + 6, r), [1.0, 1.0]]).astype(np.float32)
+        self.observation_spaces = {COORDINATOR: spaces.Box(c_lo, c_hi, dtype=np.float32)}
+        segment_action = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
+        self.action_spaces = {
+            COORDINATOR: spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
+            else spaces.Box(-r, r, (n, 3), dtype=np.float32)
+        }
+        for a in self.segment_agents:
+            self.observation_spaces[a] = segment_obs
+            self.action_spaces[a] = segment_action
+        s_lo = np.concatenate([np.tile(jlo, n), np.full(6 * n + 3, -r), [0.0]]).astype(np.float32)
+        s_hi = np.concatenate([np.tile(jhi, n), np.full(6 * n + 3, r), [1.0]]).astype(np.float32)
+        self.state_space = spaces.Box(s_lo, s_hi, dtype=np.float32)
+        assert segment_obs.shape[0] == task.segment_obs_size(depth)
+        assert self.state_space.shape[0] == task.state_size(n)
+
+    # PettingZoo API --------------------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self.observation_spaces[self._check_agent(agent)]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self.action_spaces[self._check_agent(agent)]
+
+    def _check_agent(self, agent: str) -> str:
+        if agent not in self.observation_spaces:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        return agent
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        return self._arm.np_random
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        self._arm.reset(seed, options)
+        self.agents = list(self.possible_agents)
+        infos = self._infos(None)
+        return self._observations(), infos
+
+    def step(self, actions: dict):
+        seg, coord = self._parse(actions)
+        out = self._engine.step(seg, coord)
+        obs = self._observations()
+        r_seg = out.segment_reward[0].tolist()
+        rewards = {COORDINATOR: float(out.coordinator_reward[0])}
+        rewards.update(zip(self.segment_agents, r_seg, strict=False))
+        term, trunc = bool(out.terminated[0]), bool(out.truncated[0])
+        terminations = dict.fromkeys(self.agents, term)
+        truncations = dict.fromkeys(self.agents, trunc)
+        infos = self._infos(out)
+        if out.unstable[0]:
+            warnings.warn("MuJoCo became unstable; the episode is truncated (infos['physics_unstable'])",
+                          RuntimeWarning, stacklevel=2)
+        if term or trunc:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def _parse(self, actions: dict):
+        """Validate every action before anything changes; return (1, N, 6) segment and coordinator arrays."""
+        if not self.agents:
+            raise ValueError("step() called with no live agents: call reset() first (the episode is over)")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
+        unknown = [a for a in actions if a not in self.observation_spaces]
+        if unknown:
+            raise ValueError(f"actions: unknown agent(s) {unknown}; agents are {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions: missing action for agent(s) {missing}")
+        seg = np.stack([as_action(actions[a], (6,), a) for a in self.segment_agents])[None]
+        raw = actions[COORDINATOR]
+        if self.cfg.coordinator_action == "discrete":
+            coord = np.array([as_discrete(raw, self.action_spaces[COORDINATOR].n, COORDINATOR)])
+        else:
+            coord = as_action(raw, (self.num_segments, 3), COORDINATOR, bounds=self._coord_bounds)[None]
+        return seg, coord
+
+    def _observations(self) -> dict:
+        e = self._engine
+        seg = e.segment_observations()[0].astype(np.float32)
+        obs = dict(zip(self.segment_agents, seg, strict=False))
+        obs[COORDINATOR] = e.coordinator_observations()[0].astype(np.float32)
+        return obs
+
+    def _infos(self, out) -> dict:
+        e = self._engine
+        if out is None:  # after reset
+            dist = float(np.linalg.norm(e.tips[0, -1] - e.goal[0]))
+            success, unstable, decided = dist < self.cfg.goal_tolerance, False, False
+            sub_d = np.linalg.norm(e.tips[0] - e.subgoal_world[0], axis=-1).tolist()
+            sub_r = [d < self.cfg.goal_tolerance for d in sub_d]
+        else:
+            dist, success = float(out.distance[0]), bool(out.success[0])
+            unstable, decided = bool(out.unstable[0]), bool(out.decided[0])
+            sub_d, sub_r = out.subgoal_distance[0].tolist(), out.subgoal_reached[0].tolist()
+        infos = {COORDINATOR: {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
+                               "acting": bool(e.decision[0]) and not e.random_subgoals, "decided": decided}}
+        for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=False):
+            infos[a] = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
+                        "subgoal_distance": d, "subgoal_reached": r}
+        return infos
+
+    def state(self) -> np.ndarray:
+        return self._engine.states()[0].astype(np.float32)
+
+    def render(self):
+        return self._arm.render()
+
+    def close(self) -> None:
+        self._arm.close()
+
+    # extras ----------------------------------------------------------------------------------------------
+    @property
+    def goal(self) -> np.ndarray:
+        """The global goal (world frame)."""
+        return self._engine.goal[0].copy()
+
+    @property
+    def joint_angles(self) -> np.ndarray:
+        """(6N,) current joint angles."""
+        return self._engine.q[0].reshape(-1).copy()
+
+    @property
+    def tip_positions(self) -> np.ndarray:
+        """(N, 3) world positions of every segment tip."""
+        return self._engine.tips[0].copy()
+
+    @property
+    def subgoals(self) -> np.ndarray:
+        """(N, 3) current world-frame sub-goals."""
+        return self._engine.subgoal_world[0].copy()

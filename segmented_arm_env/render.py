@@ -1,0 +1,113 @@
+"""MuJoCo offscreen (``rgb_array``) and viewer (``human``) rendering with goal and sub-goal markers.
+
+Headless machines: set ``MUJOCO_GL=egl`` (or ``osmesa``) before mujoco is imported.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from .models import build_mjspec
+from .spec import ArmSpec
+
+GOAL_RGBA = np.array([0.1, 0.8, 0.2, 0.9], dtype=np.float32)
+SUBGOAL_RGBA = np.array([0.9, 0.2, 0.2, 0.6], dtype=np.float32)
+
+
+def add_markers(scene: mujoco.MjvScene, goal: np.ndarray, subgoals: np.ndarray | None, radius: float) -> None:
+    """Append a goal sphere and one small sphere per sub-goal to a scene."""
+    points = [(goal, GOAL_RGBA, 1.5 * radius)]
+    if subgoals is not None:
+        points += [(p, SUBGOAL_RGBA, radius) for p in subgoals]
+    eye = np.eye(3).flatten()
+    for pos, rgba, size in points:
+        if scene.ngeom >= scene.maxgeom:
+            return
+        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, np.array([size, 0, 0]),
+                            np.asarray(pos, dtype=float), eye, rgba)
+        scene.ngeom += 1
+
+
+def _scene(spec: ArmSpec) -> mujoco.MjModel:
+    """The arm's MuJoCo model plus a sky and a visual-only floor grid (no contacts) for context."""
+    mjspec = build_mjspec(spec)
+    tex, builtin = mujoco.mjtTexture, mujoco.mjtBuiltin
+    mjspec.add_texture(name="sky", type=tex.mjTEXTURE_SKYBOX, builtin=builtin.mjBUILTIN_GRADIENT,
+                       rgb1=[0.55, 0.7, 0.9], rgb2=[0.95, 0.95, 1.0], width=64, height=64)
+    mjspec.add_texture(name="grid", type=tex.mjTEXTURE_2D, builtin=builtin.mjBUILTIN_CHECKER,
+                       rgb1=[0.8, 0.8, 0.8], rgb2=[0.65, 0.65, 0.65], width=64, height=64)
+    mat = mjspec.add_material(name="grid")
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    mat.texrepeat = [2 * spec.reach, 2 * spec.reach]
+    if not spec.floor:
+        # below everything the arm can reach, so it never hides a pose
+        mjspec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[spec.reach + 1, spec.reach + 1, 0.1],
+                                  pos=[0, 0, -spec.reach - 0.05], material="grid", contype=0, conaffinity=0)
+    mjspec.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    return mjspec.compile()
+
+
+class ArmRenderer:
+    """Draws an arm pose (joint angles) with markers; owns its MuJoCo model, so it serves both backends."""
+
+    def __init__(self, spec: ArmSpec, width: int = 480, height: int = 480, render_mode: str = "rgb_array"):
+        self.spec, self.render_mode = spec, render_mode
+        self.model = _scene(spec)
+        self.data = mujoco.MjData(self.model)
+        self.width, self.height = width, height
+        self.camera = mujoco.MjvCamera()
+        self.camera.lookat[:] = [0.0, 0.0, 0.0]
+        self.camera.distance = 2.8 * spec.reach + 0.5
+        self.camera.azimuth, self.camera.elevation = 135.0, -12.0
+        self.marker_radius = max(0.05, 0.015 * spec.reach)
+        self._renderer = None
+        self._viewer = None
+
+    def _pose(self, q: np.ndarray) -> None:
+        self.data.qpos[:] = np.asarray(q, dtype=float).reshape(-1)
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def render(self, q: np.ndarray, goal: np.ndarray, subgoals: np.ndarray | None = None) -> np.ndarray | None:
+        self._pose(q)
+        if self.render_mode == "human":
+            return self._render_human(goal, subgoals)
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        self._renderer.update_scene(self.data, camera=self.camera)
+        add_markers(self._renderer.scene, goal, subgoals, self.marker_radius)
+        return self._renderer.render()
+
+    def _render_human(self, goal, subgoals) -> None:
+        if self._viewer is None:
+            import os
+            import sys
+
+            import mujoco.viewer
+
+            headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+            if sys.platform.startswith("linux") and headless:
+                raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array'")
+            try:
+                self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+            except Exception as exc:  # no display, or GLFW missing
+                raise RuntimeError(f"render_mode='human' needs a display ({exc}); use render_mode='rgb_array'") from exc
+        with self._viewer.lock():
+            self._viewer.user_scn.ngeom = 0
+            add_markers(self._viewer.user_scn, goal, subgoals, self.marker_radius)
+        self._viewer.sync()
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def __getstate__(self):
+        return {"spec": self.spec, "width": self.width, "height": self.height, "render_mode": self.render_mode}
+
+    def __setstate__(self, state):
+        self.__init__(**state)

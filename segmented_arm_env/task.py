@@ -1,0 +1,168 @@
+"""The task maths, written once for numpy (single env) and torch (batched engine).
+
+Every function takes batched arrays (leading dimension B arms, then N segments) and uses only operators,
+indexing and the array-API namespace ``xp`` (numpy >= 2 itself, or ``array_api_compat.torch``), so the same
+code serves both libraries. Frames are homogeneous ``(..., 4, 4)`` matrices. Outputs are written into fresh
+buffers by slice assignment: on numpy that is much cheaper than concatenating broadcast pieces.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+SLOT_SIZE = 10  # neighbour slot: presence flag, the neighbour's 6 joint angles, its sub-goal error (3)
+SEGMENT_CORE = 15  # own joint angles (6), tip (3), sub-goal (3), error (3), all in the segment's base frame
+Array = Any
+
+
+def segment_obs_size(neighbor_depth: int) -> int:
+    return SEGMENT_CORE + 2 * neighbor_depth * SLOT_SIZE
+
+
+def coordinator_obs_size(num_segments: int) -> int:
+    """Tips (3N), end effector (3), goal (3), current sub-goals (3N), acting flag (1), window progress (1)."""
+    return 6 * num_segments + 8
+
+
+def state_size(num_segments: int) -> int:
+    """q (6N), tips (3N), goal (3), sub-goals (3N), episode progress (1)."""
+    return 12 * num_segments + 4
+
+
+def namespace(x: Array):
+    """numpy itself for numpy arrays (fast), else the array-API namespace of ``x``."""
+    if isinstance(x, np.ndarray):
+        return np
+    from array_api_compat import array_namespace
+
+    return array_namespace(x)
+
+
+def device_of(x: Array):
+    return "cpu" if isinstance(x, np.ndarray) else x.device
+
+
+def clip(xp, x: Array, lo, hi) -> Array:
+    return xp.minimum(xp.maximum(x, lo), hi) if xp is np else xp.clip(x, lo, hi)
+
+
+def _empty(xp, like: Array, shape: tuple[int, ...]) -> Array:
+    return xp.empty(shape, dtype=like.dtype, device=device_of(like))
+
+
+def base_frames(xp, tip_frames: Array, identity: Array) -> Array:
+    """(B, N, 4, 4) base frame of every segment: identity for segment 0, else the previous segment's tip."""
+    out = _empty(xp, tip_frames, tip_frames.shape)
+    out[:, 0] = identity
+    out[:, 1:] = tip_frames[:, :-1]
+    return out
+
+
+def to_local(frames: Array, points: Array) -> Array:
+    """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4)."""
+    rel = points - frames[..., :3, 3]
+    return (rel[..., None, :] @ frames[..., :3, :3])[..., 0, :]
+
+
+def to_world(frames: Array, points: Array) -> Array:
+    """Points (..., 3) in ``frames`` (..., 4, 4) -> world coordinates."""
+    return (frames[..., :3, :3] @ points[..., :, None])[..., 0] + frames[..., :3, 3]
+
+
+def distance(a: Array, b: Array) -> Array:
+    diff = a - b
+    return (diff * diff).sum(-1) ** 0.5
+
+
+def reach_reward(dist: Array, tolerance: float, mode: str, bonus: float) -> Array:
+    """Dense: ``-distance`` plus ``bonus`` within tolerance; sparse: ``0`` within tolerance, else ``-1``."""
+    reached = dist < tolerance
+    if mode == "sparse":
+        return reached * 1.0 - 1.0
+    return reached * bonus - dist
+
+
+def neighbour_tables(num_segments: int, depth: int) -> tuple[list[int], list[int], list[float]]:
+    """Per slot (N * 2 * depth, kinematic order: i-depth .. i-1, i+1 .. i+depth): neighbour, owner, presence."""
+    index, owner, present = [], [], []
+    for i in range(num_segments):
+        for off in [*range(-depth, 0), *range(1, depth + 1)]:
+            j = i + off
+            ok = 0 <= j < num_segments
+            index.append(j if ok else i)
+            owner.append(i)
+            present.append(1.0 if ok else 0.0)
+    return index, owner, present
+
+
+def segment_observations(xp, q: Array, tip_local: Array, sub_local: Array, err_world: Array, bases: Array,
+                         slots: tuple[Array, Array, Array]) -> Array:
+    """(B, N, D) observation of every segment, every vector in the segment's own base frame.
+
+    ``q`` (B, N, 6); ``tip_local``/``sub_local`` (B, N, 3) tip and sub-goal in the segment's base frame;
+    ``err_world`` (B, N, 3) sub-goal minus tip in world axes; ``bases`` (B, N, 4, 4); ``slots`` =
+    (neighbour index, owner index, presence (N*S, 1)) from :func:`neighbour_tables`.
+    """
+    b, n = q.shape[0], q.shape[1]
+    index, owner, present = slots
+    s = index.shape[0] // n
+    out = _empty(xp, q, (b, n, SEGMENT_CORE + s * SLOT_SIZE))
+    out[..., 0:6] = q
+    out[..., 6:9] = tip_local
+    out[..., 9:12] = sub_local
+    out[..., 12:15] = sub_local - tip_local
+    if s:
+        slot = _empty(xp, q, (b, n * s, SLOT_SIZE))
+        slot[..., 0:1] = present
+        slot[..., 1:7] = q[:, index] * present
+        slot[..., 7:10] = (err_world[:, index, None, :] @ bases[:, owner, :3, :3])[..., 0, :] * present
+        out[..., SEGMENT_CORE:] = slot.reshape(b, n, s * SLOT_SIZE)
+    return out
+
+
+def coordinator_observation(xp, tips_world: Array, goal: Array, subgoal_world: Array, acting: Array,
+                            window: Array) -> Array:
+    """(B, 6N + 8) sparsified global observation of the coordinator."""
+    b, n = tips_world.shape[0], tips_world.shape[1]
+    out = _empty(xp, tips_world, (b, 6 * n + 8))
+    out[:, : 3 * n] = tips_world.reshape(b, 3 * n)
+    out[:, 3 * n : 3 * n + 3] = tips_world[:, -1]
+    out[:, 3 * n + 3 : 3 * n + 6] = goal
+    out[:, 3 * n + 6 : 6 * n + 6] = subgoal_world.reshape(b, 3 * n)
+    out[:, -2] = acting
+    out[:, -1] = window
+    return out
+
+
+def global_state(xp, q: Array, tips_world: Array, goal: Array, subgoal_world: Array, progress: Array) -> Array:
+    """(B, 12N + 4) centralised state: q, tips, goal first (DESIGN.md), then sub-goals and progress."""
+    b, n = q.shape[0], q.shape[1]
+    out = _empty(xp, q, (b, 12 * n + 4))
+    out[:, : 6 * n] = q.reshape(b, 6 * n)
+    out[:, 6 * n : 9 * n] = tips_world.reshape(b, 3 * n)
+    out[:, 9 * n : 9 * n + 3] = goal
+    out[:, 9 * n + 3 : 12 * n + 3] = subgoal_world.reshape(b, 3 * n)
+    out[:, -1] = progress
+    return out
+
+
+DIRECTIONS = [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+"""The discrete coordinator's action table: hold, then +-x, +-y, +-z."""
+
+
+def discrete_subgoals(tips_world: Array, direction: Array, fractions: Array, step: float) -> Array:
+    """Shift every tip along ``direction`` (B, 3), segment i by ``step * (i + 1) / N``: the chain bends as one."""
+    return tips_world + step * fractions[None, :, None] * direction[:, None, :]
+
+
+def joint_targets(xp, q_cmd: Array, action: Array, lower: Array, upper: Array, max_step: float,
+                  mode: str) -> Array:
+    """New commanded angles: delta (``q_cmd + max_step * a``) or absolute targets, rate-limited and clipped."""
+    if mode == "delta":
+        target = q_cmd + max_step * action
+    else:
+        target = lower + (action + 1.0) * 0.5 * (upper - lower)
+        target = q_cmd + clip(xp, target - q_cmd, -max_step, max_step)
+    return clip(xp, target, lower, upper)

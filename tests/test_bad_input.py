@@ -1,0 +1,136 @@
+"""Bad input: a clear error naming the field, and the env exactly as it was."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+import segmented_arm_env as sae
+from segmented_arm_env.parallel_env import COORDINATOR
+
+
+def snapshot(env):
+    e = env._engine
+    return pickle.dumps((e.q, e.q_cmd, e.steps, e.goal, e.subgoal_world, e.subgoal_local, e.since_decision,
+                         e.decision, env.np_random.bit_generator.state, list(env.agents)))
+
+
+def good_actions(env):
+    acts = {a: np.zeros(6, np.float32) for a in env.segment_agents}
+    acts[COORDINATOR] = env.tip_positions.astype(np.float32)
+    return acts
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda a: a.update(segment_1=np.full(6, np.nan)), r"segment_1.*finite"),
+    (lambda a: a.update(segment_0=np.array([0, 0, np.inf, 0, 0, 0])), r"segment_0.*finite"),
+    (lambda a: a.update(segment_2=np.zeros(5)), r"segment_2.*shape \(6,\).*got shape \(5,\)"),
+    (lambda a: a.update(segment_0=np.zeros((2, 6))), r"segment_0.*shape \(6,\)"),
+    (lambda a: a.pop("segment_1"), r"missing.*segment_1"),
+    (lambda a: a.pop(COORDINATOR), r"missing.*coordinator_0"),
+    (lambda a: a.update(segment_9=np.zeros(6)), r"unknown agent.*segment_9"),
+    (lambda a: a.update(coordinator_0=np.full((3, 3), np.nan)), r"coordinator_0.*finite"),
+    (lambda a: a.update(coordinator_0=np.zeros(3)), r"coordinator_0.*shape \(3, 3\)"),
+])
+def test_bad_actions_raise_and_leave_state_untouched(mutate, match):
+    env = sae.parallel_env(num_segments=3)
+    env.reset(seed=0)
+    env.step(good_actions(env))
+    before = snapshot(env)
+    acts = good_actions(env)
+    mutate(acts)
+    with pytest.raises(ValueError, match=match):
+        env.step(acts)
+    assert snapshot(env) == before
+    env.step(good_actions(env))  # and the env still works
+
+
+def test_non_numeric_action_is_a_type_error():
+    env = sae.parallel_env(num_segments=1)
+    env.reset(seed=0)
+    acts = good_actions(env)
+    acts["segment_0"] = "left"
+    with pytest.raises((TypeError, ValueError), match="segment_0"):
+        env.step(acts)
+    with pytest.raises(TypeError, match="actions"):
+        env.step([0] * 6)
+
+
+def test_out_of_range_finite_actions_are_clipped():
+    env = sae.parallel_env(num_segments=1)
+    env.reset(seed=0, options={"q": np.zeros(6)})
+    acts = good_actions(env)
+    acts["segment_0"] = np.full(6, 50.0, np.float32)
+    acts[COORDINATOR] = np.full((1, 3), 1e6, np.float32)
+    env.step(acts)
+    np.testing.assert_allclose(env.joint_angles, np.full(6, env.cfg.max_joint_step))
+    np.testing.assert_allclose(env.subgoals, np.full((1, 3), env.cfg.arm.reach))
+
+
+def test_discrete_coordinator_rejects_bad_index():
+    env = sae.parallel_env(num_segments=2, coordinator_action="discrete")
+    env.reset(seed=0)
+    before = snapshot(env)
+    acts = good_actions(env)
+    for bad in (7, -1, 2.5, np.nan, "a"):
+        acts[COORDINATOR] = bad
+        with pytest.raises(ValueError, match="coordinator_0"):
+            env.step(acts)
+    assert snapshot(env) == before
+
+
+def test_step_before_reset_or_after_done_is_clear():
+    env = sae.parallel_env(num_segments=1, max_cycles=1)
+    with pytest.raises(ValueError, match="reset"):
+        env.step({})
+    env.reset(seed=0)
+    env.step(good_actions(env))
+    with pytest.raises(ValueError, match="reset"):
+        env.step(good_actions(env))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"num_segments": 0}, "num_segments"),
+    ({"backend": "bullet"}, "backend"),
+    ({"subgoal_period": 0}, "subgoal_period"),
+    ({"goal_tolerance": -0.1}, "goal_tolerance"),
+    ({"max_cycles": 0}, "max_cycles"),
+    ({"reward_mode": "shaped"}, "reward_mode"),
+    ({"coordinator_action": "both"}, "coordinator_action"),
+])
+def test_impossible_configs(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sae.parallel_env(**kwargs)
+
+
+def test_unknown_config_option_is_a_type_error():
+    with pytest.raises(TypeError, match="num_segment"):
+        sae.parallel_env(num_segment=4)
+
+
+def test_goal_outside_workspace_and_bad_reset_options():
+    env = sae.parallel_env(num_segments=2)
+    env.reset(seed=0)
+    before = snapshot(env)
+    with pytest.raises(ValueError, match="outside the workspace"):
+        env.reset(seed=1, options={"goal": [0.0, 0.0, 2.5]})
+    with pytest.raises(ValueError, match="goal"):
+        env.reset(options={"goal": [0.0, np.nan, 1.0]})
+    with pytest.raises(ValueError, match=r"q.*shape \(12,\)"):
+        env.reset(options={"q": np.zeros(6)})
+    with pytest.raises(ValueError, match="joint range"):
+        env.reset(options={"q": np.full(12, 3.0)})
+    assert snapshot(env) == before
+
+
+def test_flat_env_bad_action():
+    import gymnasium as gym
+
+    env = gym.make("SegmentedArmReach-v0", num_segments=2).unwrapped
+    env.reset(seed=0)
+    q = env._engine.q.copy()
+    with pytest.raises(ValueError, match=r"action.*shape \(12,\)"):
+        env.step(np.zeros(6))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.full(12, np.nan))
+    np.testing.assert_array_equal(env._engine.q, q)

@@ -1,0 +1,53 @@
+"""The segarm CLI, the scripted reference controllers and the demo."""
+
+import json
+
+import numpy as np
+import pytest
+
+import segmented_arm_env as sae
+from agents.cli import main
+from agents.controllers import ScriptedController, solve_ik
+from agents.rollout import evaluate, summary
+
+
+def test_ik_reaches_random_goals():
+    kin = sae.ArmKinematics(sae.ArmSpec(num_segments=4))
+    rng = np.random.default_rng(0)
+    errors = []
+    for _ in range(10):
+        goal = kin.tip_positions(rng.uniform(kin.spec.lower, kin.spec.upper))[-1]
+        q = solve_ik(kin, goal, np.zeros(24))
+        errors.append(np.linalg.norm(kin.tip_positions(q)[-1] - goal))
+        assert np.all(q >= kin.spec.lower) and np.all(q <= kin.spec.upper)
+    assert np.median(errors) < 1e-3
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_scripted_hierarchy_reaches_goals(n):
+    env = sae.parallel_env(num_segments=n)
+    stats = summary(evaluate(env, ScriptedController(env), episodes=10, seed=100, progress=False), n)
+    assert stats["success_rate"] >= 0.8, stats
+
+
+def test_demo_writes_gif(tmp_path, capsys):
+    gif = tmp_path / "demo.gif"
+    assert main(["demo", "--num-segments", "2", "--episodes", "2", "--gif", str(gif)]) == 0
+    out = capsys.readouterr().out
+    result = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
+    assert result["episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
+    assert gif.stat().st_size > 1000
+
+
+def test_bench_json(capsys):
+    from agents.bench import bench_env_step
+
+    row = bench_env_step(2, "kinematic", steps=20, rounds=2)
+    assert row["ratio"] > 1 and row["env_step_us"] > 0 and row["num_segments"] == 2
+
+
+def test_help(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "bench" in capsys.readouterr().out

@@ -1,0 +1,253 @@
+"""The PettingZoo view: PettingZoo's own API tests, determinism, pickling, task semantics."""
+
+import pickle
+import types
+from functools import partial
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, state_test
+
+import segmented_arm_env as sae
+from segmented_arm_env.parallel_env import COORDINATOR
+
+SIZES = [1, 2, 4, 7]
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+@pytest.mark.parametrize("n", SIZES)
+def test_pettingzoo_api(n, backend):
+    cycles = 400 if backend == "kinematic" else 120
+    parallel_api_test(sae.parallel_env(num_segments=n, backend=backend, max_cycles=50), num_cycles=cycles)
+    api_test(sae.env(num_segments=n, backend=backend, max_cycles=50), num_cycles=cycles // 4)
+    module = types.SimpleNamespace(parallel_env=partial(sae.parallel_env, num_segments=n, backend=backend),
+                                   env=partial(sae.env, num_segments=n, backend=backend))
+    max_cycles_test(module)
+    state_test(sae.env(num_segments=n, backend=backend, max_cycles=30),
+               sae.parallel_env(num_segments=n, backend=backend, max_cycles=30))
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+@pytest.mark.parametrize("n", [1, 4])
+def test_render_rgb_array(n, backend):
+    def make(render_mode):  # PettingZoo's render_test restricted to rgb_array (no display here)
+        env = sae.env(num_segments=n, backend=backend, render_mode=render_mode, render_width=64, render_height=48)
+        env.metadata = {**env.metadata, "render_modes": ["rgb_array"]}
+        return env
+
+    render_test(make, custom_tests={"rgb_array": lambda frame: frame.shape == (48, 64, 3) and frame.dtype == np.uint8})
+
+
+def test_render_draws_goal_marker():
+    env = sae.parallel_env(num_segments=2, render_mode="rgb_array", render_width=96, render_height=96)
+    env.reset(seed=0)
+    frame = env.render()
+    green = (frame[..., 1].astype(int) - frame[..., 0] > 80) & (frame[..., 1].astype(int) - frame[..., 2] > 80)
+    assert green.any(), "the goal marker is drawn"
+    env.close()
+
+
+def test_module_api_names_and_spaces():
+    env = sae.parallel_env(num_segments=3)
+    assert env.possible_agents == ["coordinator_0", "segment_0", "segment_1", "segment_2"]
+    spaces = {id(env.observation_space(a)) for a in env.possible_agents[1:]}
+    assert len(spaces) == 1, "every segment shares one observation space"
+    assert env.action_space("segment_1").shape == (6,)
+    assert env.action_space(COORDINATOR).shape == (3, 3)
+    assert sae.raw_env(num_segments=2).possible_agents[0] == COORDINATOR
+    # the segment spaces do not depend on N: a policy runs unchanged on N + 1 segments
+    assert sae.parallel_env(num_segments=9).observation_space("segment_0") == env.observation_space("segment_0")
+    with pytest.raises(ValueError, match="unknown agent"):
+        env.observation_space("segment_3")
+
+
+def rollout(env, seed, steps, action_seed=0):
+    rng = np.random.default_rng(action_seed)
+    obs, infos = env.reset(seed=seed)
+    trace = [(obs, infos)]
+    for _ in range(steps):
+        acts = {a: env.action_space(a).sample() if a == COORDINATOR and env.cfg.coordinator_action == "discrete"
+                else rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) * (1 if a != COORDINATOR else 3)
+                for a in env.agents}
+        out = env.step(acts)
+        trace.append(out)
+        if not env.agents:
+            obs, infos = env.reset()
+            trace.append((obs, infos))
+    return trace
+
+
+def assert_same(a, b):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert_same(a[k], b[k])
+    elif isinstance(a, (tuple, list)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=False):
+            assert_same(x, y)
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b)
+    else:
+        assert a == b
+
+
+@pytest.mark.parametrize("cfg", [{}, {"subgoal_source": "random"}, {"backend": "mujoco", "num_segments": 2}])
+def test_multistep_determinism(cfg):
+    kw = {"max_cycles": 60, **cfg}
+    steps = 500 if cfg.get("backend") != "mujoco" else 150
+    one = rollout(sae.parallel_env(**kw), 7, steps)
+    two = rollout(sae.parallel_env(**kw), 7, steps)
+    assert_same(one, two)
+    other = sae.parallel_env(**kw)
+    other.reset(seed=8)
+    first = sae.parallel_env(**kw)
+    first.reset(seed=7)
+    assert not np.allclose(first.goal, other.goal), "a different seed gives a different goal"
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_pickle_round_trip_mid_episode(backend):
+    env = sae.parallel_env(num_segments=3, backend=backend, max_cycles=500, subgoal_source="random")
+    rollout(env, 3, 25)
+    clone = pickle.loads(pickle.dumps(env))
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        acts = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
+        assert_same(env.step(acts), clone.step(acts))
+    np.testing.assert_array_equal(env.state(), clone.state())
+
+
+def test_state_layout():
+    n = 3
+    env = sae.parallel_env(num_segments=n)
+    env.reset(seed=1)
+    s = env.state()
+    assert s.shape == env.state_space.shape and s.dtype == np.float32
+    np.testing.assert_allclose(s[: 6 * n], env.joint_angles, atol=1e-6)
+    np.testing.assert_allclose(s[6 * n : 9 * n], env.tip_positions.reshape(-1), atol=1e-6)
+    np.testing.assert_allclose(s[9 * n : 9 * n + 3], env.goal, atol=1e-6)
+    kin = sae.ArmKinematics(env.cfg.arm)
+    np.testing.assert_allclose(kin.tip_positions(env.joint_angles), env.tip_positions, atol=1e-12)
+
+
+def test_goal_is_reachable_and_success_terminates():
+    env = sae.parallel_env(num_segments=2, goal_tolerance=0.05)
+    for seed in range(20):
+        env.reset(seed=seed)
+        assert np.linalg.norm(env.goal) <= env.cfg.arm.reach + 1e-9
+    # put the goal at the current end effector: the first step (zero motion) succeeds and terminates
+    env.reset(seed=0, options={"goal": [0.0, 0.0, 2.0], "q": np.zeros(12)})
+    acts = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    acts[COORDINATOR] = env.tip_positions.astype(np.float32)  # sub-goals: hold where you are
+    obs, rew, term, trunc, infos = env.step(acts)
+    assert all(term.values()) and not any(trunc.values()) and env.agents == []
+    assert all(i["is_success"] for i in infos.values())
+    assert infos["segment_1"]["distance_to_goal"] < 1e-9
+    assert rew["segment_0"] == pytest.approx(1.0)  # dense: -0 distance + success bonus
+
+
+def test_truncation_at_max_cycles():
+    env = sae.parallel_env(num_segments=1, max_cycles=5)
+    env.reset(seed=0, options={"goal": [0.0, 0.9, 0.0]})
+    for _k in range(5):
+        _, _, term, trunc, _ = env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
+    assert all(trunc.values()) and not any(term.values()) and env.agents == []
+
+
+def test_coordinator_period_and_window_reward():
+    env = sae.parallel_env(num_segments=2, subgoal_period=3, max_cycles=50, terminate_on_success=False)
+    obs, infos = env.reset(seed=0)
+    n = 2
+    assert obs[COORDINATOR][6 * n + 6] == 1.0 and infos[COORDINATOR]["acting"]
+    far = np.array([[0.5, 0.5, 0.5], [1.0, 1.0, 0.5]], np.float32)
+    seg0 = {a: np.zeros(6, np.float32) for a in env.segment_agents}
+    obs, rew, *_, infos = env.step({COORDINATOR: far, **seg0})
+    np.testing.assert_allclose(env.subgoals, far, atol=1e-6)  # applied at a decision step
+    assert infos[COORDINATOR]["decided"] and not infos[COORDINATOR]["acting"]
+    np.testing.assert_allclose(infos["segment_0"]["subgoal_distance"],
+                               np.linalg.norm(env.tip_positions[0] - far[0]), atol=1e-9)
+    ignored = far + 0.3
+    window = [rew[COORDINATOR]]
+    for _k in range(2):  # steps 1, 2: the coordinator's action is ignored
+        obs, rew, *_, infos = env.step({COORDINATOR: ignored, **seg0})
+        np.testing.assert_allclose(env.subgoals, far, atol=1e-6)
+        window.append(rew[COORDINATOR])
+    assert window[:2] == [0.0, 0.0], "window reward is paid when the window closes"
+    assert window[2] == pytest.approx(-(infos["segment_0"]["distance_to_goal"] * 3), rel=1e-9)
+    assert obs[COORDINATOR][6 * n + 6] == 1.0, "observation says the next action is applied"
+    obs, rew, *_, infos = env.step({COORDINATOR: ignored, **seg0})
+    np.testing.assert_allclose(env.subgoals, ignored, atol=1e-6)
+
+
+def test_all_subgoals_reached_triggers_decision():
+    env = sae.parallel_env(num_segments=2, subgoal_period=50, max_cycles=100)
+    env.reset(seed=0)
+    hold = env.tip_positions.astype(np.float32)
+    zero = {a: np.zeros(6, np.float32) for a in env.segment_agents}
+    obs, *_, infos = env.step({COORDINATOR: hold, **zero})
+    assert all(infos[a]["subgoal_reached"] for a in env.segment_agents)
+    assert infos[COORDINATOR]["acting"], "all reached: the coordinator decides again next step"
+
+
+def test_discrete_coordinator_moves_subgoals_along_a_direction():
+    env = sae.parallel_env(num_segments=2, coordinator_action="discrete", subgoal_step=0.2)
+    env.reset(seed=0)
+    tips = env.tip_positions
+    zero = {a: np.zeros(6, np.float32) for a in env.segment_agents}
+    env.step({COORDINATOR: 5, **zero})  # +z
+    np.testing.assert_allclose(env.subgoals, tips + np.array([[0, 0, 0.1], [0, 0, 0.2]]), atol=1e-9)
+    assert env.action_space(COORDINATOR).n == 7
+
+
+def test_random_subgoals_are_held_in_the_segment_base_frame():
+    env = sae.parallel_env(num_segments=3, subgoal_source="random", subgoal_timeout=1000, max_cycles=100)
+    obs, _ = env.reset(seed=4)
+    before = {a: obs[a][9:12].copy() for a in env.segment_agents}
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        acts = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
+        obs, *_, infos = env.step(acts)
+    for a in env.segment_agents:
+        if not infos[a]["subgoal_reached"]:
+            np.testing.assert_allclose(obs[a][9:12], before[a], atol=1e-5)  # fixed in its own base frame
+        # every random sub-goal is a reachable tip of that segment alone
+        assert np.linalg.norm(obs[a][9:12]) <= env.cfg.arm.segment.reach + 1e-6
+    assert not obs[COORDINATOR][6 * 3 + 6], "in random mode the coordinator never acts"
+
+
+def test_segment_observation_is_local_and_has_neighbour_slots():
+    env = sae.parallel_env(num_segments=3, max_cycles=10)
+    obs, _ = env.reset(seed=2)
+    q = env.joint_angles.reshape(3, 6)
+    frames = sae.ArmKinematics(env.cfg.arm).tip_frames(env.joint_angles)
+    base1 = frames[0]
+    tip1_local = base1[:3, :3].T @ (frames[1][:3, 3] - base1[:3, 3])
+    o = obs["segment_1"]
+    np.testing.assert_allclose(o[:6], q[1], atol=1e-6)
+    np.testing.assert_allclose(o[6:9], tip1_local, atol=1e-5)
+    np.testing.assert_allclose(o[12:15], o[9:12] - o[6:9], atol=1e-5)
+    prev, nxt = o[15:25], o[25:35]
+    assert prev[0] == 1 and nxt[0] == 1
+    np.testing.assert_allclose(prev[1:7], q[0], atol=1e-6)
+    np.testing.assert_allclose(nxt[1:7], q[2], atol=1e-6)
+    first, last = obs["segment_0"], obs["segment_2"]
+    assert first[15] == 0 and not first[15:25].any(), "segment 0 has no previous neighbour"
+    assert last[25] == 0 and not last[25:35].any(), "the last segment has no next neighbour"
+
+
+@pytest.mark.parametrize("mode", ["dense", "sparse"])
+def test_reward_modes(mode):
+    env = sae.parallel_env(num_segments=1, reward_mode=mode, max_cycles=10)
+    env.reset(seed=0, options={"goal": [0.0, 0.8, 0.2]})
+    target = np.array([[0.0, 0.5, 0.5]], np.float32)
+    _, rew, *_, infos = env.step({COORDINATOR: target, "segment_0": np.zeros(6, np.float32)})
+    d = infos["segment_0"]["subgoal_distance"]
+    assert rew["segment_0"] == pytest.approx(-d if mode == "dense" else -1.0)
+
+
+def test_absolute_action_mode_maps_to_joint_range():
+    env = sae.parallel_env(num_segments=1, action_mode="absolute", max_joint_step=10.0)
+    env.reset(seed=0)
+    env.step({COORDINATOR: env.tip_positions.astype(np.float32), "segment_0": np.ones(6, np.float32)})
+    np.testing.assert_allclose(env.joint_angles, np.full(6, np.pi / 2), atol=1e-12)
