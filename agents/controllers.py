@@ -69,7 +69,7 @@ class DLSSegmentController:
         self.kin = ArmKinematics(ArmSpec(num_segments=1, segment=cfg.arm.segment))
 
     def act_one(self, obs: np.ndarray) -> np.ndarray:
-        q, err = obs[:6].astype(float), obs[12:15].astype(float)
+        q, err = obs[:6].astype(float), obs[6:9].astype(float)
         dq = self.gain * dls_step(self.kin.jacobian(q), err, self.damping)
         if self.cfg.action_mode == "absolute":
             lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper

@@ -17,12 +17,15 @@ class PinocchioFK:
         self.arm = ArmKinematics(spec)
         self.segment = ArmKinematics(spec.with_segments(1))
 
-    def tip_frames(self, q: np.ndarray) -> np.ndarray:
-        """(K, 6N) -> (K, N, 4, 4)."""
-        if q.shape[0] == 1:
+    def chain_frames(self, q: np.ndarray) -> np.ndarray:
+        """(K, 6N) -> (K, N + 1, 4, 4): the base (identity), then every tip."""
+        if q.shape[0] == 1:  # the single env's hot path
             self.arm.update(q[0])
-            return self.arm.current_tip_frames()[None]
-        return self.arm.batch_tip_frames(q)
+            return self.arm.current_chain_frames()[None]
+        out = np.empty((q.shape[0], self.arm.num_segments + 1, 4, 4))
+        out[:, 0] = np.eye(4)
+        out[:, 1:] = self.arm.batch_tip_frames(q)
+        return out
 
     def segment_frames(self, q: np.ndarray) -> np.ndarray:
         """(M, 6) -> (M, 4, 4) tip frames of a lone segment."""

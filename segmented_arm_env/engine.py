@@ -36,28 +36,29 @@ class StepResult:
 class ArmEngine:
     """B arms of one :class:`EnvConfig`, stepped together.
 
-    ``tip_frames(q)`` maps (K, 6N) joint angles to (K, N, 4, 4) tip frames; ``segment_frames(q)`` maps (M, 6) to
+    ``chain_frames(q)`` maps (K, 6N) joint angles to (K, N + 1, 4, 4): the arm base (identity), then every
+    segment tip, so segment i's base frame is entry i and its tip entry i + 1; ``segment_frames(q)`` maps (M, 6) to
     (M, 4, 4) tips of a lone segment; ``uniform(shape)`` draws U[0, 1); ``backend`` (None: kinematic, the angles
     follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q, unstable)``. ``subgoals=False`` skips the
     sub-goal maths (the flat task).
     """
 
-    def __init__(self, config: EnvConfig, batch_size: int, xp, like: Array, tip_frames: Callable,
+    def __init__(self, config: EnvConfig, batch_size: int, xp, like: Array, chain_frames: Callable,
                  segment_frames: Callable, uniform: Callable, backend: Callable | None = None,
                  subgoals: bool = True):
         self.cfg, self.b, self.n, self.xp = config, batch_size, config.num_segments, xp
-        self.tip_frames_fn, self.segment_frames_fn, self.uniform, self.backend = (
-            tip_frames, segment_frames, uniform, backend)
+        self.chain_frames_fn, self.segment_frames_fn, self.uniform, self.backend = (
+            chain_frames, segment_frames, uniform, backend)
         self.subgoals = subgoals
         self.random_subgoals = config.subgoal_source == "random"
+        self.coordinated = subgoals and not self.random_subgoals
+        self.obs_dtype = xp.float32
         arm = config.arm
         self.dtype, self.device = like.dtype, task.device_of(like)
         self.lower = self.asarray(arm.segment.lower)
         self.upper = self.asarray(arm.segment.upper)
-        self.identity = self.asarray([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
-        idx, owner, present = task.neighbour_tables(self.n, config.neighbor_depth)
-        self.slots = (self.asarray(idx, dtype=xp.int64), self.asarray(owner, dtype=xp.int64),
-                      self.asarray(present)[:, None])
+        idx, present = task.neighbour_tables(self.n, config.neighbor_depth)
+        self.slots = (self.asarray(idx, dtype=xp.int64), self.asarray(present, dtype=self.obs_dtype)[:, None])
         self.directions = self.asarray(task.DIRECTIONS)
         self.fractions = self.asarray([(i + 1) / self.n for i in range(self.n)])
         self.reach = float(arm.reach)
@@ -68,8 +69,12 @@ class ArmEngine:
 
         self.q_cmd = zeros(b, n, 6)
         self.q = zeros(b, n, 6)
-        self.goal = zeros(b, 3)
-        self.subgoal_world = zeros(b, n, 3)
+        # targets: every segment's world-frame sub-goal, then the global goal; views below share its memory,
+        # so one distance/reward call serves the segments and the end effector
+        self.targets = zeros(b, n + 1, 3)
+        self.goal = self.targets[:, n]
+        self.subgoal_world = self.targets[:, :n]
+        self._points = self.asarray([*range(n), n - 1], dtype=xp.int64)  # tips, then the end effector again
         self.subgoal_local = zeros(b, n, 3)
         self.subgoal_age = zeros(b, n, dtype=xp.int64)
         self.steps = zeros(b, dtype=xp.int64)
@@ -82,23 +87,25 @@ class ArmEngine:
     def asarray(self, x, dtype=None) -> Array:
         return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
 
-    def __getstate__(self):
-        return {k: v for k, v in self.__dict__.items() if k != "xp"}
+    def __getstate__(self):  # views of ``targets`` are rebuilt on load, so they keep sharing its memory
+        return {k: v for k, v in self.__dict__.items() if k not in ("xp", "goal", "subgoal_world")}
 
     def __setstate__(self, state):
         self.__dict__.update(state)
         self.xp = task.namespace(self.q)
+        self.goal, self.subgoal_world = self.targets[:, self.n], self.targets[:, : self.n]
+        self._refresh()
 
     # ------------------------------------------------------------------ state
     def _refresh(self) -> None:
         """Recompute FK-derived quantities after ``q`` changed."""
         b, n = self.b, self.n
-        self.frames = self.tip_frames_fn(self.q.reshape(b, 6 * n))
+        chain = self.chain_frames_fn(self.q.reshape(b, 6 * n))
+        self.frames, self.bases = chain[:, 1:], chain[:, :-1]
         self.tips = self.frames[..., :3, 3]
-        self.bases = task.base_frames(self.xp, self.frames, self.identity)
         self.tip_local = task.to_local(self.bases, self.tips)
         if self.random_subgoals:
-            self.subgoal_world = task.to_world(self.bases, self.subgoal_local)
+            self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
 
     def _sample_q(self, k: int, dof: int) -> Array:
         lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
@@ -106,7 +113,7 @@ class ArmEngine:
 
     def sample_goals(self, k: int) -> Array:
         """(k, 3) end-effector positions of random valid configurations (always reachable)."""
-        return self.tip_frames_fn(self._sample_q(k, 6 * self.n))[:, -1, :3, 3]
+        return self.chain_frames_fn(self._sample_q(k, 6 * self.n))[:, -1, :3, 3]
 
     def _sample_local_subgoals(self, k: int) -> Array:
         """(k, 3) tips of random configurations of one segment, in its own base frame."""
@@ -148,43 +155,44 @@ class ArmEngine:
 
     def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
         """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
-        xp, cfg = self.xp, self.cfg
-        decided = self.decision & (coordinator_action is not None) & (not self.random_subgoals)
-        if self.subgoals and not self.random_subgoals and coordinator_action is not None:
+        xp, cfg, n = self.xp, self.cfg, self.n
+        decided = self._stable
+        if self.coordinated and coordinator_action is not None:
+            decided = self.decision
             new = self.coordinator_subgoals(coordinator_action)
-            self.subgoal_world = xp.where(decided[:, None, None], new, self.subgoal_world)
+            self.subgoal_world[...] = xp.where(decided[:, None, None], new, self.subgoal_world)
             self.since_decision = xp.where(decided, 0, self.since_decision)
-            self.coord_acc = xp.where(decided, 0.0, self.coord_acc)
-        action = task.clip(xp, segment_actions, -1.0, 1.0)
-        self.q_cmd = task.joint_targets(xp, self.q_cmd, action, self.lower, self.upper, cfg.max_joint_step,
-                                        cfg.action_mode)
+        self.q_cmd = task.joint_targets(xp, self.q_cmd, task.clip(xp, segment_actions, -1.0, 1.0), self.lower,
+                                        self.upper, cfg.max_joint_step, cfg.action_mode)
         if self.backend is None:
             self.q, unstable = self.q_cmd, self._stable
         else:
             self.q, unstable = self.backend.step(self.q_cmd)
         self._refresh()
-        dist = task.distance(self.tips[:, -1], self.goal)
-        success = dist < cfg.goal_tolerance
-        g_reward = task.reach_reward(dist, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus)
+        # one distance and reward for every segment's sub-goal and, in the last column, the global goal
+        if self.subgoals:
+            dists = task.distance(self.tips[:, self._points], self.targets)
+        else:
+            dists = task.distance(self.tips[:, -1:], self.targets[:, n:])
+        reached = dists < cfg.goal_tolerance
+        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus)
+        dist, success, g_reward = dists[:, -1], reached[:, -1], rewards[:, -1]
         self.steps = self.steps + 1
         terminated = success & cfg.terminate_on_success
         truncated = (self.steps >= cfg.max_cycles) | unstable
-        done = terminated | truncated
+        sub_dist = sub_reached = s_reward = None
         if self.subgoals:
-            sub_dist = task.distance(self.tips, self.subgoal_world)
-            reached = sub_dist < cfg.goal_tolerance
-            s_reward = task.reach_reward(sub_dist, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus)
+            sub_dist, sub_reached, s_reward = dists[:, :n], reached[:, :n], rewards[:, :n]
             if self.random_subgoals:
-                self._resample_random(reached)
-            self.since_decision = self.since_decision + 1
-            self.decision = (self.since_decision >= cfg.subgoal_period) | reached.all(-1)
-        else:
-            sub_dist = reached = s_reward = None
+                self._resample_random(sub_reached)
+            if self.coordinated:
+                self.since_decision = self.since_decision + 1
+                self.decision = (self.since_decision >= cfg.subgoal_period) | sub_reached.all(-1)
+        # the coordinator is paid the global reward summed over its window, when the window closes
         self.coord_acc = self.coord_acc + g_reward
-        emit = self.decision | done
-        c_reward = xp.where(emit, self.coord_acc, 0.0)
-        self.coord_acc = xp.where(emit, 0.0, self.coord_acc)
-        return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, reached, terminated, truncated,
+        c_reward = self.coord_acc * (self.decision | terminated | truncated)
+        self.coord_acc = self.coord_acc - c_reward
+        return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
                           unstable, decided)
 
     def _resample_random(self, reached: Array) -> None:
@@ -197,18 +205,17 @@ class ArmEngine:
             flat[rows] = self._sample_local_subgoals(rows.shape[0])
             self.subgoal_local = flat.reshape(self.b, self.n, 3)
             self.subgoal_age = xp.where(renew, 0, self.subgoal_age)
-            self.subgoal_world = task.to_world(self.bases, self.subgoal_local)
+            self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
 
     # ------------------------------------------------------------------ views
     def segment_observations(self) -> Array:
         sub_local = self.subgoal_local if self.random_subgoals else task.to_local(self.bases, self.subgoal_world)
-        return task.segment_observations(self.xp, self.q, self.tip_local, sub_local, self.subgoal_world - self.tips,
-                                         self.bases, self.slots)
+        return task.segment_observations(self.xp, self.q, self.tip_local, sub_local, self.slots, self.obs_dtype)
 
     def coordinator_observations(self) -> Array:
-        acting = self.decision & (not self.random_subgoals)
-        window = task.clip(self.xp, self.since_decision / self.cfg.subgoal_period, 0.0, 1.0)
-        return task.coordinator_observation(self.xp, self.tips, self.goal, self.subgoal_world, acting, window)
+        acting = self.decision if self.coordinated else self._stable
+        return task.coordinator_observation(self.xp, self.tips, self.goal, self.subgoal_world, acting,
+                                            self.since_decision * (1.0 / self.cfg.subgoal_period), self.obs_dtype)
 
     def states(self) -> Array:
         progress = self.steps / self.cfg.max_cycles

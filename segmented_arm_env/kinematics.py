@@ -8,6 +8,8 @@ import pinocchio as pin
 from .models import build_pinocchio
 from .spec import ArmSpec
 
+_EYE = np.eye(4)
+
 
 class ArmKinematics:
     """Pinocchio FK of an :class:`ArmSpec`. Picklable (rebuilds its model from the spec)."""
@@ -40,6 +42,10 @@ class ArmKinematics:
         pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
 
+    def current_chain_frames(self) -> np.ndarray:
+        """(N + 1, 4, 4): the base (identity), then the tip frames of the last :meth:`update`."""
+        return np.array([_EYE, *[f.homogeneous for f in self._frames]])
+
     def current_tip_frames(self) -> np.ndarray:
         """(N, 4, 4) tip frames of the last :meth:`update`."""
         return np.array([f.homogeneous for f in self._frames])
@@ -65,6 +71,9 @@ class ArmKinematics:
     def batch_tip_frames(self, qs: np.ndarray) -> np.ndarray:
         """(B, N, 4, 4) tip frames for a batch of configurations (B, 6N)."""
         qs = np.asarray(qs, dtype=float).reshape(-1, self.model.nq)
+        if len(qs) == 1:  # the single env's hot path
+            self.update(qs[0])
+            return self.current_tip_frames()[None]
         out = np.empty((len(qs), self.num_segments, 4, 4))
         for b, q in enumerate(qs):
             self.update(q)

@@ -29,7 +29,7 @@ class NumpyArm:
         self.fk = PinocchioFK(cfg.arm)
         self.np_random = np.random.default_rng()
         backend = MujocoBackend(cfg.arm, cfg.frame_skip) if cfg.backend == "mujoco" else None
-        self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.tip_frames, self.fk.segment_frames,
+        self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.chain_frames, self.fk.segment_frames,
                                 self.uniform, backend, subgoals=subgoals)
         self.renderer = None
 
@@ -86,6 +86,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self.segment_agents = [segment_agent(i) for i in range(n)]
         self.possible_agents = [COORDINATOR, *self.segment_agents]
         self._coord_bounds = f"world-frame tip targets within +-{cfg.arm.reach:g}"
+        self._discrete = cfg.coordinator_action == "discrete"
+        self._seg_shape, self._coord_shape = (n, 6), (() if self._discrete else (n, 3))
         self.agents: list[str] = []
         self._arm = NumpyArm(cfg)
         self._engine = self._arm.engine
@@ -107,6 +109,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
             COORDINATOR: spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
             else spaces.Box(-r, r, (n, 3), dtype=np.float32)
         }
+        self._n_discrete = len(self._engine.directions)
         for a in self.segment_agents:
             self.observation_spaces[a] = segment_obs
             self.action_spaces[a] = segment_action
@@ -158,6 +161,22 @@ class SegmentedArmParallelEnv(ParallelEnv):
 
     def _parse(self, actions: dict):
         """Validate every action before anything changes; return (1, N, 6) segment and coordinator arrays."""
+        try:  # fast path: everything well formed (one array, one finiteness check)
+            if isinstance(actions, dict) and len(actions) == len(self.agents) == len(self.possible_agents):
+                seg = np.array([actions[a] for a in self.segment_agents], dtype=np.float64)
+                coord = np.asarray(actions[COORDINATOR], dtype=np.float64)
+                if seg.shape == self._seg_shape and coord.shape == self._coord_shape and np.isfinite(seg).all() \
+                        and np.isfinite(coord).all() and self._coord_ok(coord):
+                    return seg[None], (coord.astype(np.int64) if self._discrete else coord)[None]
+        except (KeyError, TypeError, ValueError):
+            pass
+        return self._parse_slowly(actions)
+
+    def _coord_ok(self, coord: np.ndarray) -> bool:
+        return not self._discrete or (0 <= coord < self._n_discrete and float(coord).is_integer())
+
+    def _parse_slowly(self, actions: dict):
+        """Find what is wrong and say so (the slow path of :meth:`_parse`)."""
         if not self.agents:
             raise ValueError("step() called with no live agents: call reset() first (the episode is over)")
         if not isinstance(actions, dict):
@@ -178,9 +197,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
 
     def _observations(self) -> dict:
         e = self._engine
-        seg = e.segment_observations()[0].astype(np.float32)
-        obs = dict(zip(self.segment_agents, seg, strict=False))
-        obs[COORDINATOR] = e.coordinator_observations()[0].astype(np.float32)
+        obs = dict(zip(self.segment_agents, e.segment_observations()[0], strict=True))
+        obs[COORDINATOR] = e.coordinator_observations()[0]
         return obs
 
     def _infos(self, out) -> dict:

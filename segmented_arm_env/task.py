@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 SLOT_SIZE = 10  # neighbour slot: presence flag, the neighbour's 6 joint angles, its sub-goal error (3)
-SEGMENT_CORE = 15  # own joint angles (6), tip (3), sub-goal (3), error (3), all in the segment's base frame
+SEGMENT_CORE = 15  # own joint angles (6), error (3), tip (3), sub-goal (3), all in the segment's base frame
 Array = Any
 
 
@@ -52,14 +52,6 @@ def _empty(xp, like: Array, shape: tuple[int, ...]) -> Array:
     return xp.empty(shape, dtype=like.dtype, device=device_of(like))
 
 
-def base_frames(xp, tip_frames: Array, identity: Array) -> Array:
-    """(B, N, 4, 4) base frame of every segment: identity for segment 0, else the previous segment's tip."""
-    out = _empty(xp, tip_frames, tip_frames.shape)
-    out[:, 0] = identity
-    out[:, 1:] = tip_frames[:, :-1]
-    return out
-
-
 def to_local(frames: Array, points: Array) -> Array:
     """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4)."""
     rel = points - frames[..., :3, 3]
@@ -84,49 +76,49 @@ def reach_reward(dist: Array, tolerance: float, mode: str, bonus: float) -> Arra
     return reached * bonus - dist
 
 
-def neighbour_tables(num_segments: int, depth: int) -> tuple[list[int], list[int], list[float]]:
-    """Per slot (N * 2 * depth, kinematic order: i-depth .. i-1, i+1 .. i+depth): neighbour, owner, presence."""
-    index, owner, present = [], [], []
+def neighbour_tables(num_segments: int, depth: int) -> tuple[list[int], list[float]]:
+    """Per slot (N * 2 * depth, kinematic order: i-depth .. i-1, i+1 .. i+depth): neighbour index, presence."""
+    index, present = [], []
     for i in range(num_segments):
         for off in [*range(-depth, 0), *range(1, depth + 1)]:
             j = i + off
             ok = 0 <= j < num_segments
             index.append(j if ok else i)
-            owner.append(i)
             present.append(1.0 if ok else 0.0)
-    return index, owner, present
+    return index, present
 
 
-def segment_observations(xp, q: Array, tip_local: Array, sub_local: Array, err_world: Array, bases: Array,
-                         slots: tuple[Array, Array, Array]) -> Array:
-    """(B, N, D) observation of every segment, every vector in the segment's own base frame.
+def segment_observations(xp, q: Array, tip_local: Array, sub_local: Array, slots: tuple[Array, Array],
+                         dtype) -> Array:
+    """(B, N, D) observation of every segment; every vector is in the segment's own base frame.
 
-    ``q`` (B, N, 6); ``tip_local``/``sub_local`` (B, N, 3) tip and sub-goal in the segment's base frame;
-    ``err_world`` (B, N, 3) sub-goal minus tip in world axes; ``bases`` (B, N, 4, 4); ``slots`` =
-    (neighbour index, owner index, presence (N*S, 1)) from :func:`neighbour_tables`.
+    Layout: joint angles (6), error = sub-goal - tip (3), tip (3), sub-goal (3), then ``S`` neighbour slots
+    ``[present, the neighbour's joint angles (6), the neighbour's error in its own base frame (3)]``, zeros when
+    absent. (The neighbour's frame relative to this one is a function of the angles in the observation, so
+    nothing is lost by leaving its error in its own frame.) ``slots`` = (neighbour index (N*S,), presence
+    (N*S, 1)) from :func:`neighbour_tables`.
     """
     b, n = q.shape[0], q.shape[1]
-    index, owner, present = slots
+    index, present = slots
     s = index.shape[0] // n
-    out = _empty(xp, q, (b, n, SEGMENT_CORE + s * SLOT_SIZE))
+    out = xp.empty((b, n, SEGMENT_CORE + s * SLOT_SIZE), dtype=dtype, device=device_of(q))
     out[..., 0:6] = q
-    out[..., 6:9] = tip_local
-    out[..., 9:12] = sub_local
-    out[..., 12:15] = sub_local - tip_local
+    out[..., 6:9] = sub_local - tip_local
+    out[..., 9:12] = tip_local
+    out[..., 12:15] = sub_local
     if s:
-        slot = _empty(xp, q, (b, n * s, SLOT_SIZE))
-        slot[..., 0:1] = present
-        slot[..., 1:7] = q[:, index] * present
-        slot[..., 7:10] = (err_world[:, index, None, :] @ bases[:, owner, :3, :3])[..., 0, :] * present
-        out[..., SEGMENT_CORE:] = slot.reshape(b, n, s * SLOT_SIZE)
+        slot = out[..., SEGMENT_CORE:].reshape(b, n, s, SLOT_SIZE)  # a view (splits the last axis only)
+        flags = present.reshape(n, s, 1)
+        slot[..., 0:1] = flags
+        slot[..., 1:] = out[:, index, 0:9].reshape(b, n, s, 9) * flags
     return out
 
 
 def coordinator_observation(xp, tips_world: Array, goal: Array, subgoal_world: Array, acting: Array,
-                            window: Array) -> Array:
+                            window: Array, dtype) -> Array:
     """(B, 6N + 8) sparsified global observation of the coordinator."""
     b, n = tips_world.shape[0], tips_world.shape[1]
-    out = _empty(xp, tips_world, (b, 6 * n + 8))
+    out = xp.empty((b, 6 * n + 8), dtype=dtype, device=device_of(tips_world))
     out[:, : 3 * n] = tips_world.reshape(b, 3 * n)
     out[:, 3 * n : 3 * n + 3] = tips_world[:, -1]
     out[:, 3 * n + 3 : 3 * n + 6] = goal
