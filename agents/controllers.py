@@ -12,7 +12,7 @@ import numpy as np
 
 from segmented_arm_env import ArmKinematics, ArmSpec
 from segmented_arm_env.config import EnvConfig
-from segmented_arm_env.parallel_env import COORDINATOR, segment_agent
+from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
 
 def dls_step(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:

@@ -13,7 +13,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from .config import EnvConfig, default_config, make_config
 from .flat_env import SegmentedArmReachEnv
 from .kinematics import ArmKinematics
-from .parallel_env import COORDINATOR, SegmentedArmParallelEnv
+from .multiagent import COORDINATOR, SegmentedArmParallelEnv
 from .spec import ArmSpec, SegmentSpec
 
 __version__ = "0.1.0"

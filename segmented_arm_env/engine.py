@@ -10,6 +10,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from . import task
 from .config import EnvConfig
 
@@ -157,7 +159,8 @@ class ArmEngine:
         """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
         xp, cfg, n = self.xp, self.cfg, self.n
         decided = self._stable
-        if self.coordinated and coordinator_action is not None:
+        # (on numpy, skip the sub-goal update between decisions; a device array is never synchronised for that)
+        if self.coordinated and coordinator_action is not None and (xp is not np or self.decision.any()):
             decided = self.decision
             new = self.coordinator_subgoals(coordinator_action)
             self.subgoal_world[...] = xp.where(decided[:, None, None], new, self.subgoal_world)

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from . import task
 from .config import EnvConfig, make_config
-from .parallel_env import NumpyArm
+from .multiagent import NumpyArm
 from .validation import as_action
 
 

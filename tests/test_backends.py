@@ -5,7 +5,7 @@ import pytest
 
 import segmented_arm_env as sae
 from segmented_arm_env import ArmSpec, SegmentSpec
-from segmented_arm_env.parallel_env import COORDINATOR
+from segmented_arm_env.multiagent import COORDINATOR
 
 
 def zero_actions(env):

@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import segmented_arm_env as sae
-from segmented_arm_env.parallel_env import COORDINATOR
+from segmented_arm_env.multiagent import COORDINATOR
 
 
 @pytest.mark.parametrize("n", [1, 4])

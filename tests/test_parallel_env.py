@@ -9,7 +9,7 @@ import pytest
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, state_test
 
 import segmented_arm_env as sae
-from segmented_arm_env.parallel_env import COORDINATOR
+from segmented_arm_env.multiagent import COORDINATOR
 
 SIZES = [1, 2, 4, 7]
 
