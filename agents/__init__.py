@@ -1,0 +1,28 @@
+"""Training, baselines and controllers for segmented_arm_env.
+
+``load(checkpoint="default", kind="local", num_segments=4)`` returns a controller with ``act(observations)``
+(PettingZoo dicts) and ``reset()`` for a ``parallel_env`` of that N.
+"""
+
+from __future__ import annotations
+
+
+def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4, device: str = "cpu"):
+    """A trained (or shipped, ``"default"``) controller for a ``parallel_env`` with ``num_segments`` segments.
+
+    ``kind="local"``: the shared local policy; it returns actions for every ``segment_*`` agent and leaves
+    ``coordinator_0`` to the caller (world-frame tip targets).
+    """
+    if kind == "local":
+        from .local import LocalController
+
+        return LocalController(checkpoint, num_segments, device)
+    if kind in ("hierarchical", "flat"):
+        from .checkpoints import resolve
+
+        resolve(checkpoint, kind)  # raises a clear error until such checkpoints exist
+        raise ValueError(f"kind={kind!r}: loading is not implemented yet")
+    raise ValueError(f"kind: expected 'local', 'hierarchical' or 'flat', got {kind!r}")
+
+
+__all__ = ["load"]

@@ -11,7 +11,7 @@ _CHOICES = {
     "backend": ("kinematic", "mujoco"),
     "subgoal_source": ("coordinator", "random"),
     "coordinator_action": ("continuous", "discrete"),
-    "reward_mode": ("dense", "sparse"),
+    "reward_mode": ("dense", "sparse", "progress"),
     "action_mode": ("delta", "absolute"),
     "render_mode": (None, "rgb_array", "human"),
 }
@@ -34,6 +34,7 @@ class EnvConfig:
     reward_mode: str = "dense"
     goal_tolerance: float = 0.05
     success_bonus: float = 1.0
+    progress_scale: float = 10.0  # reward_mode="progress": reward per metre of distance gained
     terminate_on_success: bool = True
     action_mode: str = "delta"
     max_joint_step: float = 0.1  # rad per env step (rate limit, and the scale of delta actions)
@@ -63,7 +64,7 @@ class EnvConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-        for name in ("success_bonus", "init_noise"):
+        for name in ("success_bonus", "init_noise", "progress_scale"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")

@@ -54,6 +54,7 @@ class ArmEngine:
         self.subgoals = subgoals
         self.random_subgoals = config.subgoal_source == "random"
         self.coordinated = subgoals and not self.random_subgoals
+        self.progress = config.reward_mode == "progress"  # rewards need the distances of the step before
         self.obs_dtype = xp.float32
         arm = config.arm
         self.dtype, self.device = like.dtype, task.device_of(like)
@@ -79,10 +80,14 @@ class ArmEngine:
         self._points = self.asarray([*range(n), n - 1], dtype=xp.int64)  # tips, then the end effector again
         self.subgoal_local = zeros(b, n, 3)
         self.subgoal_age = zeros(b, n, dtype=xp.int64)
+        # random sub-goals: how many were reached / timed out, per segment (cumulative, for evaluation)
+        self.subgoal_hits = zeros(b, n, dtype=xp.int64)
+        self.subgoal_misses = zeros(b, n, dtype=xp.int64)
         self.steps = zeros(b, dtype=xp.int64)
         self.since_decision = zeros(b, dtype=xp.int64)
         self.decision = xp.ones((b,), dtype=xp.bool, device=self.device)
         self.coord_acc = zeros(b)
+        self.prev_dist = zeros(b, n + 1)
         self._stable = zeros(b, dtype=xp.bool)
         self._refresh()
 
@@ -147,6 +152,8 @@ class ArmEngine:
         self._refresh()
         if not self.random_subgoals:
             self.subgoal_world[ids] = self.tips[ids]  # hold the pose until the coordinator speaks
+        if self.progress:
+            self._measure_targets()
 
     # ------------------------------------------------------------------ step
     def coordinator_subgoals(self, action: Array) -> Array:
@@ -165,6 +172,8 @@ class ArmEngine:
             new = self.coordinator_subgoals(coordinator_action)
             self.subgoal_world[...] = xp.where(decided[:, None, None], new, self.subgoal_world)
             self.since_decision = xp.where(decided, 0, self.since_decision)
+            if self.progress:
+                self._measure_targets()
         self.q_cmd = task.joint_targets(xp, self.q_cmd, task.clip(xp, segment_actions, -1.0, 1.0), self.lower,
                                         self.upper, cfg.max_joint_step, cfg.action_mode)
         if self.backend is None:
@@ -178,7 +187,10 @@ class ArmEngine:
         else:
             dists = task.distance(self.tips[:, -1:], self.targets[:, n:])
         reached = dists < cfg.goal_tolerance
-        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus)
+        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
+                                    cfg.progress_scale)
+        if self.progress:
+            self.prev_dist = dists
         dist, success, g_reward = dists[:, -1], reached[:, -1], rewards[:, -1]
         self.steps = self.steps + 1
         terminated = success & cfg.terminate_on_success
@@ -198,10 +210,19 @@ class ArmEngine:
         return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
                           unstable, decided)
 
+    def _measure_targets(self) -> None:
+        """Distances from the current tips to the current targets: the baseline of the next progress reward."""
+        points = self.tips[:, self._points] if self.subgoals else self.tips[:, -1:]
+        targets = self.targets if self.subgoals else self.targets[:, self.n :]
+        self.prev_dist = task.distance(points, targets)
+
     def _resample_random(self, reached: Array) -> None:
         xp = self.xp
         self.subgoal_age = self.subgoal_age + 1
-        renew = reached | (self.subgoal_age >= self.cfg.subgoal_timeout)
+        expired = self.subgoal_age >= self.cfg.subgoal_timeout
+        renew = reached | expired
+        self.subgoal_hits = self.subgoal_hits + reached
+        self.subgoal_misses = self.subgoal_misses + (expired & ~reached)
         rows = xp.nonzero(renew.reshape(-1))[0]
         if rows.shape[0]:
             flat = self.subgoal_local.reshape(-1, 3)
@@ -209,6 +230,8 @@ class ArmEngine:
             self.subgoal_local = flat.reshape(self.b, self.n, 3)
             self.subgoal_age = xp.where(renew, 0, self.subgoal_age)
             self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
+            if self.progress:
+                self._measure_targets()
 
     # ------------------------------------------------------------------ views
     def segment_observations(self) -> Array:

@@ -25,6 +25,9 @@ class SegmentedArmReachEnv(gym.Env):
 
     def __init__(self, config: EnvConfig | None = None, **kwargs):
         self.cfg = cfg = make_config(config, **kwargs)
+        if cfg.reward_mode == "progress":
+            raise ValueError("reward_mode: the GoalEnv reward must be a function of the goals; use 'dense' or "
+                             "'sparse' here ('progress' needs the previous distance)")
         self.render_mode = cfg.render_mode
         n = cfg.num_segments
         self._arm = NumpyArm(cfg, subgoals=False)

@@ -53,14 +53,18 @@ def _empty(xp, like: Array, shape: tuple[int, ...]) -> Array:
 
 
 def to_local(frames: Array, points: Array) -> Array:
-    """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4)."""
+    """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4): ``R^T (p - t)``."""
     rel = points - frames[..., :3, 3]
-    return (rel[..., None, :] @ frames[..., :3, :3])[..., 0, :]
+    if isinstance(rel, np.ndarray):  # one small matmul is cheapest on numpy ...
+        return (rel[..., None, :] @ frames[..., :3, :3])[..., 0, :]
+    return (rel[..., :, None] * frames[..., :3, :3]).sum(-2)  # ... batches of 3x3 matmuls are slow in torch
 
 
 def to_world(frames: Array, points: Array) -> Array:
-    """Points (..., 3) in ``frames`` (..., 4, 4) -> world coordinates."""
-    return (frames[..., :3, :3] @ points[..., :, None])[..., 0] + frames[..., :3, 3]
+    """Points (..., 3) in ``frames`` (..., 4, 4) -> world coordinates: ``R p + t``."""
+    if isinstance(points, np.ndarray):
+        return (frames[..., :3, :3] @ points[..., :, None])[..., 0] + frames[..., :3, 3]
+    return (frames[..., :3, :3] * points[..., None, :]).sum(-1) + frames[..., :3, 3]
 
 
 def distance(a: Array, b: Array) -> Array:
@@ -68,12 +72,28 @@ def distance(a: Array, b: Array) -> Array:
     return (diff * diff).sum(-1) ** 0.5
 
 
-def reach_reward(dist: Array, tolerance: float, mode: str, bonus: float) -> Array:
-    """Dense: ``-distance`` plus ``bonus`` within tolerance; sparse: ``0`` within tolerance, else ``-1``."""
+def reach_reward(dist: Array, tolerance: float, mode: str, bonus: float, prev_dist: Array | None = None,
+                 scale: float = 1.0) -> Array:
+    """Reward for being ``dist`` from a target, ``bonus`` extra within tolerance.
+
+    dense: ``-distance``; sparse: ``0`` within tolerance, else ``-1``; progress: ``scale * (psi(prev) - psi(d))``
+    with ``psi(d) = d + 4 tol log(1 + d / tol)``: the distance gained this step, weighted up to 5x within a few
+    tolerances of the target so that precision pays. Potential-based, so a far new target after a reached one
+    costs nothing: the mode for targets that are redrawn when reached.
+    """
     reached = dist < tolerance
     if mode == "sparse":
         return reached * 1.0 - 1.0
+    if mode == "progress":
+        gained = progress_potential(prev_dist, tolerance) - progress_potential(dist, tolerance)
+        return reached * bonus + scale * gained
     return reached * bonus - dist
+
+
+def progress_potential(dist: Array, tolerance: float) -> Array:
+    """``d + 4 tol log(1 + d / tol)``: grows like d far away, five times faster near the target."""
+    xp = namespace(dist)
+    return dist + (4.0 * tolerance) * xp.log(1.0 + dist / tolerance)
 
 
 def neighbour_tables(num_segments: int, depth: int) -> tuple[list[int], list[float]]:

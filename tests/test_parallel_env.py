@@ -240,14 +240,22 @@ def test_segment_observation_is_local_and_has_neighbour_slots():
     assert last[25] == 0 and not last[25:35].any(), "the last segment has no next neighbour"
 
 
-@pytest.mark.parametrize("mode", ["dense", "sparse"])
+@pytest.mark.parametrize("mode", ["dense", "sparse", "progress"])
 def test_reward_modes(mode):
     env = sae.parallel_env(num_segments=1, reward_mode=mode, max_cycles=10)
-    env.reset(seed=0, options={"goal": [0.0, 0.8, 0.2]})
+    env.reset(seed=0, options={"goal": [0.0, 0.8, 0.2], "q": np.zeros(6)})
     target = np.array([[0.0, 0.5, 0.5]], np.float32)
-    _, rew, *_, infos = env.step({COORDINATOR: target, "segment_0": np.zeros(6, np.float32)})
+    d0 = np.linalg.norm(env.tip_positions[0] - target[0])
+    act = np.array([0.5, 0, 0, 0, 0, 0], np.float32)
+    _, rew, *_, infos = env.step({COORDINATOR: target, "segment_0": act})
     d = infos["segment_0"]["subgoal_distance"]
-    assert rew["segment_0"] == pytest.approx(-d if mode == "dense" else -1.0)
+    tol = env.cfg.goal_tolerance
+
+    def psi(x):
+        return x + 4 * tol * np.log(1 + x / tol)
+
+    expected = {"dense": -d, "sparse": -1.0, "progress": env.cfg.progress_scale * (psi(d0) - psi(d))}[mode]
+    assert rew["segment_0"] == pytest.approx(expected, rel=1e-6)
 
 
 def test_absolute_action_mode_maps_to_joint_range():

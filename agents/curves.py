@@ -1,0 +1,54 @@
+"""Learning curves: TensorBoard scalars of a run -> CSV + PNG (matplotlib)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+
+def read_scalars(log_dir: str | Path, tags: list[str]) -> dict[str, list[tuple[int, float]]]:
+    """The (step, value) series of ``tags`` from every TensorBoard event file under ``log_dir``."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    series: dict[str, dict[int, float]] = {t: {} for t in tags}
+    for path in sorted(Path(log_dir).glob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(path), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in tags:
+            if tag in acc.Tags()["scalars"]:
+                series[tag].update({e.step: e.value for e in acc.Scalars(tag)})
+    return {t: sorted(v.items()) for t, v in series.items()}
+
+
+def export(log_dir: str | Path, out: str | Path, tags: list[str], title: str = "") -> tuple[Path, Path]:
+    """Write ``out``.csv (iteration, one column per tag) and ``out``.png (one panel per tag)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    series = read_scalars(log_dir, tags)
+    steps = sorted({s for v in series.values() for s, _ in v})
+    table = {t: dict(v) for t, v in series.items()}
+    csv_path = out.with_suffix(".csv")
+    with csv_path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["iteration", *tags])
+        for s in steps:
+            w.writerow([s, *[table[t].get(s, "") for t in tags]])
+    fig, axes = plt.subplots(1, len(tags), figsize=(4 * len(tags), 3.2), squeeze=False)
+    for ax, tag in zip(axes[0], tags, strict=True):
+        xs, ys = zip(*series[tag], strict=True) if series[tag] else ((), ())
+        ax.plot(xs, ys)
+        ax.set_title(tag.strip("/"))
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    png_path = out.with_suffix(".png")
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+    return csv_path, png_path

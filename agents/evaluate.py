@@ -1,0 +1,93 @@
+"""Evaluation protocols on the PettingZoo env, driven through the public controller API (``act(obs)``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from tqdm import tqdm
+
+import segmented_arm_env as sae
+from segmented_arm_env.multiagent import COORDINATOR
+
+from .controllers import IKCoordinator
+
+
+def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, timeout: int = 40,
+                   progress: bool = True) -> dict:
+    """Each episode gives every segment one random sub-goal (held in its own base frame): reached in time?"""
+    env = sae.parallel_env(num_segments=num_segments, subgoal_source="random", subgoal_timeout=timeout,
+                           max_cycles=timeout, terminate_on_success=False)
+    reached = np.zeros((episodes, num_segments), dtype=bool)
+    final = np.zeros((episodes, num_segments))
+    hold = np.zeros((num_segments, 3), np.float32)
+    for ep in tqdm(range(episodes), disable=not progress, desc="local episodes", leave=False):
+        obs, _ = env.reset(seed=seed + ep)
+        controller.reset()
+        while env.agents and not reached[ep].all():
+            actions = controller.act(obs)
+            actions[COORDINATOR] = hold  # ignored: random sub-goals
+            obs, _, _, _, infos = env.step(actions)
+            for i in range(num_segments):
+                info = infos[f"segment_{i}"]
+                if not reached[ep, i]:
+                    reached[ep, i] = info["subgoal_reached"]
+                    final[ep, i] = info["subgoal_distance"]
+    return {"task": "local", "num_segments": num_segments, "episodes": episodes, "seed": seed,
+            "success_rate": float(reached.mean()), "per_segment": reached.mean(0).tolist(),
+            "mean_final_error": float(final.mean())}
+
+
+def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int = 0, steps: int = 60,
+                       progress: bool = True) -> dict:
+    """The last segment gets a new random sub-goal; every other segment must hold its tip where it is.
+
+    Success: all segments within tolerance of their sub-goals at the end of the episode.
+    """
+    env = sae.parallel_env(num_segments=num_segments, subgoal_period=steps, max_cycles=steps,
+                           terminate_on_success=False)
+    seg_kin = sae.ArmKinematics(env.cfg.arm.with_segments(1))
+    rng = np.random.default_rng(seed)
+    ok, errors = [], []
+    lo, hi = env.cfg.arm.segment.lower, env.cfg.arm.segment.upper
+    for ep in tqdm(range(episodes), disable=not progress, desc="hold episodes", leave=False):
+        obs, _ = env.reset(seed=seed + ep)
+        controller.reset()
+        targets = env.tip_positions.copy()
+        base = sae.ArmKinematics(env.cfg.arm).tip_frames(env.joint_angles)[-2] if num_segments > 1 else np.eye(4)
+        local = seg_kin.tip_positions(rng.uniform(lo, hi))[0]
+        targets[-1] = base[:3, :3] @ local + base[:3, 3]
+        infos = {}
+        while env.agents:
+            actions = controller.act(obs)
+            actions[COORDINATOR] = targets.astype(np.float32)
+            obs, _, _, _, infos = env.step(actions)
+        dists = [infos[f"segment_{i}"]["subgoal_distance"] for i in range(num_segments)]
+        ok.append(all(d < env.cfg.goal_tolerance for d in dists))
+        errors.append(float(np.mean(dists)))
+    return {"task": "hold", "num_segments": num_segments, "episodes": episodes, "seed": seed,
+            "success_rate": float(np.mean(ok)), "mean_final_error": float(np.mean(errors))}
+
+
+class IKHierarchy:
+    """IK-oracle coordinator over any segment controller: ``act(obs)`` for every agent of a ``parallel_env``."""
+
+    def __init__(self, env, segments):
+        self.env, self.segments = env, segments
+        self.coordinator = IKCoordinator(env.cfg)
+
+    def reset(self) -> None:
+        self.coordinator.reset()
+        self.segments.reset()
+
+    def act(self, obs: dict) -> dict:
+        actions = self.segments.act(obs)
+        actions[COORDINATOR] = self.coordinator.act(obs[COORDINATOR], self.env.joint_angles, self.env.goal)
+        return actions
+
+
+def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, progress: bool = True) -> dict:
+    """Global reach task: success = end effector within tolerance of the goal before ``max_cycles``."""
+    from .rollout import evaluate, summary
+
+    env = sae.parallel_env(num_segments=num_segments)
+    stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress)
+    return {"task": "reach", "seed": seed, **summary(stats, num_segments)}

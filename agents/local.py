@@ -1,0 +1,131 @@
+"""Phase 1: one shared local PPO policy for every segment, trained with rsl-rl on random sub-goals.
+
+Every segment of every arm is one row of ``LocalSegmentsVecEnv``; one policy over all rows *is* the
+shared-parameter local controller. Checkpoints are rsl-rl's own format plus our metadata under ``infos``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from rsl_rl.runners import OnPolicyRunner
+
+from segmented_arm_env import task
+from segmented_arm_env.multiagent import segment_agent
+from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+from .checkpoints import load_checkpoint, policy_from_checkpoint
+
+TRAIN_CFG = {
+    "num_steps_per_env": 32,
+    "save_interval": 25,
+    "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+    "algorithm": {
+        "class_name": "PPO", "num_learning_epochs": 5, "num_mini_batches": 4, "clip_param": 0.2, "gamma": 0.97,
+        "lam": 0.95, "value_loss_coef": 1.0, "entropy_coef": 0.002, "learning_rate": 1e-3, "max_grad_norm": 1.0,
+        "schedule": "adaptive", "desired_kl": 0.01,
+    },
+    "actor": {
+        "class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu", "obs_normalization": True,
+        "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 0.4},
+    },
+    "critic": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu", "obs_normalization": True},
+    "logger": "tensorboard",
+}
+
+
+class SegarmRunner(OnPolicyRunner):
+    """rsl-rl's runner; every checkpoint also records how to rebuild the env and policy (``infos``)."""
+
+    def __init__(self, env, train_cfg: dict, log_dir: str | None, device: str, meta: dict):
+        super().__init__(env, train_cfg, log_dir, device)
+        self.meta = meta
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        super().save(path, {**self.meta, **(infos or {})})
+
+
+def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",
+                **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
+    torch.manual_seed(seed)
+    env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed, **env_cfg)
+    cfg = copy.deepcopy(TRAIN_CFG)
+    cfg["seed"] = seed
+    meta = {"kind": "local", "num_segments_trained": num_segments, "env_cfg": env_cfg,
+            "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1])}
+    return SegarmRunner(env, cfg, log_dir, device, meta), env
+
+
+def train(num_envs: int = 512, num_segments: int = 4, iterations: int = 300, seed: int = 0,
+          log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", **env_cfg) -> dict:
+    """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput."""
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, **env_cfg)
+    if resume:
+        load_checkpoint(resume)  # a clear error for a missing or corrupt file
+        runner.load(resume)
+    start = time.time()
+    runner.learn(iterations)
+    wall = time.time() - start
+    samples = iterations * TRAIN_CFG["num_steps_per_env"] * env.num_envs
+    path = None
+    if log_dir is not None:
+        path = str(Path(log_dir) / f"model_{runner.current_learning_iteration}.pt")
+    return {"checkpoint": path, "wall_time_s": wall, "segment_samples": samples,
+            "segment_samples_per_s": samples / wall, "iterations": iterations}
+
+
+class LocalController:
+    """The shared local policy for every ``segment_*`` agent of a ``parallel_env`` of any N.
+
+    ``act(observations)`` returns actions for the segments only: the sub-goals come from whoever plays
+    ``coordinator_0`` (add its action to the dict before stepping).
+    """
+
+    def __init__(self, checkpoint: str | Path, num_segments: int, device: str = "cpu"):
+        self.policy, self.meta = policy_from_checkpoint(checkpoint, device)
+        self.num_segments, self.device = num_segments, device
+        self.agents = [segment_agent(i) for i in range(num_segments)]
+
+    def reset(self) -> None:
+        pass
+
+    @torch.no_grad()
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """(K, D) segment observations -> (K, 6) actions in [-1, 1]."""
+        from tensordict import TensorDict
+
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+        out = self.policy(TensorDict({"policy": x}, batch_size=[x.shape[0]]))
+        return out.clamp(-1.0, 1.0).cpu().numpy()
+
+    def act(self, observations: dict) -> dict:
+        actions = self.act_batch(np.stack([observations[a] for a in self.agents]))
+        return dict(zip(self.agents, actions, strict=True))
+
+
+def evaluate_random_subgoals(checkpoint: str | Path, num_segments: int = 4, num_envs: int = 256, steps: int = 400,
+                             seed: int = 12345, device: str = "cpu") -> dict:
+    """Fraction of random sub-goals reached (tolerance from the env config) per segment, on held-out seeds."""
+    policy, meta = policy_from_checkpoint(checkpoint, device)
+    env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed,
+                              **meta.get("env_cfg", {}))
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(steps):
+            obs, *_ = env.step(policy(obs).clamp(-1.0, 1.0))
+    hits = env.engine.subgoal_hits.sum(0).double()
+    misses = env.engine.subgoal_misses.sum(0).double()
+    per_segment = (hits / (hits + misses).clamp(min=1)).tolist()
+    total = float(hits.sum() / (hits + misses).sum().clamp(min=1))
+    return {"task": "local", "num_segments": num_segments, "success_rate": total, "per_segment": per_segment,
+            "subgoals": int((hits + misses).sum()), "seed": seed,
+            "mean_final_error": float(task.distance(env.engine.tips, env.engine.subgoal_world).mean())}
+
+
+def write_json(result: dict, path: str | Path) -> None:
+    Path(path).write_text(json.dumps(result, indent=1))

@@ -1,0 +1,51 @@
+"""Throughput of the batched engine: ``LocalSegmentsVecEnv.step`` vs the batched FK alone, same run."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+
+def _median_s(fn, rounds: int, sync) -> float:
+    fn()
+    sync()
+    times = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def bench_vec_step(num_arms: int, num_segments: int, device: str = "cpu", rounds: int = 9) -> dict:
+    env = LocalSegmentsVecEnv(num_arms, num_segments=num_segments, device=device, seed=0)
+    sync = torch.cuda.synchronize if env.device.type == "cuda" else (lambda: None)
+    gen = torch.Generator(device=env.device).manual_seed(0)
+    actions = torch.rand(env.num_envs, 6, generator=gen, device=env.device) * 2 - 1
+    with torch.inference_mode():
+        step = _median_s(lambda: env.step(actions), rounds, sync)
+        q = env.engine.q.reshape(num_arms, -1)
+        fk = _median_s(lambda: env._arm.fk.chain_frames(q), rounds, sync)
+    rows = num_arms * num_segments
+    return {"device": str(env.device), "num_arms": num_arms, "num_segments": num_segments,
+            "step_ms": round(step * 1e3, 3), "fk_ms": round(fk * 1e3, 3),
+            "segment_steps_per_s": round(rows / step), "fk_segments_per_s": round(rows / fk),
+            "ratio_to_fk": round(step / fk, 2)}
+
+
+def run_all(device: str = "cpu", arms=(256, 4096, 16384), segments=(4, 16, 64), max_rows: int = 2**20) -> list[dict]:
+    return [bench_vec_step(b, n, device, rounds=9 if b * n <= 2**16 else 3)
+            for b in arms for n in segments if b * n <= max_rows]
+
+
+def markdown(rows: list[dict]) -> str:
+    out = ["| device | arms B | N | step (ms) | FK alone (ms) | segment-steps/s | ratio to FK |",
+           "|---|---|---|---|---|---|---|"]
+    out += [f"| {r['device']} | {r['num_arms']} | {r['num_segments']} | {r['step_ms']:.2f} | {r['fk_ms']:.2f} | "
+            f"{r['segment_steps_per_s'] / 1e6:.2f}M | {r['ratio_to_fk']:.2f}x |" for r in rows]
+    return "\n".join(out)

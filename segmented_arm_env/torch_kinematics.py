@@ -1,0 +1,139 @@
+"""Batched forward kinematics in torch (CPU or CUDA), held equal to Pinocchio by the tests.
+
+All B x N segments are computed at once in their own base frames (6 joint steps), then chained base to tip
+(N small matrix products), so the cost per segment stays flat as N grows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .spec import NUM_JOINTS, ArmSpec, SegmentSpec
+
+
+def _skew(axis: np.ndarray) -> np.ndarray:
+    x, y, z = axis
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _homogeneous(rot: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+    out = torch.zeros(*rot.shape[:-2], 4, 4, dtype=rot.dtype, device=rot.device)
+    out[..., :3, :3] = rot
+    out[..., :3, 3] = pos
+    out[..., 3, 3] = 1.0
+    return out
+
+
+class TorchSegmentFK:
+    """FK of one segment, batched: (M, 6) joint angles -> (M, 4, 4) tip frames in the segment's base frame.
+
+    Rotations are kept as three column tensors stored component-major, (3, M), so every product is a long
+    contiguous vector operation: a joint about a principal axis updates two columns with four products (no
+    batched 3x3 matmuls, which are slow on CPU); other axes use Rodrigues' formula through single GEMMs with
+    the constant axis matrices.
+    """
+
+    def __init__(self, segment: SegmentSpec, device="cpu", dtype=torch.float32):
+        self.device, self.dtype = torch.device(device), dtype
+        self.axes = [a if isinstance(a, str) else None for a in segment.axes]
+        axes = segment.axis_vectors
+        for k, a in enumerate(axes):  # a vector along a principal axis takes the fast path
+            if self.axes[k] is None and np.count_nonzero(np.abs(a) > 1e-12) == 1 and a.max() > 0:
+                self.axes[k] = "xyz"[int(np.argmax(a))]
+        self.k1 = self._t(np.stack([_skew(a) for a in axes]))  # Rodrigues: R = I + sin K + (1 - cos) K^2
+        self.k2 = self.k1 @ self.k1
+        placements = segment.joint_placements
+        self.offsets = [self._offset(p[:3, 3]) for p in placements]
+        self.rotations = [None if np.allclose(p[:3, :3], np.eye(3)) else self._t(p[:3, :3]) for p in placements]
+        tip = segment.tip_placement
+        self.tip_offset = self._offset(tip[:3, 3])
+        self.tip_rotation = None if np.allclose(tip[:3, :3], np.eye(3)) else self._t(tip[:3, :3])
+        self.eye = torch.eye(3, dtype=dtype, device=self.device)
+
+    def _t(self, x) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(x), dtype=self.dtype, device=self.device)
+
+    @staticmethod
+    def _offset(t: np.ndarray) -> list[tuple[int, float]]:
+        return [(m, float(v)) for m, v in enumerate(t) if v != 0.0]
+
+    def rotation_translation(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(M, 6) -> tip rotation (M, 3, 3) and position (M, 3) in the segment's base frame."""
+        m = q.shape[0]
+        sin, cos = torch.sin(q).T.contiguous(), torch.cos(q).T.contiguous()
+        cols = [self.eye[:, j, None].expand(3, m) for j in range(3)]
+        pos = torch.zeros(3, m, dtype=q.dtype, device=q.device)
+        for k in range(NUM_JOINTS):
+            pos = _translate(pos, cols, self.offsets[k])
+            if self.rotations[k] is not None:
+                cols = _columns(_matrix(cols) @ self.rotations[k])
+            s, c = sin[k], cos[k]
+            axis = self.axes[k]
+            if axis == "x":
+                cols = [cols[0], c * cols[1] + s * cols[2], c * cols[2] - s * cols[1]]
+            elif axis == "y":
+                cols = [c * cols[0] - s * cols[2], cols[1], s * cols[0] + c * cols[2]]
+            elif axis == "z":
+                cols = [c * cols[0] + s * cols[1], c * cols[1] - s * cols[0], cols[2]]
+            else:
+                rot = _matrix(cols)
+                cols = _columns(rot + s[:, None, None] * (rot @ self.k1[k])
+                                + (1.0 - c[:, None, None]) * (rot @ self.k2[k]))
+        pos = _translate(pos, cols, self.tip_offset)
+        rot = _matrix(cols)
+        if self.tip_rotation is not None:
+            rot = rot @ self.tip_rotation
+        return rot, pos.T
+
+    def __call__(self, q: torch.Tensor) -> torch.Tensor:
+        rot, pos = self.rotation_translation(q)
+        return _homogeneous(rot, pos)
+
+
+def _translate(pos: torch.Tensor, cols: list[torch.Tensor], offset: list[tuple[int, float]]) -> torch.Tensor:
+    for m, v in offset:
+        pos = pos + v * cols[m]
+    return pos
+
+
+def _matrix(cols: list[torch.Tensor]) -> torch.Tensor:
+    """Three component-major columns (3, M) -> rotation matrices (M, 3, 3)."""
+    return torch.stack(cols, dim=-1).permute(1, 0, 2)
+
+
+def _columns(rot: torch.Tensor) -> list[torch.Tensor]:
+    """(M, 3, 3) -> three component-major columns (3, M)."""
+    return [rot[:, :, j].T for j in range(3)]
+
+
+class TorchArmFK:
+    """FK of the whole arm, batched: (B, 6N) -> (B, N + 1, 4, 4): the base (identity), then every segment tip."""
+
+    def __init__(self, spec: ArmSpec, device="cpu", dtype=torch.float32):
+        self.spec, self.n = spec, spec.num_segments
+        self.segment = TorchSegmentFK(spec.segment, device, dtype)
+
+    def segment_frames(self, q: torch.Tensor) -> torch.Tensor:
+        """(M, 6) -> (M, 4, 4) tips of lone segments."""
+        return self.segment(q)
+
+    def chain_frames(self, q: torch.Tensor) -> torch.Tensor:
+        b, n = q.shape[0], self.n
+        rot, pos = self.segment.rotation_translation(q.reshape(b * n, NUM_JOINTS))
+        # component-major local frames, contiguous per segment: r[m, j, i] (B,) and p[m, i] (B,)
+        r = rot.reshape(b, n, 3, 3).permute(2, 3, 1, 0).contiguous()
+        p = pos.reshape(b, n, 3).permute(2, 1, 0).contiguous()
+        acc = torch.zeros(n + 1, 4, 4, b, dtype=q.dtype, device=q.device)  # world frames, component-major
+        acc[:, 3, 3] = 1.0
+        acc[0, :3, :3] = self.segment.eye[:, :, None]
+        for i in range(n):  # world = world @ local, column by column
+            w = acc[i]
+            acc[i + 1, :3, 3] = w[:3, 3] + w[:3, 0] * p[0, i] + w[:3, 1] * p[1, i] + w[:3, 2] * p[2, i]
+            for j in range(3):
+                acc[i + 1, :3, j] = w[:3, 0] * r[0, j, i] + w[:3, 1] * r[1, j, i] + w[:3, 2] * r[2, j, i]
+        return acc.permute(3, 0, 1, 2)
+
+    def tip_positions(self, q: torch.Tensor) -> torch.Tensor:
+        """(B, 6N) -> (B, N, 3) world tip positions."""
+        return self.chain_frames(q)[:, 1:, :3, 3]

@@ -1,0 +1,160 @@
+"""The batched views for rsl-rl: thousands of arms in one torch engine (CPU or CUDA).
+
+``LocalSegmentsVecEnv``: every segment of every arm is one row (B arms x N segments), all driven by one shared
+local policy on random sub-goals (the local pre-training task). ``FlatArmVecEnv``: one row per arm, 6N actions.
+Both run the same :class:`~segmented_arm_env.engine.ArmEngine` as the single envs, with torch arrays and the
+batched torch FK.
+"""
+
+from __future__ import annotations
+
+import torch
+from array_api_compat import array_namespace
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from .config import EnvConfig, make_config
+from .engine import ArmEngine
+from .torch_kinematics import TorchArmFK
+
+
+class TorchArm:
+    """B arms of the engine on torch with the batched FK and a seeded ``torch.Generator``."""
+
+    def __init__(self, cfg: EnvConfig, num_arms: int, device="cpu", dtype=torch.float32, seed: int = 0,
+                 subgoals: bool = True):
+        if cfg.backend != "kinematic":
+            raise ValueError(f"backend: the batched engine runs backend='kinematic' only, got {cfg.backend!r}")
+        if isinstance(num_arms, bool) or not isinstance(num_arms, int) or num_arms < 1:
+            raise ValueError(f"num_envs: expected an integer >= 1, got {num_arms!r}")
+        self.device, self.dtype = torch.device(device), dtype
+        self.fk = TorchArmFK(cfg.arm, self.device, dtype)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+        like = torch.zeros(1, dtype=dtype, device=self.device)
+        self.engine = ArmEngine(cfg, num_arms, array_namespace(like), like, self.fk.chain_frames,
+                                self.fk.segment_frames, self.uniform, None, subgoals=subgoals)
+        self.engine.reset()
+
+    def uniform(self, shape) -> torch.Tensor:
+        return torch.rand(shape, generator=self.generator, dtype=self.dtype, device=self.device)
+
+
+def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:
+    if not isinstance(actions, torch.Tensor):
+        raise TypeError(f"actions: expected a torch.Tensor of shape {shape}, got {type(actions).__name__}")
+    if tuple(actions.shape) != shape:
+        raise ValueError(f"actions: expected shape {shape} (rows x actions) in [-1, 1], got {tuple(actions.shape)}")
+    if not torch.isfinite(actions).all():
+        raise ValueError(f"actions: must be finite (shape {shape}, in [-1, 1]); got NaN or inf")
+    return actions
+
+
+class _ArmVecEnv(VecEnv):
+    """What both rsl-rl views share: config, engine, episode bookkeeping."""
+
+    def __init__(self, num_envs: int, num_segments: int, device, seed: int, subgoals: bool, **cfg):
+        self.cfg: EnvConfig = make_config(num_segments=num_segments, **cfg)
+        self.num_arms, self.num_segments = num_envs, self.cfg.num_segments
+        self.device = torch.device(device)
+        self._arm = TorchArm(self.cfg, num_envs, self.device, seed=seed, subgoals=subgoals)
+        self.engine = self._arm.engine
+        self.max_episode_length = self.cfg.max_cycles
+
+    def _finish(self, out) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """Reset finished arms; return per-arm dones, time-outs and the metrics of this step."""
+        done = out.terminated | out.truncated
+        time_outs = out.truncated & ~out.terminated
+        log = {"/distance_to_goal": out.distance.mean()}
+        if done.any():
+            log["/episode_success"] = out.success[done].float().mean()
+        self.engine.reset(torch.nonzero(done)[:, 0])
+        return done, time_outs, log
+
+    def reset(self) -> tuple[TensorDict, dict]:
+        self.engine.reset()
+        return self.get_observations(), {}
+
+
+class LocalSegmentsVecEnv(_ArmVecEnv):
+    """rsl-rl ``VecEnv`` whose rows are the B x N segments of B arms (one shared local policy).
+
+    ``num_envs`` arms are simulated; ``self.num_envs`` is the number of rows, ``num_envs * num_segments``, as
+    rsl-rl expects. Observation groups: ``policy`` = a segment's local observation; ``critic`` = that plus its
+    arm's global state (a centralised critic). All rows of an arm share its done and time-out. Sub-goals are
+    random, drawn and held in each segment's own base frame, redrawn when reached or after
+    ``subgoal_timeout`` steps.
+    """
+
+    def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
+        cfg.setdefault("terminate_on_success", False)
+        cfg.setdefault("reward_mode", "progress")  # sub-goals are redrawn when reached: reward progress
+        super().__init__(num_envs, num_segments, device, seed, subgoals=True, subgoal_source="random", **cfg)
+        self.num_envs = num_envs * self.num_segments
+        self.num_actions = 6
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.engine.steps.repeat_interleave(self.num_segments)
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:  # one length per arm: its first segment's
+        self.engine.steps[:] = value.reshape(self.num_arms, self.num_segments)[:, 0].to(self.engine.steps)
+
+    def get_observations(self) -> TensorDict:
+        e, rows = self.engine, self.num_envs
+        local = e.segment_observations().reshape(rows, -1)
+        state = e.states().to(local.dtype).repeat_interleave(self.num_segments, dim=0)
+        return TensorDict({"policy": local, "critic": torch.cat([local, state], dim=-1)}, batch_size=[rows],
+                          device=self.device)
+
+    def step(self, actions: torch.Tensor):
+        actions = _check_actions(actions, (self.num_envs, 6))
+        e = self.engine
+        hits, misses = e.subgoal_hits.sum(), e.subgoal_misses.sum()
+        out = e.step(actions.reshape(self.num_arms, self.num_segments, 6).to(e.dtype))
+        done, time_outs, log = self._finish(out)
+        new_hits, new_misses = e.subgoal_hits.sum() - hits, e.subgoal_misses.sum() - misses
+        log["/subgoal_distance"] = out.subgoal_distance.mean()
+        log["/subgoal_reached"] = out.subgoal_reached.float().mean()
+        log["/subgoal_hits"] = new_hits / self.num_envs  # sub-goals reached per row and step
+        log["/subgoal_misses"] = new_misses / self.num_envs  # sub-goals timed out per row and step
+        n = self.num_segments
+        extras = {"time_outs": time_outs.repeat_interleave(n), "log": log}
+        return self.get_observations(), out.segment_reward.reshape(-1), done.repeat_interleave(n), extras
+
+
+class FlatArmVecEnv(_ArmVecEnv):
+    """rsl-rl ``VecEnv`` with one row per arm and 6N actions (the flat baseline on the same task).
+
+    Observation ``policy`` (and ``critic``): joint angles (6N), tips (3N), goal (3), goal - end effector (3).
+    """
+
+    def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
+        super().__init__(num_envs, num_segments, device, seed, subgoals=False, **cfg)
+        self.num_envs = num_envs
+        self.num_actions = 6 * self.num_segments
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.engine.steps
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.engine.steps[:] = value.to(self.engine.steps)
+
+    def get_observations(self) -> TensorDict:
+        e, b = self.engine, self.num_arms
+        obs = torch.cat([e.q.reshape(b, -1), e.tips.reshape(b, -1), e.goal, e.goal - e.tips[:, -1]], dim=-1)
+        obs = obs.to(e.obs_dtype)
+        return TensorDict({"policy": obs, "critic": obs}, batch_size=[b], device=self.device)
+
+    def step(self, actions: torch.Tensor):
+        actions = _check_actions(actions, (self.num_envs, self.num_actions))
+        e = self.engine
+        out = e.step(actions.reshape(self.num_arms, self.num_segments, 6).to(e.dtype))
+        done, time_outs, log = self._finish(out)
+        return self.get_observations(), out.global_reward, done, {"time_outs": time_outs, "log": log}
+
+
+__all__ = ["FlatArmVecEnv", "LocalSegmentsVecEnv", "TorchArm"]

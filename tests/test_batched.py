@@ -1,0 +1,120 @@
+"""The batched torch engine and its rsl-rl views: equal to Pinocchio and to the single env."""
+
+import numpy as np
+import pytest
+import torch
+
+import segmented_arm_env as sae
+from segmented_arm_env import ArmKinematics, ArmSpec, SegmentSpec
+from segmented_arm_env.torch_kinematics import TorchArmFK
+from segmented_arm_env.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv, TorchArm
+
+SPECS = [ArmSpec(num_segments=1), ArmSpec(num_segments=4), ArmSpec(num_segments=7),
+         ArmSpec(num_segments=3, segment=SegmentSpec(axes=("z", "y", "x", (0, 1, 1), "y", "z"), length=2.0))]
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: f"N{s.num_segments}")
+@pytest.mark.parametrize("dtype, tol", [(torch.float64, 1e-9), (torch.float32, 1e-5)])
+def test_torch_fk_equals_pinocchio(spec, dtype, tol):
+    kin = ArmKinematics(spec)
+    q = np.random.default_rng(spec.num_segments).uniform(spec.lower, spec.upper, (64, spec.dof))
+    ref = kin.batch_tip_frames(q)
+    out = TorchArmFK(spec, dtype=dtype).chain_frames(torch.as_tensor(q, dtype=dtype)).numpy()
+    np.testing.assert_allclose(out[:, 0], np.broadcast_to(np.eye(4), (64, 4, 4)), atol=tol)
+    np.testing.assert_allclose(out[:, 1:], ref, atol=tol)
+
+
+def _copy_state(src, dst):
+    """Put the numpy engine's episode state into the torch engine (so RNG draws do not matter)."""
+    for name in ("q", "q_cmd", "targets", "subgoal_local", "steps", "since_decision", "decision", "coord_acc",
+                 "subgoal_age", "prev_dist"):
+        value = torch.as_tensor(np.asarray(getattr(src, name)))
+        getattr(dst, name)[...] = value.to(getattr(dst, name).dtype)
+    dst._refresh()
+
+
+@pytest.mark.parametrize("cfg", [{}, {"coordinator_action": "discrete"}, {"action_mode": "absolute"},
+                                 {"reward_mode": "sparse", "neighbor_depth": 2}, {"reward_mode": "progress"}])
+def test_torch_engine_equals_single_env_step_by_step(cfg):
+    """One engine, two array libraries: the same state and actions give the same observations and rewards."""
+    n = 3
+    env = sae.parallel_env(num_segments=n, max_cycles=40, subgoal_period=4, **cfg)
+    env.reset(seed=5)
+    batch = TorchArm(env.cfg, 1, dtype=torch.float64).engine
+    _copy_state(env._engine, batch)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        seg = rng.uniform(-1.2, 1.2, (1, n, 6))
+        coord = (rng.integers(0, 7, (1,)) if env.cfg.coordinator_action == "discrete"
+                 else env.tip_positions[None] + rng.normal(0, 0.3, (1, n, 3)))
+        a = env._engine.step(seg, coord)
+        b = batch.step(torch.as_tensor(seg), torch.as_tensor(coord))
+        for field in ("global_reward", "segment_reward", "coordinator_reward", "distance", "success",
+                      "terminated", "truncated", "decided", "subgoal_reached"):
+            np.testing.assert_allclose(np.asarray(getattr(a, field), dtype=float),
+                                       getattr(b, field).double().numpy(), atol=1e-9, err_msg=field)
+        np.testing.assert_allclose(env._engine.segment_observations(), batch.segment_observations().numpy(),
+                                   atol=1e-5)
+        np.testing.assert_allclose(env._engine.coordinator_observations(),
+                                   batch.coordinator_observations().numpy(), atol=1e-5)
+        np.testing.assert_allclose(env._engine.states(), batch.states().numpy(), atol=1e-9)
+        if bool(a.terminated[0] | a.truncated[0]):
+            env.reset(seed=int(rng.integers(1000)))
+            _copy_state(env._engine, batch)
+
+
+def test_local_vec_env_rows_share_done_and_time_outs():
+    env = LocalSegmentsVecEnv(5, num_segments=3, max_cycles=7, seed=1)
+    assert env.num_envs == 15 and env.num_actions == 6 and env.cfg.subgoal_source == "random"
+    obs = env.get_observations()
+    assert obs.batch_size == torch.Size([15])
+    d = sae.parallel_env(num_segments=3).observation_space("segment_0").shape[0]
+    assert obs["policy"].shape == (15, d) and obs["critic"].shape == (15, d + 12 * 3 + 4)
+    for _ in range(7):
+        obs, rew, dones, extras = env.step(torch.zeros(15, 6))
+        assert rew.shape == (15,) and dones.shape == (15,) and "time_outs" in extras and "log" in extras
+        per_arm = dones.reshape(5, 3)
+        assert (per_arm == per_arm[:, :1]).all(), "all rows of an arm share its done"
+    assert dones.all() and extras["time_outs"].all(), "max_cycles reached: every arm times out"
+    assert (env.engine.steps == 0).all(), "finished arms were reset by step()"
+    assert "/subgoal_distance" in extras["log"]
+
+
+def test_vec_env_rejects_bad_actions_and_keeps_state():
+    env = LocalSegmentsVecEnv(4, num_segments=2, seed=0)
+    q = env.engine.q.clone()
+    for bad, err in [(torch.zeros(8, 5), ValueError), (torch.full((8, 6), float("nan")), ValueError),
+                     (np.zeros((8, 6)), TypeError)]:
+        with pytest.raises(err, match="actions"):
+            env.step(bad)
+    assert torch.equal(env.engine.q, q)
+
+
+def test_flat_vec_env():
+    env = FlatArmVecEnv(6, num_segments=2, seed=0, max_cycles=5)
+    assert env.num_envs == 6 and env.num_actions == 12
+    obs = env.get_observations()
+    assert obs["policy"].shape == (6, 12 + 6 + 3 + 3)
+    for _ in range(5):
+        obs, rew, dones, extras = env.step(torch.zeros(6, 12))
+    assert dones.all() and extras["time_outs"].all()
+
+
+def test_seeded_vec_env_is_deterministic():
+    a, b = LocalSegmentsVecEnv(8, seed=3), LocalSegmentsVecEnv(8, seed=3)
+    torch.manual_seed(0)
+    acts = torch.rand(20, 32, 6) * 2 - 1
+    for t in range(20):
+        oa, ra, *_ = a.step(acts[t])
+        ob, rb, *_ = b.step(acts[t])
+        assert torch.equal(oa["policy"], ob["policy"]) and torch.equal(ra, rb)
+    assert not torch.equal(LocalSegmentsVecEnv(8, seed=4).engine.goal, a.engine.goal)
+
+
+def test_vec_env_rejects_mujoco_and_bad_sizes():
+    with pytest.raises(ValueError, match="backend"):
+        LocalSegmentsVecEnv(4, backend="mujoco")
+    with pytest.raises(ValueError, match="num_envs"):
+        LocalSegmentsVecEnv(0)
+    with pytest.raises(ValueError, match="num_segments"):
+        LocalSegmentsVecEnv(4, num_segments=0)

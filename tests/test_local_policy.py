@@ -1,0 +1,86 @@
+"""rsl-rl smoke training of the shared local policy, checkpoints, loading and evaluation."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import agents
+import segmented_arm_env as sae
+from agents.checkpoints import SHIPPED, load_checkpoint
+from agents.cli import main
+from agents.local import make_runner, train
+from segmented_arm_env.multiagent import COORDINATOR
+
+
+@pytest.fixture(scope="module")
+def smoke_checkpoint(tmp_path_factory):
+    log_dir = tmp_path_factory.mktemp("local")
+    result = train(num_envs=16, num_segments=2, iterations=3, seed=0, log_dir=str(log_dir))
+    return result
+
+
+def test_smoke_training_writes_a_loadable_checkpoint(smoke_checkpoint):
+    data = load_checkpoint(smoke_checkpoint["checkpoint"])
+    assert data["infos"]["kind"] == "local" and data["iter"] == 2
+    assert smoke_checkpoint["segment_samples_per_s"] > 0
+    controller = agents.load(smoke_checkpoint["checkpoint"], kind="local", num_segments=5)
+    env = sae.parallel_env(num_segments=5)  # trained on 2 segments, runs unchanged on 5
+    obs, _ = env.reset(seed=0)
+    actions = controller.act(obs)
+    assert set(actions) == set(env.segment_agents)
+    assert all(a.shape == (6,) and np.all(np.abs(a) <= 1) for a in actions.values())
+    actions[COORDINATOR] = env.tip_positions.astype(np.float32)
+    env.step(actions)
+
+
+def test_losses_are_finite():
+    runner, env = make_runner(8, 2, seed=1, log_dir=None)
+    alg, obs = runner.alg, env.get_observations()
+    alg.train_mode()
+    with torch.inference_mode():
+        for _ in range(runner.cfg["num_steps_per_env"]):
+            obs, rewards, dones, extras = env.step(alg.act(obs))
+            alg.process_env_step(obs, rewards, dones, extras)
+        alg.compute_returns(obs)
+    losses = alg.update()
+    assert losses and all(math.isfinite(v) for v in losses.values()), losses
+
+
+def test_resume_continues_from_the_checkpoint(smoke_checkpoint, tmp_path):
+    result = train(num_envs=16, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path),
+                   resume=smoke_checkpoint["checkpoint"])
+    assert load_checkpoint(result["checkpoint"])["iter"] > load_checkpoint(smoke_checkpoint["checkpoint"])["iter"]
+
+
+@pytest.mark.parametrize("content", [b"", b"not a torch file at all", b"PK\x03\x04garbage"])
+def test_corrupt_checkpoint_names_the_file(tmp_path, content):
+    path = tmp_path / "broken.pt"
+    path.write_bytes(content)
+    with pytest.raises(ValueError, match="broken.pt"):
+        agents.load(str(path), kind="local", num_segments=4)
+
+
+def test_foreign_checkpoint_and_missing_file(tmp_path):
+    path = tmp_path / "other.pt"
+    torch.save({"weights": 1}, path)
+    with pytest.raises(ValueError, match="not a segarm checkpoint"):
+        load_checkpoint(path)
+    with pytest.raises(ValueError, match="no such file"):
+        load_checkpoint(tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match="kind"):
+        agents.load("default", kind="octopus")
+
+
+@pytest.mark.skipif(not (SHIPPED / "local_default.pt").is_file(), reason="no shipped local checkpoint")
+@pytest.mark.parametrize("task", ["local", "hold", "reach"])
+def test_evaluate_default_json(task, capsys):
+    assert main(["evaluate", "default", "--task", task, "--num-segments", "4", "--episodes", "3", "--seed", "7",
+                 "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("success_rate", "mean_final_error", "episodes", "num_segments"):
+        assert key in result
+    assert result["episodes"] == 3 and result["num_segments"] == 4
+    assert 0.0 <= result["success_rate"] <= 1.0 and math.isfinite(result["mean_final_error"])
