@@ -67,7 +67,8 @@ def run_all(kinematic=(1, 4, 16, 64), mujoco_sizes=(1, 4, 8), steps: int = 300, 
 
 
 def markdown(rows: list[dict]) -> str:
-    out = ["| backend | N | env step (us) | bare call (us) | ratio | bare call |", "|---|---|---|---|---|---|"]
-    out += [f"| {r['backend']} | {r['num_segments']} | {r['env_step_us']:.1f} | {r['bare_us']:.2f} | "
-            f"{r['ratio']:.2f}x | `{r['bare_call']}` |" for r in rows]
-    return "\n".join(out)
+    from .rollout import markdown_table
+
+    return markdown_table(["backend", "N", "env step (us)", "bare call (us)", "ratio", "bare call"],
+                          [[r["backend"], r["num_segments"], f"{r['env_step_us']:.1f}", f"{r['bare_us']:.2f}",
+                            f"{r['ratio']:.2f}x", f"`{r['bare_call']}`"] for r in rows])

@@ -21,6 +21,9 @@ from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from .checkpoints import load_checkpoint, policy_from_checkpoint
 
+TRAIN_TOLERANCE = 0.03
+TRAIN_ACTION_PENALTY = 0.0  # 0.1 was tried: no better at holding, worse at reaching (see RESULTS.md)
+EVAL_TOLERANCE = 0.05
 TRAIN_CFG = {
     "num_steps_per_env": 32,
     "save_interval": 25,
@@ -63,7 +66,14 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
 
 def train(num_envs: int = 512, num_segments: int = 4, iterations: int = 300, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", **env_cfg) -> dict:
-    """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput."""
+    """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
+
+    Training uses a tighter tolerance (``TRAIN_TOLERANCE``) than the 0.05 the policy is evaluated at: the reward
+    pays for being inside the ball, so the policy settles just inside its edge; training on a smaller ball puts
+    that edge well inside the evaluation one.
+    """
+    env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
+    env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
     runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, **env_cfg)
     if resume:
         load_checkpoint(resume)  # a clear error for a missing or corrupt file
@@ -109,11 +119,11 @@ class LocalController:
 
 
 def evaluate_random_subgoals(checkpoint: str | Path, num_segments: int = 4, num_envs: int = 256, steps: int = 400,
-                             seed: int = 12345, device: str = "cpu") -> dict:
-    """Fraction of random sub-goals reached (tolerance from the env config) per segment, on held-out seeds."""
+                             seed: int = 12345, device: str = "cpu", tolerance: float = EVAL_TOLERANCE) -> dict:
+    """Fraction of random sub-goals reached within ``tolerance`` per segment, on held-out seeds (batched)."""
     policy, meta = policy_from_checkpoint(checkpoint, device)
-    env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed,
-                              **meta.get("env_cfg", {}))
+    env_cfg = {**meta.get("env_cfg", {}), "goal_tolerance": tolerance}
+    env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed, **env_cfg)
     obs = env.get_observations()
     with torch.inference_mode():
         for _ in range(steps):

@@ -62,12 +62,18 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 25) -> Pa
     return path
 
 
+def markdown_table(header: list[str], rows: list[list]) -> str:
+    """A markdown table from a header and rows of already formatted cells."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
 def table(stats: list[EpisodeStats]) -> str:
     """Markdown table of episodes."""
-    rows = ["| seed | success | final error | steps | sub-goals reached |", "|---|---|---|---|---|"]
-    rows += [f"| {s.seed} | {'yes' if s.success else 'no'} | {s.final_error:.4f} | {s.steps} | "
-             f"{s.subgoals_reached:.2f} |" for s in stats]
-    return "\n".join(rows)
+    return markdown_table(["seed", "success", "final error", "steps", "sub-goals reached"],
+                          [[s.seed, "yes" if s.success else "no", f"{s.final_error:.4f}", s.steps,
+                            f"{s.subgoals_reached:.2f}"] for s in stats])
 
 
 __all__ = ["EpisodeStats", "asdict", "evaluate", "run_episode", "summary", "table", "write_video"]

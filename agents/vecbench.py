@@ -44,8 +44,8 @@ def run_all(device: str = "cpu", arms=(256, 4096, 16384), segments=(4, 16, 64), 
 
 
 def markdown(rows: list[dict]) -> str:
-    out = ["| device | arms B | N | step (ms) | FK alone (ms) | segment-steps/s | ratio to FK |",
-           "|---|---|---|---|---|---|---|"]
-    out += [f"| {r['device']} | {r['num_arms']} | {r['num_segments']} | {r['step_ms']:.2f} | {r['fk_ms']:.2f} | "
-            f"{r['segment_steps_per_s'] / 1e6:.2f}M | {r['ratio_to_fk']:.2f}x |" for r in rows]
-    return "\n".join(out)
+    from .rollout import markdown_table
+
+    return markdown_table(["device", "arms B", "N", "step (ms)", "FK alone (ms)", "segment-steps/s", "ratio to FK"],
+                          [[r["device"], r["num_arms"], r["num_segments"], f"{r['step_ms']:.2f}", f"{r['fk_ms']:.2f}",
+                            f"{r['segment_steps_per_s'] / 1e6:.2f}M", f"{r['ratio_to_fk']:.2f}x"] for r in rows])

@@ -34,11 +34,21 @@ def env(**cfg) -> OrderEnforcingWrapper:
     return OrderEnforcingWrapper(raw_env(**cfg))
 
 
+def __getattr__(name: str):
+    """The torch/rsl-rl views load on first use, so the single envs do not import torch."""
+    if name in ("LocalSegmentsVecEnv", "FlatArmVecEnv"):
+        from . import vec_env
+
+        return getattr(vec_env, name)
+    raise AttributeError(f"module 'segmented_arm_env' has no attribute {name!r}")
+
+
 if "SegmentedArmReach-v0" not in gymnasium.registry:
     gymnasium.register(id="SegmentedArmReach-v0", entry_point="segmented_arm_env.flat_env:SegmentedArmReachEnv",
                        max_episode_steps=None)
 
 __all__ = [
-    "COORDINATOR", "ArmKinematics", "ArmSpec", "EnvConfig", "SegmentSpec", "SegmentedArmParallelEnv",
+    "COORDINATOR", "ArmKinematics", "ArmSpec", "EnvConfig", "FlatArmVecEnv", "LocalSegmentsVecEnv", "SegmentSpec",
+    "SegmentedArmParallelEnv",
     "SegmentedArmReachEnv", "default_config", "env", "make_config", "parallel_env", "raw_env",
 ]

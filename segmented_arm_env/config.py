@@ -29,12 +29,14 @@ class EnvConfig:
     subgoal_period: int = 10  # coordinator decision period (steps); also the random sub-goal timeout
     subgoal_source: str = "coordinator"
     subgoal_timeout: int = 40  # random sub-goals: steps before an unreached one is redrawn
+    subgoal_hold: int = 0  # random sub-goals: redrawn after the tip stayed within tolerance this many more steps
     coordinator_action: str = "continuous"
     subgoal_step: float = 0.25  # discrete coordinator: end-effector displacement of one action
     reward_mode: str = "dense"
     goal_tolerance: float = 0.05
     success_bonus: float = 1.0
     progress_scale: float = 10.0  # reward_mode="progress": reward per metre of distance gained
+    action_penalty: float = 0.0  # segment reward -= action_penalty * mean(action^2): move only when it pays
     terminate_on_success: bool = True
     action_mode: str = "delta"
     max_joint_step: float = 0.1  # rad per env step (rate limit, and the scale of delta actions)
@@ -58,13 +60,15 @@ class EnvConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
-        if isinstance(self.neighbor_depth, bool) or not isinstance(self.neighbor_depth, int) or self.neighbor_depth < 0:
-            raise ValueError(f"neighbor_depth: expected an integer >= 0, got {self.neighbor_depth!r}")
+        for name in ("neighbor_depth", "subgoal_hold"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
         for name in ("goal_tolerance", "max_joint_step", "subgoal_step"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-        for name in ("success_bonus", "init_noise", "progress_scale"):
+        for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")

@@ -83,6 +83,8 @@ class ArmEngine:
         # random sub-goals: how many were reached / timed out, per segment (cumulative, for evaluation)
         self.subgoal_hits = zeros(b, n, dtype=xp.int64)
         self.subgoal_misses = zeros(b, n, dtype=xp.int64)
+        self.subgoal_streak = zeros(b, n, dtype=xp.int64)  # consecutive steps within tolerance
+        self.subgoal_met = zeros(b, n, dtype=xp.bool)  # the current sub-goal was reached at least once
         self.steps = zeros(b, dtype=xp.int64)
         self.since_decision = zeros(b, dtype=xp.int64)
         self.decision = xp.ones((b,), dtype=xp.bool, device=self.device)
@@ -147,6 +149,8 @@ class ArmEngine:
         self.decision[ids] = True
         self.coord_acc[ids] = 0.0
         self.subgoal_age[ids] = 0
+        self.subgoal_streak[ids] = 0
+        self.subgoal_met[ids] = False
         if self.random_subgoals:
             self.subgoal_local[ids] = self._sample_local_subgoals(k * n).reshape(k, n, 3)
         self._refresh()
@@ -159,8 +163,8 @@ class ArmEngine:
     def coordinator_subgoals(self, action: Array) -> Array:
         """World-frame sub-goals (B, N, 3) from a continuous (B, N, 3) or discrete (B,) coordinator action."""
         if self.cfg.coordinator_action == "discrete":
-            return task.discrete_subgoals(self.tips, self.directions[action], self.fractions, self.cfg.subgoal_step)
-        return task.clip(self.xp, action, -self.reach, self.reach)
+            action = task.discrete_subgoals(self.tips, self.directions[action], self.fractions, self.cfg.subgoal_step)
+        return task.clip(self.xp, action, -self.reach, self.reach)  # targets stay inside the reach box
 
     def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
         """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
@@ -174,8 +178,9 @@ class ArmEngine:
             self.since_decision = xp.where(decided, 0, self.since_decision)
             if self.progress:
                 self._measure_targets()
-        self.q_cmd = task.joint_targets(xp, self.q_cmd, task.clip(xp, segment_actions, -1.0, 1.0), self.lower,
-                                        self.upper, cfg.max_joint_step, cfg.action_mode)
+        action = task.clip(xp, segment_actions, -1.0, 1.0)
+        self.q_cmd = task.joint_targets(xp, self.q_cmd, action, self.lower, self.upper, cfg.max_joint_step,
+                                        cfg.action_mode)
         if self.backend is None:
             self.q, unstable = self.q_cmd, self._stable
         else:
@@ -198,6 +203,8 @@ class ArmEngine:
         sub_dist = sub_reached = s_reward = None
         if self.subgoals:
             sub_dist, sub_reached, s_reward = dists[:, :n], reached[:, :n], rewards[:, :n]
+            if cfg.action_penalty:
+                s_reward = s_reward - cfg.action_penalty * (action * action).mean(-1)
             if self.random_subgoals:
                 self._resample_random(sub_reached)
             if self.coordinated:
@@ -219,16 +226,19 @@ class ArmEngine:
     def _resample_random(self, reached: Array) -> None:
         xp = self.xp
         self.subgoal_age = self.subgoal_age + 1
-        expired = self.subgoal_age >= self.cfg.subgoal_timeout
-        renew = reached | expired
-        self.subgoal_hits = self.subgoal_hits + reached
-        self.subgoal_misses = self.subgoal_misses + (expired & ~reached)
+        self.subgoal_streak = xp.where(reached, self.subgoal_streak + 1, 0)
+        self.subgoal_hits = self.subgoal_hits + (reached & ~self.subgoal_met)
+        self.subgoal_met = self.subgoal_met | reached
+        renew = (self.subgoal_streak > self.cfg.subgoal_hold) | (self.subgoal_age >= self.cfg.subgoal_timeout)
+        self.subgoal_misses = self.subgoal_misses + (renew & ~self.subgoal_met)
         rows = xp.nonzero(renew.reshape(-1))[0]
         if rows.shape[0]:
             flat = self.subgoal_local.reshape(-1, 3)
             flat[rows] = self._sample_local_subgoals(rows.shape[0])
             self.subgoal_local = flat.reshape(self.b, self.n, 3)
             self.subgoal_age = xp.where(renew, 0, self.subgoal_age)
+            self.subgoal_streak = xp.where(renew, 0, self.subgoal_streak)
+            self.subgoal_met = self.subgoal_met & ~renew
             self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
             if self.progress:
                 self._measure_targets()

@@ -89,6 +89,7 @@ class LocalSegmentsVecEnv(_ArmVecEnv):
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
         cfg.setdefault("terminate_on_success", False)
         cfg.setdefault("reward_mode", "progress")  # sub-goals are redrawn when reached: reward progress
+        cfg.setdefault("subgoal_hold", 5)  # ... after being held a few steps: the policy learns to stay put
         super().__init__(num_envs, num_segments, device, seed, subgoals=True, subgoal_source="random", **cfg)
         self.num_envs = num_envs * self.num_segments
         self.num_actions = 6

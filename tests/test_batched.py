@@ -34,7 +34,8 @@ def _copy_state(src, dst):
 
 
 @pytest.mark.parametrize("cfg", [{}, {"coordinator_action": "discrete"}, {"action_mode": "absolute"},
-                                 {"reward_mode": "sparse", "neighbor_depth": 2}, {"reward_mode": "progress"}])
+                                 {"reward_mode": "sparse", "neighbor_depth": 2},
+                                 {"reward_mode": "progress", "action_penalty": 0.3}])
 def test_torch_engine_equals_single_env_step_by_step(cfg):
     """One engine, two array libraries: the same state and actions give the same observations and rewards."""
     n = 3

@@ -74,7 +74,12 @@ def test_foreign_checkpoint_and_missing_file(tmp_path):
         agents.load("default", kind="octopus")
 
 
-@pytest.mark.skipif(not (SHIPPED / "local_default.pt").is_file(), reason="no shipped local checkpoint")
+def test_default_checkpoint_is_shipped():
+    assert (SHIPPED / "local_default.pt").is_file()
+    data = load_checkpoint("default")
+    assert data["infos"]["kind"] == "local" and data["infos"]["num_segments_trained"] == 4
+
+
 @pytest.mark.parametrize("task", ["local", "hold", "reach"])
 def test_evaluate_default_json(task, capsys):
     assert main(["evaluate", "default", "--task", task, "--num-segments", "4", "--episodes", "3", "--seed", "7",

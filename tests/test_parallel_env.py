@@ -95,7 +95,7 @@ def assert_same(a, b):
 @pytest.mark.parametrize("cfg", [{}, {"subgoal_source": "random"}, {"backend": "mujoco", "num_segments": 2}])
 def test_multistep_determinism(cfg):
     kw = {"max_cycles": 60, **cfg}
-    steps = 500 if cfg.get("backend") != "mujoco" else 150
+    steps = 500
     one = rollout(sae.parallel_env(**kw), 7, steps)
     two = rollout(sae.parallel_env(**kw), 7, steps)
     assert_same(one, two)
@@ -195,8 +195,8 @@ def test_discrete_coordinator_moves_subgoals_along_a_direction():
     env.reset(seed=0)
     tips = env.tip_positions
     zero = {a: np.zeros(6, np.float32) for a in env.segment_agents}
-    env.step({COORDINATOR: 5, **zero})  # +z
-    np.testing.assert_allclose(env.subgoals, tips + np.array([[0, 0, 0.1], [0, 0, 0.2]]), atol=1e-9)
+    env.step({COORDINATOR: 6, **zero})  # -z
+    np.testing.assert_allclose(env.subgoals, tips - np.array([[0, 0, 0.1], [0, 0, 0.2]]), atol=1e-9)
     assert env.action_space(COORDINATOR).n == 7
 
 
@@ -258,8 +258,54 @@ def test_reward_modes(mode):
     assert rew["segment_0"] == pytest.approx(expected, rel=1e-6)
 
 
+def test_discrete_subgoals_stay_in_the_spaces():
+    env = sae.parallel_env(num_segments=2, coordinator_action="discrete", subgoal_period=1)
+    env.reset(seed=0, options={"q": np.zeros(12)})  # fully stretched: +z would leave the reach box
+    zero = {a: np.zeros(6, np.float32) for a in env.segment_agents}
+    obs, *_ = env.step({COORDINATOR: 5, **zero})
+    assert env.subgoals[:, 2].max() <= env.cfg.arm.reach
+    assert env.observation_space(COORDINATOR).contains(obs[COORDINATOR])
+    assert env.state_space.contains(env.state())
+
+
+def test_no_neighbour_slots():
+    env = sae.parallel_env(num_segments=3, neighbor_depth=0)
+    obs, _ = env.reset(seed=0)
+    assert obs["segment_1"].shape == (15,) == env.observation_space("segment_1").shape
+
+
 def test_absolute_action_mode_maps_to_joint_range():
     env = sae.parallel_env(num_segments=1, action_mode="absolute", max_joint_step=10.0)
     env.reset(seed=0)
     env.step({COORDINATOR: env.tip_positions.astype(np.float32), "segment_0": np.ones(6, np.float32)})
     np.testing.assert_allclose(env.joint_angles, np.full(6, np.pi / 2), atol=1e-12)
+
+
+def test_random_subgoal_is_redrawn_after_being_held():
+    env = sae.parallel_env(num_segments=1, subgoal_source="random", subgoal_hold=3, subgoal_timeout=1000)
+    obs, _ = env.reset(seed=0, options={"q": np.zeros(6)})
+    e = env._engine
+    e.subgoal_local[...] = e.tip_local  # put the sub-goal exactly at the tip: reached at once
+    e._refresh()
+    zero = {COORDINATOR: np.zeros((1, 3), np.float32), "segment_0": np.zeros(6, np.float32)}
+    goals = []
+    for _ in range(5):
+        obs, *_, infos = env.step(zero)
+        assert infos["segment_0"]["subgoal_reached"] or len(goals) == 4
+        goals.append(obs["segment_0"][12:15].copy())
+    for k in range(3):  # held for subgoal_hold more steps, then redrawn
+        np.testing.assert_allclose(goals[k], goals[0], atol=1e-6)
+    assert not np.allclose(goals[3], goals[0])
+    assert int(e.subgoal_hits.sum()) == 1 and int(e.subgoal_misses.sum()) == 0
+
+
+def test_action_penalty_is_subtracted_from_segment_rewards():
+    rewards = []
+    for pen in (0.0, 0.5):
+        env = sae.parallel_env(num_segments=1, action_penalty=pen)
+        env.reset(seed=0, options={"q": np.zeros(6)})
+        act = np.array([0.5, -1.0, 0, 0, 0, 2.0], np.float32)  # 2.0 is clipped to 1 before the penalty
+        _, rew, *_ = env.step({COORDINATOR: env.tip_positions.astype(np.float32), "segment_0": act})
+        rewards.append(rew)
+    assert rewards[1]["segment_0"] == pytest.approx(rewards[0]["segment_0"] - 0.5 * (0.25 + 1 + 1) / 6)
+    assert rewards[1][COORDINATOR] == rewards[0][COORDINATOR], "the global reward is the task's, unpenalised"
