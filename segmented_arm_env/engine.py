@@ -46,7 +46,7 @@ class ArmEngine:
     """
 
     def __init__(self, config: EnvConfig, batch_size: int, xp, like: Array, chain_frames: Callable,
-                 segment_frames: Callable, uniform: Callable, backend: Callable | None = None,
+                 segment_frames: Callable, uniform: Callable, backend: Any = None,
                  subgoals: bool = True):
         self.cfg, self.b, self.n, self.xp = config, batch_size, config.num_segments, xp
         self.chain_frames_fn, self.segment_frames_fn, self.uniform, self.backend = (
