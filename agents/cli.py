@@ -84,11 +84,15 @@ def _evaluate(args) -> int:
 def _bench(args) -> int:
     import torch
 
-    from .bench import markdown, run_all
+    from . import bench, vecbench
 
     torch.set_num_threads(1)
-    rows = run_all(steps=60, rounds=3) if args.quick else run_all()
-    print(json.dumps(rows) if args.json else markdown(rows))
+    env_rows = bench.run_all(steps=60, rounds=3) if args.quick else bench.run_all()
+    vec_rows = vecbench.run_all(arms=(256,), segments=(4,)) if args.quick else vecbench.run_all()
+    if args.json:
+        print(json.dumps({"env_step": env_rows, "vec_step": vec_rows}))
+    else:
+        print(bench.markdown(env_rows), vecbench.markdown(vec_rows), sep="\n\n")
     return 0
 
 
@@ -125,8 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--vec-steps", type=int, default=0, help="also evaluate this many batched steps (local task)")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(fn=_evaluate)
-    b = sub.add_parser("bench", help="env step time vs the bare Pinocchio / MuJoCo call")
-    b.add_argument("--json", action="store_true", help="print one JSON list")
+    b = sub.add_parser("bench", help="env step vs the bare Pinocchio / MuJoCo call; batched engine throughput")
+    b.add_argument("--json", action="store_true", help="print one JSON object {env_step: [...], vec_step: [...]}")
     b.add_argument("--quick", action="store_true", help="fewer rounds (smoke run)")
     b.set_defaults(fn=_bench)
     return p

@@ -40,10 +40,11 @@ def test_demo_writes_gif(tmp_path, capsys):
 
 
 def test_bench_json(capsys):
-    from agents.bench import bench_env_step
-
-    row = bench_env_step(2, "kinematic", steps=20, rounds=2)
-    assert row["ratio"] > 1 and row["env_step_us"] > 0 and row["num_segments"] == 2
+    assert main(["bench", "--quick", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {r["backend"] for r in result["env_step"]} == {"kinematic", "mujoco"}
+    assert all(r["ratio"] > 1 and r["env_step_us"] > 0 for r in result["env_step"])
+    assert result["vec_step"][0]["segment_steps_per_s"] > 0
 
 
 def test_help(capsys):
