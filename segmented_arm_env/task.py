@@ -130,7 +130,7 @@ def segment_observations(xp, q: Array, tip_local: Array, sub_local: Array, slots
         slot = out[..., SEGMENT_CORE:].reshape(b, n, s, SLOT_SIZE)  # a view (splits the last axis only)
         flags = present.reshape(n, s, 1)
         slot[..., 0:1] = flags
-        slot[..., 1:] = out[:, index, 0:9].reshape(b, n, s, 9) * flags
+        slot[..., 1:] = xp.take(out[..., 0:9], index, axis=1).reshape(b, n, s, 9) * flags
     return out
 
 

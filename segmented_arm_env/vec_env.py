@@ -103,10 +103,14 @@ class LocalSegmentsVecEnv(_ArmVecEnv):
         self.engine.steps[:] = value.reshape(self.num_arms, self.num_segments)[:, 0].to(self.engine.steps)
 
     def get_observations(self) -> TensorDict:
-        e, rows = self.engine, self.num_envs
-        local = e.segment_observations().reshape(rows, -1)
-        state = e.states().to(local.dtype).repeat_interleave(self.num_segments, dim=0)
-        return TensorDict({"policy": local, "critic": torch.cat([local, state], dim=-1)}, batch_size=[rows],
+        e, rows, n = self.engine, self.num_envs, self.num_segments
+        local = e.segment_observations()  # (B, N, D)
+        state = e.states()  # (B, S): written once per segment row below, without an intermediate copy
+        d = local.shape[-1]
+        critic = torch.empty(self.num_arms, n, d + state.shape[-1], dtype=local.dtype, device=local.device)
+        critic[..., :d] = local
+        critic[..., d:] = state[:, None, :]
+        return TensorDict({"policy": local.reshape(rows, d), "critic": critic.reshape(rows, -1)}, batch_size=[rows],
                           device=self.device)
 
     def step(self, actions: torch.Tensor):
