@@ -6,7 +6,15 @@ from functools import partial
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, state_test
+from pettingzoo.test import (
+    api_test,
+    max_cycles_test,
+    parallel_api_test,
+    parallel_seed_test,
+    render_test,
+    seed_test,
+    state_test,
+)
 
 import segmented_arm_env as sae
 from segmented_arm_env.multiagent import COORDINATOR
@@ -25,6 +33,12 @@ def test_pettingzoo_api(n, backend):
     max_cycles_test(module)
     state_test(sae.env(num_segments=n, backend=backend, max_cycles=30),
                sae.parallel_env(num_segments=n, backend=backend, max_cycles=30))
+
+
+@pytest.mark.parametrize("n", [1, 4])
+def test_pettingzoo_seed_tests(n):
+    parallel_seed_test(partial(sae.parallel_env, num_segments=n))
+    seed_test(partial(sae.env, num_segments=n), num_cycles=50)
 
 
 @pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
