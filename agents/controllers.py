@@ -67,6 +67,14 @@ class DLSSegmentController:
     def __init__(self, cfg: EnvConfig, damping: float = 0.05, gain: float = 1.0):
         self.cfg, self.damping, self.gain = cfg, damping, gain
         self.kin = ArmKinematics(ArmSpec(num_segments=1, segment=cfg.arm.segment))
+        self.agents = [segment_agent(i) for i in range(cfg.num_segments)]
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observations: dict) -> dict:
+        """Actions for every ``segment_*`` agent (the coordinator's is the caller's)."""
+        return {a: self.act_one(observations[a]) for a in self.agents}
 
     def act_one(self, obs: np.ndarray) -> np.ndarray:
         q, err = obs[:6].astype(float), obs[6:9].astype(float)
@@ -78,23 +86,29 @@ class DLSSegmentController:
         return np.clip(dq / self.cfg.max_joint_step, -1.0, 1.0).astype(np.float32)
 
 
-class ScriptedController:
-    """IK-oracle coordinator + DLS segments: ``act(observations) -> actions`` for a ``parallel_env``.
+class IKHierarchy:
+    """The IK-oracle coordinator over any segment controller (``act(obs)`` for the ``segment_*`` agents).
 
-    The oracle needs the true joint angles and goal; it reads them from the env it is bound to.
+    ``act(observations) -> actions`` for every agent of a ``parallel_env``. The oracle needs the true joint
+    angles and goal; it reads them from the env it is bound to.
     """
 
-    def __init__(self, env):
-        self.env = env
-        self.cfg = env.cfg
-        self.coordinator = IKCoordinator(self.cfg)
-        self.segment = DLSSegmentController(self.cfg)
+    def __init__(self, env, segments):
+        self.env, self.segments = env, segments
+        self.coordinator = IKCoordinator(env.cfg)
 
     def reset(self) -> None:
         self.coordinator.reset()
+        self.segments.reset()
 
     def act(self, observations: dict) -> dict:
-        actions = {segment_agent(i): self.segment.act_one(observations[segment_agent(i)])
-                   for i in range(self.cfg.num_segments)}
+        actions = self.segments.act(observations)
         actions[COORDINATOR] = self.coordinator.act(observations[COORDINATOR], self.env.joint_angles, self.env.goal)
         return actions
+
+
+class ScriptedController(IKHierarchy):
+    """The classical reference: IK-oracle coordinator + DLS tracking in every segment (no learning)."""
+
+    def __init__(self, env):
+        super().__init__(env, DLSSegmentController(env.cfg))

@@ -8,7 +8,9 @@ from tqdm import tqdm
 import segmented_arm_env as sae
 from segmented_arm_env.multiagent import COORDINATOR
 
-from .controllers import IKCoordinator
+from .controllers import IKHierarchy
+
+__all__ = ["IKHierarchy", "hold_and_move_last", "local_subgoals", "reach"]
 
 
 def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, timeout: int = 40,
@@ -45,6 +47,7 @@ def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int =
     env = sae.parallel_env(num_segments=num_segments, subgoal_period=steps, max_cycles=steps,
                            terminate_on_success=False)
     seg_kin = sae.ArmKinematics(env.cfg.arm.with_segments(1))
+    arm_kin = sae.ArmKinematics(env.cfg.arm)
     rng = np.random.default_rng(seed)
     ok, errors = [], []
     lo, hi = env.cfg.arm.segment.lower, env.cfg.arm.segment.upper
@@ -52,7 +55,7 @@ def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int =
         obs, _ = env.reset(seed=seed + ep)
         controller.reset()
         targets = env.tip_positions.copy()
-        base = sae.ArmKinematics(env.cfg.arm).tip_frames(env.joint_angles)[-2] if num_segments > 1 else np.eye(4)
+        base = arm_kin.tip_frames(env.joint_angles)[-2] if num_segments > 1 else np.eye(4)
         local = seg_kin.tip_positions(rng.uniform(lo, hi))[0]
         targets[-1] = base[:3, :3] @ local + base[:3, 3]
         infos = {}
@@ -65,23 +68,6 @@ def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int =
         errors.append(float(np.mean(dists)))
     return {"task": "hold", "num_segments": num_segments, "episodes": episodes, "seed": seed,
             "success_rate": float(np.mean(ok)), "mean_final_error": float(np.mean(errors))}
-
-
-class IKHierarchy:
-    """IK-oracle coordinator over any segment controller: ``act(obs)`` for every agent of a ``parallel_env``."""
-
-    def __init__(self, env, segments):
-        self.env, self.segments = env, segments
-        self.coordinator = IKCoordinator(env.cfg)
-
-    def reset(self) -> None:
-        self.coordinator.reset()
-        self.segments.reset()
-
-    def act(self, obs: dict) -> dict:
-        actions = self.segments.act(obs)
-        actions[COORDINATOR] = self.coordinator.act(obs[COORDINATOR], self.env.joint_angles, self.env.goal)
-        return actions
 
 
 def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, progress: bool = True) -> dict:

@@ -7,7 +7,6 @@ shared-parameter local controller. Checkpoints are rsl-rl's own format plus our 
 from __future__ import annotations
 
 import copy
-import json
 import time
 from pathlib import Path
 
@@ -64,7 +63,7 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
     return SegarmRunner(env, cfg, log_dir, device, meta), env
 
 
-def train(num_envs: int = 512, num_segments: int = 4, iterations: int = 300, seed: int = 0,
+def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
@@ -135,7 +134,3 @@ def evaluate_random_subgoals(checkpoint: str | Path, num_segments: int = 4, num_
     return {"task": "local", "num_segments": num_segments, "success_rate": total, "per_segment": per_segment,
             "subgoals": int((hits + misses).sum()), "seed": seed,
             "mean_final_error": float(task.distance(env.engine.tips, env.engine.subgoal_world).mean())}
-
-
-def write_json(result: dict, path: str | Path) -> None:
-    Path(path).write_text(json.dumps(result, indent=1))

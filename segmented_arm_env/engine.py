@@ -187,10 +187,7 @@ class ArmEngine:
             self.q, unstable = self.backend.step(self.q_cmd)
         self._refresh()
         # one distance and reward for every segment's sub-goal and, in the last column, the global goal
-        if self.subgoals:
-            dists = task.distance(self.tips[:, self._points], self.targets)
-        else:
-            dists = task.distance(self.tips[:, -1:], self.targets[:, n:])
+        dists = self.target_distances()
         reached = dists < cfg.goal_tolerance
         rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
                                     cfg.progress_scale)
@@ -217,11 +214,15 @@ class ArmEngine:
         return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
                           unstable, decided)
 
+    def target_distances(self) -> Array:
+        """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
+        if self.subgoals:
+            return task.distance(self.tips[:, self._points], self.targets)
+        return task.distance(self.tips[:, -1:], self.targets[:, self.n :])
+
     def _measure_targets(self) -> None:
-        """Distances from the current tips to the current targets: the baseline of the next progress reward."""
-        points = self.tips[:, self._points] if self.subgoals else self.tips[:, -1:]
-        targets = self.targets if self.subgoals else self.targets[:, self.n :]
-        self.prev_dist = task.distance(points, targets)
+        """The baseline of the next progress reward: distances to the targets as they are now."""
+        self.prev_dist = self.target_distances()
 
     def _resample_random(self, reached: Array) -> None:
         xp = self.xp

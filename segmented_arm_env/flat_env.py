@@ -51,7 +51,7 @@ class SegmentedArmReachEnv(gym.Env):
         super().reset(seed=seed)
         self._arm.np_random = self.np_random  # one generator: gymnasium's
         self._arm.reset(None, options)
-        d = float(np.linalg.norm(self._engine.tips[0, -1] - self._engine.goal[0]))
+        d = float(self._engine.target_distances()[0, -1])
         return self._obs(), {"is_success": d < self.cfg.goal_tolerance, "distance_to_goal": d,
                              "physics_unstable": False}
 

@@ -118,6 +118,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(s_lo, s_hi, dtype=np.float32)
         assert segment_obs.shape[0] == task.segment_obs_size(depth)
         assert self.state_space.shape[0] == task.state_size(n)
+        assert self.observation_spaces[COORDINATOR].shape[0] == task.coordinator_obs_size(n)
 
     # PettingZoo API --------------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Space:
@@ -147,7 +148,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         obs = self._observations()
         r_seg = out.segment_reward[0].tolist()
         rewards = {COORDINATOR: float(out.coordinator_reward[0])}
-        rewards.update(zip(self.segment_agents, r_seg, strict=False))
+        rewards.update(zip(self.segment_agents, r_seg, strict=True))
         term, trunc = bool(out.terminated[0]), bool(out.truncated[0])
         terminations = dict.fromkeys(self.agents, term)
         truncations = dict.fromkeys(self.agents, trunc)
@@ -204,9 +205,10 @@ class SegmentedArmParallelEnv(ParallelEnv):
     def _infos(self, out) -> dict:
         e = self._engine
         if out is None:  # after reset
-            dist = float(np.linalg.norm(e.tips[0, -1] - e.goal[0]))
-            success, unstable, decided = dist < self.cfg.goal_tolerance, False, False
-            sub_d = np.linalg.norm(e.tips[0] - e.subgoal_world[0], axis=-1).tolist()
+            dists = e.target_distances()[0]
+            dist, unstable, decided = float(dists[-1]), False, False
+            success = dist < self.cfg.goal_tolerance
+            sub_d = dists[:-1].tolist()
             sub_r = [d < self.cfg.goal_tolerance for d in sub_d]
         else:
             dist, success = float(out.distance[0]), bool(out.success[0])
@@ -214,7 +216,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
             sub_d, sub_r = out.subgoal_distance[0].tolist(), out.subgoal_reached[0].tolist()
         infos = {COORDINATOR: {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
                                "acting": bool(e.decision[0]) and not e.random_subgoals, "decided": decided}}
-        for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=False):
+        for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=True):
             infos[a] = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
                         "subgoal_distance": d, "subgoal_reached": r}
         return infos

@@ -48,10 +48,6 @@ def clip(xp, x: Array, lo, hi) -> Array:
     return xp.minimum(xp.maximum(x, lo), hi) if xp is np else xp.clip(x, lo, hi)
 
 
-def _empty(xp, like: Array, shape: tuple[int, ...]) -> Array:
-    return xp.empty(shape, dtype=like.dtype, device=device_of(like))
-
-
 def to_local(frames: Array, points: Array) -> Array:
     """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4): ``R^T (p - t)``."""
     rel = points - frames[..., :3, 3]
@@ -151,7 +147,7 @@ def coordinator_observation(xp, tips_world: Array, goal: Array, subgoal_world: A
 def global_state(xp, q: Array, tips_world: Array, goal: Array, subgoal_world: Array, progress: Array) -> Array:
     """(B, 12N + 4) centralised state: q, tips, goal first (DESIGN.md), then sub-goals and progress."""
     b, n = q.shape[0], q.shape[1]
-    out = _empty(xp, q, (b, 12 * n + 4))
+    out = xp.empty((b, 12 * n + 4), dtype=q.dtype, device=device_of(q))
     out[:, : 6 * n] = q.reshape(b, 6 * n)
     out[:, 6 * n : 9 * n] = tips_world.reshape(b, 3 * n)
     out[:, 9 * n : 9 * n + 3] = goal

@@ -1,7 +1,7 @@
 """Batched forward kinematics in torch (CPU or CUDA), held equal to Pinocchio by the tests.
 
 All B x N segments are computed at once in their own base frames (6 joint steps), then chained base to tip
-(N small matrix products), so the cost per segment stays flat as N grows.
+(N steps of broadcast column products over the batch).
 """
 
 from __future__ import annotations
