@@ -11,17 +11,19 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     """A trained (or shipped, ``"default"``) controller for a ``parallel_env`` with ``num_segments`` segments.
 
     ``kind="local"``: the shared local policy; it returns actions for every ``segment_*`` agent and leaves
-    ``coordinator_0`` to the caller (world-frame tip targets).
+    ``coordinator_0`` to the caller (world-frame tip targets). ``kind="hierarchical"``: the DQN coordinator
+    and the local policy it was trained over, playing every agent; ``"default"`` is shipped for several N.
     """
     if kind == "local":
         from .local import LocalController
 
         return LocalController(checkpoint, num_segments, device)
-    if kind in ("hierarchical", "flat"):
-        from .checkpoints import resolve
+    if kind == "hierarchical":
+        from .coordinator import HierarchicalController
 
-        resolve(checkpoint, kind)  # raises a clear error until such checkpoints exist
-        raise ValueError(f"kind={kind!r}: loading is not implemented yet")
+        return HierarchicalController(checkpoint, num_segments, device)
+    if kind == "flat":
+        raise ValueError("kind='flat': no flat checkpoint is shipped yet (train one with the flat baselines)")
     raise ValueError(f"kind: expected 'local', 'hierarchical' or 'flat', got {kind!r}")
 
 

@@ -9,37 +9,62 @@ import torch
 SHIPPED = Path(__file__).parent / "shipped"
 
 
-def resolve(checkpoint: str | Path, kind: str = "local") -> Path:
-    """``"default"`` -> the checkpoint of that kind shipped in the package; otherwise the path itself."""
-    if str(checkpoint) == "default":
-        path = SHIPPED / f"{kind}_default.pt"
+def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
+    """``"default"`` -> the checkpoint of that kind shipped in the package; otherwise the path itself.
+
+    The local policy ships once (it runs on any N); coordinators ship per N (``hierarchical_default_n{N}.pt``).
+    """
+    if str(checkpoint) != "default":
+        return Path(checkpoint)
+    if kind in ("hierarchical", "coordinator"):
+        path = SHIPPED / f"hierarchical_default_n{num_segments}.pt"
         if not path.is_file():
-            raise ValueError(f"checkpoint 'default': no shipped {kind!r} checkpoint (looked for {path})")
+            have = sorted(int(p.stem.rsplit("_n", 1)[1]) for p in SHIPPED.glob("hierarchical_default_n*.pt"))
+            raise ValueError(f"checkpoint 'default': no shipped hierarchical checkpoint for num_segments="
+                             f"{num_segments} (shipped: {have}); train one with "
+                             f"`segarm train coordinator --num-segments {num_segments}`")
         return path
-    return Path(checkpoint)
+    path = SHIPPED / f"{kind}_default.pt"
+    if not path.is_file():
+        raise ValueError(f"checkpoint 'default': no shipped {kind!r} checkpoint (looked for {path})")
+    return path
 
 
-def load_checkpoint(checkpoint: str | Path, kind: str = "local") -> dict:
-    """Load and check a checkpoint; a missing, corrupt or foreign file gives a ``ValueError`` naming it."""
-    path = resolve(checkpoint, kind)
+def load_checkpoint(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> dict:
+    """Load and check a checkpoint; a missing, corrupt or foreign file gives a ``ValueError`` naming it.
+
+    ``kind="local"``/``"flat"``: rsl-rl's format with segarm ``infos``; ``"coordinator"``/``"hierarchical"``:
+    a coordinator checkpoint (Q-network plus the local policy it drives).
+    """
+    path = resolve(checkpoint, kind, num_segments)
     if not path.is_file():
         raise ValueError(f"checkpoint {path}: no such file")
     try:
         data = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch raises many types for damaged files
         raise ValueError(f"checkpoint {path}: cannot be read ({type(exc).__name__}: {exc})") from exc
-    if not isinstance(data, dict) or "actor_state_dict" not in data or not isinstance(data.get("infos"), dict):
-        raise ValueError(f"checkpoint {path}: not a segarm checkpoint (expected rsl-rl keys and segarm 'infos')")
+    if kind in ("local", "flat"):
+        if not isinstance(data, dict) or "actor_state_dict" not in data or not isinstance(data.get("infos"), dict):
+            raise ValueError(f"checkpoint {path}: not a segarm {kind} checkpoint (expected rsl-rl keys and 'infos')")
+    else:
+        expected = "flat_dqn" if kind == "flat_dqn" else "coordinator"
+        if not isinstance(data, dict) or data.get("kind") != expected or "q_state_dict" not in data:
+            raise ValueError(f"checkpoint {path}: not a segarm {expected} checkpoint (expected kind {expected!r})")
     return data
 
 
-def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: str = "local"):
-    """The actor of a checkpoint as an rsl-rl ``MLPModel`` in eval mode, and the checkpoint's metadata."""
+def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: str = "local", num_segments: int = 4):
+    """The actor of a checkpoint as an rsl-rl ``MLPModel`` in eval mode, and the checkpoint's metadata.
+
+    For a coordinator/hierarchical checkpoint: the local policy embedded in it.
+    """
     from rsl_rl.models import MLPModel
     from rsl_rl.utils import resolve_class
     from tensordict import TensorDict
 
-    data = load_checkpoint(checkpoint, kind)
+    data = load_checkpoint(checkpoint, kind, num_segments)
+    if kind not in ("local", "flat"):
+        data = data["local"]
     meta = data["infos"]
     cls, cfg = resolve_class(meta["actor_cfg"])
     dim = int(meta["obs_dim"])
@@ -48,5 +73,17 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
     try:
         model.load_state_dict(data["actor_state_dict"])
     except RuntimeError as exc:
-        raise ValueError(f"checkpoint {resolve(checkpoint, kind)}: actor weights do not match ({exc})") from exc
+        path = resolve(checkpoint, kind, num_segments)
+        raise ValueError(f"checkpoint {path}: actor weights do not match ({exc})") from exc
     return model.to(device).eval(), meta
+
+
+def checkpoint_kind(checkpoint: str | Path) -> str:
+    """``"hierarchical"`` for a coordinator checkpoint file, else ``"local"`` (``"default"``: hierarchical)."""
+    if str(checkpoint) == "default":
+        return "hierarchical"
+    try:
+        data = torch.load(Path(checkpoint), map_location="cpu", weights_only=False)
+    except Exception:  # unreadable: let the loader of the assumed kind raise its clear error
+        return "local"
+    return "hierarchical" if isinstance(data, dict) and data.get("kind") == "coordinator" else "local"

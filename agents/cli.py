@@ -5,21 +5,31 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 
 def _demo(args) -> int:
     import segmented_arm_env as sae
 
-    from .controllers import ScriptedController
     from .rollout import evaluate, run_episode, summary, table, write_video
 
     env = sae.parallel_env(num_segments=args.num_segments, backend=args.backend, render_mode="rgb_array")
-    controller = ScriptedController(env)
-    print(f"Scripted reference on a {6 * args.num_segments}-DOF arm ({args.num_segments} segments, "
-          f"{args.backend} backend): Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning).")
+    n = args.num_segments
+    if args.controller == "scripted":
+        from .controllers import ScriptedController
+
+        controller = ScriptedController(env)
+        what = "scripted reference: Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning)"
+    else:
+        from . import load
+
+        controller = load("default", "hierarchical", n)
+        what = ("shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK) + the shared local PPO "
+                "policy in every segment")
+    print(f"{what}; {6 * n}-DOF arm ({n} segments, {args.backend} backend)")
     stats = evaluate(env, controller, args.episodes, seed=args.seed)
     print(table(stats))
-    print(json.dumps(summary(stats, args.num_segments)))
+    print(json.dumps(summary(stats, n)))
     if args.gif:
         frames: list = []
         run_episode(env, controller, args.seed, frames)
@@ -31,11 +41,81 @@ def _demo(args) -> int:
 def _train(args) -> int:
     import torch
 
+    torch.set_num_threads(args.threads)
+    return {"coordinator": _train_coordinator, "hierarchical": _train_hierarchical, "flat": _train_flat,
+            "local": _train_local}[args.what](args)
+
+
+def _train_hierarchical(args) -> int:
+    """Phase 2a (DQN coordinator, local frozen), then 2b (local PPO under the coordinator's plans)."""
+    from .coordinator import DQNConfig, evaluate_batched, finetune_local, train
+
+    log_dir = args.log_dir or f"runs/hierarchical_n{args.num_segments}"
+    cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
+                    eps_schedule=args.eps_schedule)
+    phase_a = train(args.num_segments, args.local, args.seed, cfg, log_dir=f"{log_dir}/coordinator")
+    result = {"phase_2a": phase_a,
+              "eval_2a": evaluate_batched(phase_a["checkpoint"], 256, args.seed + 10_000, args.num_segments)}
+    phase_b = finetune_local(phase_a["checkpoint"], args.iterations, 256, args.seed, log_dir,
+                             local_checkpoint=args.local)
+    result["phase_2b"] = phase_b
+    result["eval_2b"] = evaluate_batched(phase_b["hierarchical_checkpoint"], 256, args.seed + 10_000,
+                                         args.num_segments)
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+def _train_flat(args) -> int:
+    from .curves import export
+    from .flat import evaluate_batched, train
+
+    log_dir = args.log_dir or f"runs/flat_{args.algo}_n{args.num_segments}"
+    result = train(num_envs=args.num_envs or 512, num_segments=args.num_segments, iterations=args.iterations,
+                   seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device)
+    csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve",
+                                ["/episode_success", "/distance_to_goal", "Train/mean_reward"],
+                                title=f"flat PPO, {args.num_segments} segments, seed {args.seed}")
+    result["eval"] = evaluate_batched(result["checkpoint"], 256, args.seed + 10_000)
+    result["learning_curve"] = [str(csv_path), str(png_path)]
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+def _ship(path: str, name: str) -> str:
+    import shutil
+
+    from .checkpoints import SHIPPED
+
+    SHIPPED.mkdir(exist_ok=True)
+    shutil.copy(path, SHIPPED / name)
+    return str(SHIPPED / name)
+
+
+def _train_coordinator(args) -> int:
+    from .coordinator import DQNConfig, evaluate_batched, train
+    from .curves import export
+
+    log_dir = args.log_dir or f"runs/coordinator_n{args.num_segments}"
+    cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
+                    eps_schedule=args.eps_schedule)
+    result = train(args.num_segments, args.local, args.seed, cfg, log_dir=log_dir, resume=args.resume)
+    csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve",
+                                ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
+                                title=f"DQN coordinator, {args.num_segments} segments, seed {args.seed}")
+    result["eval"] = evaluate_batched(result["checkpoint"], 256, args.seed + 10_000, args.num_segments)
+    result["learning_curve"] = [str(csv_path), str(png_path)]
+    if args.ship:
+        result["shipped"] = _ship(result["checkpoint"], f"hierarchical_default_n{args.num_segments}.pt")
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+def _train_local(args) -> int:
     from .curves import export
     from .local import evaluate_random_subgoals, train
 
-    torch.set_num_threads(args.threads)
-    result = train(num_envs=args.num_envs, num_segments=args.num_segments, iterations=args.iterations,
+    args.log_dir = args.log_dir or "runs/local"
+    result = train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=args.iterations,
                    seed=args.seed, log_dir=args.log_dir, resume=args.resume, device=args.device)
     csv_path, png_path = export(args.log_dir, f"{args.log_dir}/learning_curve",
                                 ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"],
@@ -44,19 +124,14 @@ def _train(args) -> int:
                                               seed=args.seed + 10_000)
     result["learning_curve"] = [str(csv_path), str(png_path)]
     if args.ship:
-        import shutil
-
-        from .checkpoints import SHIPPED
-
-        SHIPPED.mkdir(exist_ok=True)
-        shutil.copy(result["checkpoint"], SHIPPED / "local_default.pt")
-        result["shipped"] = str(SHIPPED / "local_default.pt")
+        result["shipped"] = _ship(result["checkpoint"], "local_default.pt")
     print(json.dumps(result, indent=1))
     return 0
 
 
 def _evaluate(args) -> int:
     from . import evaluate as ev
+    from .checkpoints import checkpoint_kind
     from .local import LocalController, evaluate_random_subgoals
 
     n, progress = args.num_segments, not args.json
@@ -68,7 +143,13 @@ def _evaluate(args) -> int:
     elif args.task == "hold":
         result = ev.hold_and_move_last(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
                                        progress=progress)
-    else:  # reach: the IK-oracle coordinator sets the sub-goals, the checkpoint drives the segments
+    elif checkpoint_kind(args.checkpoint) == "hierarchical":  # reach: the checkpoint plays every agent
+        from . import load
+
+        result = ev.reach(lambda env: load(args.checkpoint, "hierarchical", n), n, args.episodes, args.seed,
+                          progress=progress)
+        result["coordinator"] = "dqn"
+    else:  # reach with a local checkpoint: the IK-oracle coordinator sets the sub-goals
         result = ev.reach(lambda env: ev.IKHierarchy(env, LocalController(args.checkpoint, n)), n, args.episodes,
                           args.seed, progress=progress)
         result["coordinator"] = "ik-oracle"
@@ -78,6 +159,28 @@ def _evaluate(args) -> int:
     else:
         for key, value in result.items():
             print(f"{key:>18}: {value}")
+    return 0
+
+
+def _experiment(args) -> int:
+    import torch
+
+    from .experiments import extend, paper
+
+    torch.set_num_threads(args.threads)
+    args.out = args.out or f"runs/{args.which}"
+    if args.which == "paper":
+        rows = paper.run(tuple(args.segments or (2, 4, 8)), tuple(args.seeds), args.arm_steps, args.out, args.local,
+                         not args.phase2_only, eval_arms=args.episodes, progress=not args.json)
+        print(json.dumps(rows) if args.json else (Path(args.out) / "table1.md").read_text())
+        return 0
+    rows = extend.run(tuple(args.segments or (4, 5, 6, 8, 12, 16)), args.local, args.env_steps, args.episodes,
+                      args.seed, args.out, progress=not args.json)
+    if args.ship:
+        for r in rows:
+            if r["coordinator"] == "dqn":
+                r["shipped"] = _ship(r["checkpoint"], f"hierarchical_default_n{r['num_segments']}.pt")
+    print(json.dumps(rows) if args.json else (Path(args.out) / "extend.md").read_text())
     return 0
 
 
@@ -99,7 +202,9 @@ def _bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="segarm", description="Hyper-redundant segmented arm: envs, agents, benchmarks.")
     sub = p.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demo", help="scripted IK-oracle rollout: success table and a GIF")
+    d = sub.add_parser("demo", help="rollouts of the shipped hierarchical policy: success table and a GIF")
+    d.add_argument("--controller", choices=["hierarchical", "scripted"], default="hierarchical",
+                   help="hierarchical: shipped DQN coordinator + local policy; scripted: the classical IK reference")
     d.add_argument("--num-segments", type=int, default=4)
     d.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic")
     d.add_argument("--episodes", type=int, default=5)
@@ -107,28 +212,60 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--gif", default="demo.gif", help="output GIF/MP4 path ('' to skip)")
     d.set_defaults(fn=_demo)
     t = sub.add_parser("train", help="train a policy (rsl-rl PPO; TensorBoard logs, checkpoints, learning curve)")
-    t.add_argument("what", choices=["local"], help="local: the shared segment policy on random sub-goals")
-    t.add_argument("--num-envs", type=int, default=256, help="arms simulated at once")
+    t.add_argument("what", choices=["local", "coordinator", "hierarchical", "flat"],
+                   help="local: the shared segment policy on random sub-goals (rsl-rl PPO); coordinator: the DQN "
+                        "goal-setter over a frozen local policy; hierarchical: that, then the local policy "
+                        "fine-tuned under the coordinator's plans; flat: one PPO policy over all 6N joints")
+    t.add_argument("--algo", choices=["ppo"], default="ppo", help="flat: the algorithm")
+    t.add_argument("--num-envs", type=int, default=None, help="arms simulated at once (local 256, coordinator 128)")
     t.add_argument("--num-segments", type=int, default=4)
-    t.add_argument("--iterations", type=int, default=700)
+    t.add_argument("--iterations", type=int, default=700,
+                   help="PPO iterations (local, flat; hierarchical: the phase-2b fine-tuning)")
+    t.add_argument("--env-steps", type=int, default=6000, help="coordinator: batched env steps")
+    t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
+    t.add_argument("--eps-schedule", choices=["linear", "exponential"], default="linear",
+                   help="coordinator: epsilon decay")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--log-dir", default="runs/local")
+    t.add_argument("--log-dir", default=None, help="default: runs/local, runs/coordinator_n{N}")
     t.add_argument("--resume", default=None, help="checkpoint to continue from")
     t.add_argument("--device", default="cpu")
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads")
-    t.add_argument("--ship", action="store_true", help="copy the final checkpoint into the package as 'default'")
+    t.add_argument("--ship", action="store_true", help="copy the final checkpoint into the package as 'default' "
+                                                       "(coordinator: for this --num-segments)")
     t.set_defaults(fn=_train)
     e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
+    # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
     e.add_argument("checkpoint", help="a checkpoint file, or 'default' for the one shipped in the package")
     e.add_argument("--task", choices=["local", "reach", "hold"], default="local",
                    help="local: random sub-goals per segment; hold: move the last sub-goal, hold the others; "
-                        "reach: 24-DOF goals with the IK-oracle coordinator setting sub-goals")
+                        "reach: global goals; a hierarchical checkpoint ('default' included) plays every agent, "
+                        "a local one runs under the IK-oracle coordinator")
     e.add_argument("--num-segments", type=int, default=4)
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=1000)
     e.add_argument("--vec-steps", type=int, default=0, help="also evaluate this many batched steps (local task)")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(fn=_evaluate)
+    x = sub.add_parser("experiment", help="reproduce a claim; writes CSV, PNG and a markdown table")
+    x.add_argument("which", choices=["paper", "extend"],
+                   help="paper: hierarchy vs flat PPO vs flat DQN on 12/24/48 DOF (Fig. 5, Fig. 6, Table I); "
+                        "extend: the 4-segment local policy, unchanged, on longer arms (coordinator retrained per N)")
+    x.add_argument("--segments", type=int, nargs="+", default=None,
+                   help="arm sizes (paper: 2 4 8; extend: 4 5 6 8 12 16)")
+    x.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="paper: training seeds")
+    x.add_argument("--arm-steps", type=int, default=1_000_000,
+                   help="paper: training budget per run (arm-steps; phase 2 for the hierarchy)")
+    x.add_argument("--phase2-only", action="store_true",
+                   help="paper: do not add the local policy's pre-training cost to the flat methods' budget")
+    x.add_argument("--local", default="default", help="the frozen local policy checkpoint")
+    x.add_argument("--env-steps", type=int, default=6000, help="extend: DQN training budget per N (batched steps)")
+    x.add_argument("--episodes", type=int, default=256, help="held-out evaluation episodes per run")
+    x.add_argument("--seed", type=int, default=0, help="extend: training seed")
+    x.add_argument("--out", default=None, help="output folder (default runs/paper, runs/extend)")
+    x.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    x.add_argument("--ship", action="store_true", help="extend: ship each N's coordinator as its 'default'")
+    x.add_argument("--json", action="store_true", help="print the rows as one JSON list")
+    x.set_defaults(fn=_experiment)
     b = sub.add_parser("bench", help="env step vs the bare Pinocchio / MuJoCo call; batched engine throughput")
     b.add_argument("--json", action="store_true", help="print one JSON object {env_step: [...], vec_step: [...]}")
     b.add_argument("--quick", action="store_true", help="fewer rounds (smoke run)")

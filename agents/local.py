@@ -53,18 +53,21 @@ class SegarmRunner(OnPolicyRunner):
 
 
 def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",
-                **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
+                coordinator=None, **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
     torch.manual_seed(seed)
-    env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed, **env_cfg)
+    env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed,
+                              coordinator=coordinator, **env_cfg)
     cfg = copy.deepcopy(TRAIN_CFG)
     cfg["seed"] = seed
-    meta = {"kind": "local", "num_segments_trained": num_segments, "env_cfg": env_cfg,
+    meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
+            "subgoals": "random" if coordinator is None else "coordinator",
             "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1])}
     return SegarmRunner(env, cfg, log_dir, device, meta), env
 
 
 def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
-          log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", **env_cfg) -> dict:
+          log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
+          **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
     Training uses a tighter tolerance (``TRAIN_TOLERANCE``) than the 0.05 the policy is evaluated at: the reward
@@ -73,10 +76,11 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
-    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, **env_cfg)
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, **env_cfg)
     if resume:
-        load_checkpoint(resume)  # a clear error for a missing or corrupt file
-        runner.load(resume)
+        trained_n = load_checkpoint(resume)["infos"].get("num_segments_trained")  # clear error if bad
+        # the critic sees the arm's global state, sized by N: on another N only the actor carries over
+        runner.load(resume, None if trained_n == num_segments else {"actor": True, "iteration": True})
     start = time.time()
     runner.learn(iterations)
     wall = time.time() - start
@@ -95,8 +99,8 @@ class LocalController:
     ``coordinator_0`` (add its action to the dict before stepping).
     """
 
-    def __init__(self, checkpoint: str | Path, num_segments: int, device: str = "cpu"):
-        self.policy, self.meta = policy_from_checkpoint(checkpoint, device)
+    def __init__(self, checkpoint: str | Path, num_segments: int, device: str = "cpu", kind: str = "local"):
+        self.policy, self.meta = policy_from_checkpoint(checkpoint, device, kind, num_segments)
         self.num_segments, self.device = num_segments, device
         self.agents = [segment_agent(i) for i in range(num_segments)]
 

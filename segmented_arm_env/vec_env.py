@@ -64,6 +64,7 @@ class _ArmVecEnv(VecEnv):
     def _finish(self, out) -> tuple[torch.Tensor, torch.Tensor, dict]:
         """Reset finished arms; return per-arm dones, time-outs and the metrics of this step."""
         done = out.terminated | out.truncated
+        self.last_success, self.last_distance = out.success, out.distance  # the outcome before the resets
         time_outs = out.truncated & ~out.terminated
         log = {"/distance_to_goal": out.distance.mean()}
         if done.any():
@@ -83,14 +84,21 @@ class LocalSegmentsVecEnv(_ArmVecEnv):
     rsl-rl expects. Observation groups: ``policy`` = a segment's local observation; ``critic`` = that plus its
     arm's global state (a centralised critic). All rows of an arm share its done and time-out. Sub-goals are
     random, drawn and held in each segment's own base frame, redrawn when reached or after
-    ``subgoal_timeout`` steps.
+    ``subgoal_timeout`` steps. With ``coordinator`` (a callable ``engine -> (B, N, 3)`` world-frame tip targets)
+    the sub-goals come from it instead, at every decision of the engine (phase 2b: the local policy trains under
+    a coordinator's sub-goals).
     """
 
-    def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
+    def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, coordinator=None,
+                 **cfg):
         cfg.setdefault("terminate_on_success", False)
         cfg.setdefault("reward_mode", "progress")  # sub-goals are redrawn when reached: reward progress
         cfg.setdefault("subgoal_hold", 5)  # ... after being held a few steps: the policy learns to stay put
-        super().__init__(num_envs, num_segments, device, seed, subgoals=True, subgoal_source="random", **cfg)
+        if coordinator is not None:
+            cfg.update(subgoal_source="coordinator", coordinator_action="continuous")
+        cfg.setdefault("subgoal_source", "random")
+        self.coordinator = coordinator
+        super().__init__(num_envs, num_segments, device, seed, subgoals=True, **cfg)
         self.num_envs = num_envs * self.num_segments
         self.num_actions = 6
 
@@ -117,7 +125,8 @@ class LocalSegmentsVecEnv(_ArmVecEnv):
         actions = _check_actions(actions, (self.num_envs, 6))
         e = self.engine
         hits, misses = e.subgoal_hits.sum(), e.subgoal_misses.sum()
-        out = e.step(actions.reshape(self.num_arms, self.num_segments, 6).to(e.dtype))
+        coord = self.coordinator(e) if self.coordinator is not None and bool(e.decision.any()) else None
+        out = e.step(actions.reshape(self.num_arms, self.num_segments, 6).to(e.dtype), coord)
         done, time_outs, log = self._finish(out)
         new_hits, new_misses = e.subgoal_hits.sum() - hits, e.subgoal_misses.sum() - misses
         log["/subgoal_distance"] = out.subgoal_distance.mean()

@@ -30,12 +30,13 @@ def test_scripted_hierarchy_reaches_goals(n):
     assert stats["success_rate"] >= 0.8, stats
 
 
-def test_demo_writes_gif(tmp_path, capsys):
+@pytest.mark.parametrize("controller", ["hierarchical", "scripted"])
+def test_demo_writes_gif(tmp_path, capsys, controller):
     gif = tmp_path / "demo.gif"
-    assert main(["demo", "--num-segments", "2", "--episodes", "2", "--gif", str(gif)]) == 0
+    assert main(["demo", "--controller", controller, "--episodes", "2", "--gif", str(gif)]) == 0
     out = capsys.readouterr().out
     result = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
-    assert result["episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
+    assert result["episodes"] == 2 and result["num_segments"] == 4 and 0.0 <= result["success_rate"] <= 1.0
     assert gif.stat().st_size > 1000
 
 

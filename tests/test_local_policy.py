@@ -66,7 +66,7 @@ def test_corrupt_checkpoint_names_the_file(tmp_path, content):
 def test_foreign_checkpoint_and_missing_file(tmp_path):
     path = tmp_path / "other.pt"
     torch.save({"weights": 1}, path)
-    with pytest.raises(ValueError, match="not a segarm checkpoint"):
+    with pytest.raises(ValueError, match="not a segarm local checkpoint"):
         load_checkpoint(path)
     with pytest.raises(ValueError, match="no such file"):
         load_checkpoint(tmp_path / "missing.pt")

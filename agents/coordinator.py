@@ -1,0 +1,272 @@
+"""Phase 2a: the global goal-setter as a DQN (as in the paper) over the frozen shared local policy.
+
+Every ``subgoal_period`` steps (or once all sub-goals are reached) the coordinator of each arm picks one of a
+small discrete set of sub-goal plans; the local policy drives every segment toward its tip target in between.
+Action ``k`` moves the whole chain a joint-space step of ``STEPS[k]`` rad toward the Pinocchio DLS-IK solution
+for the goal (``0``: hold the current tips; ``inf``: the full solution), and hands every segment the tip of
+that configuration: the DQN learns how far to commit at each decision. Input: the sparsified global state
+(N x 3 tips + goal, scaled by the arm's reach), as in the paper. Double DQN, target network, replay,
+linear or exponential epsilon decay; trained on the batched engine, one transition per arm and decision.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from segmented_arm_env.config import make_config
+from segmented_arm_env.vec_env import TorchArm
+
+from .checkpoints import load_checkpoint, policy_from_checkpoint, resolve
+from .dqn import DQNConfig, Replay, epsilon, q_network, update
+from .hierarchy import local_actions
+from .planning import IKPlanner
+
+STEPS = (0.0, 0.1, 0.2, 0.4, 0.8, math.inf)  # the discrete action set: rad toward the IK solution
+SUCCESS_BONUS = 20.0
+
+
+def features(tips: torch.Tensor, goal: torch.Tensor, reach: float) -> torch.Tensor:
+    """(B, 3N + 3) DQN input: every tip, then the goal, world frame, divided by the arm's reach."""
+    return torch.cat([tips.reshape(tips.shape[0], -1), goal], dim=-1).float() / reach
+
+
+class PlanActions:
+    """Discrete coordinator action -> world-frame sub-goals for the deciding arms of an engine."""
+
+    def __init__(self, arm):
+        self.ik = IKPlanner(arm)
+
+    def __call__(self, engine, actions: torch.Tensor) -> torch.Tensor:
+        q = engine.q.reshape(engine.b, -1).double().cpu().numpy()
+        goal = engine.goal.double().cpu().numpy()
+        out = engine.subgoal_world.clone()
+        for i in torch.nonzero(engine.decision)[:, 0].tolist():
+            out[i] = torch.as_tensor(self.ik.plan(q[i], goal[i], STEPS[int(actions[i])]))
+        return out
+
+
+def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 0, config: DQNConfig | None = None,
+          log_dir: str | None = "runs/coordinator", resume: str | None = None, progress: bool = True,
+          **env_cfg) -> dict:
+    """Train the DQN coordinator with the local policy frozen; returns the checkpoint path and statistics."""
+    cfg = config or DQNConfig()
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    policy, local_meta = policy_from_checkpoint(local_checkpoint)
+    # window reward = distance gained, and a bonus on success worth about a whole episode's progress: the
+    # coordinator must prefer plans that end at the goal over plans that only get close fast
+    env_cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, **env_cfg}
+    ecfg = make_config(num_segments=num_segments, subgoal_source="coordinator", coordinator_action="continuous",
+                       **env_cfg)
+    engine = TorchArm(ecfg, cfg.num_arms, seed=seed).engine
+    reach, plans = float(ecfg.arm.reach), PlanActions(ecfg.arm)
+    obs_dim = 3 * num_segments + 3
+    qnet = q_network(obs_dim, cfg.hidden, len(STEPS))
+    optim = torch.optim.Adam(qnet.parameters(), lr=cfg.learning_rate)
+    start_step = 0
+    if resume:
+        data = load_checkpoint(resume, "coordinator")
+        qnet.load_state_dict(data["q_state_dict"])
+        optim.load_state_dict(data["optimizer"])
+        start_step = int(data["env_steps"])
+    target = copy.deepcopy(qnet)
+    replay = Replay(cfg.buffer_size, obs_dim)
+    writer = None
+    if log_dir is not None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(log_dir)
+    b = cfg.num_arms
+    state = features(engine.tips, engine.goal, reach)
+    action = torch.zeros(b, dtype=torch.long)
+    pending = torch.zeros(b, dtype=torch.bool)
+    successes, episodes, losses, t0 = [], 0, [], time.time()
+    for step in tqdm(range(start_step, start_step + cfg.env_steps), disable=not progress, desc="coordinator DQN"):
+        if bool(engine.decision.any()):  # choose for the deciding arms (eps-greedy), keep the others
+            eps = epsilon(cfg, step)
+            with torch.no_grad():
+                greedy = qnet(state).argmax(-1)
+            explore = torch.rand(b, generator=gen) < eps
+            choice = torch.where(explore, torch.randint(len(STEPS), (b,), generator=gen), greedy)
+            action = torch.where(engine.decision, choice, action)
+            pending |= engine.decision
+            coord = plans(engine, action)
+        else:
+            coord = None
+        with torch.no_grad():  # (not inference_mode: the engine's state is written in place after resets)
+            out = engine.step(local_actions(policy, engine), coord)
+        done = out.terminated | out.truncated
+        closing = pending & (engine.decision | done)
+        next_state = features(engine.tips, engine.goal, reach)
+        if bool(closing.any()):
+            ids = torch.nonzero(closing)[:, 0]
+            replay.add(state[ids], action[ids], out.coordinator_reward[ids].float(), next_state[ids],
+                       out.terminated[ids].float())
+            pending &= ~closing
+        if bool(done.any()):
+            ids = torch.nonzero(done)[:, 0]
+            successes += out.success[ids].tolist()
+            episodes += len(ids)
+            engine.reset(ids)
+            next_state = features(engine.tips, engine.goal, reach)
+        state = next_state
+        if len(replay) >= cfg.learning_starts:
+            losses.append(update(qnet, target, optim, replay.sample(cfg.batch_size, gen), cfg))
+        if (step + 1) % cfg.target_update == 0:
+            target.load_state_dict(qnet.state_dict())
+        if writer is not None and (step + 1) % 50 == 0:
+            recent = successes[-200:]
+            writer.add_scalar("coordinator/epsilon", epsilon(cfg, step), step + 1)
+            if recent:
+                writer.add_scalar("coordinator/episode_success", float(np.mean(recent)), step + 1)
+            if losses:
+                writer.add_scalar("coordinator/loss", float(np.mean(losses[-50:])), step + 1)
+            writer.add_scalar("coordinator/distance_to_goal", float(out.distance.mean()), step + 1)
+    wall = time.time() - t0
+    end = start_step + cfg.env_steps
+    result = {"env_steps": end, "arm_steps": cfg.env_steps * b, "episodes": episodes, "wall_time_s": wall,
+              "train_success_last_200": float(np.mean(successes[-200:])) if successes else 0.0,
+              "final_loss": float(np.mean(losses[-50:])) if losses else float("nan"), "checkpoint": None}
+    if log_dir is not None:
+        writer.close()
+        path = Path(log_dir) / f"coordinator_{end}.pt"
+        save(path, qnet, optim, end, cfg, num_segments, local_checkpoint, env_cfg)
+        result["checkpoint"] = str(path)
+    return result
+
+
+def save(path: str | Path, qnet, optim, env_steps: int, cfg: DQNConfig, num_segments: int,
+         local_checkpoint: str, env_cfg: dict) -> None:
+    """A self-contained hierarchical checkpoint: the Q-network and the local policy it was trained over."""
+    local = load_checkpoint(local_checkpoint)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"kind": "coordinator", "q_state_dict": qnet.state_dict(), "optimizer": optim.state_dict(),
+                "env_steps": env_steps, "dqn_config": asdict(cfg), "num_segments": num_segments,
+                "steps_table": list(STEPS), "env_cfg": env_cfg, "local_source": str(local_checkpoint),
+                "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}}, path)
+
+
+class DQNCoordinator:
+    """Greedy DQN coordinator from a checkpoint: ``act(tips (B, N, 3), goal (B, 3)) -> action index (B,)``."""
+
+    def __init__(self, checkpoint: str | Path, num_segments: int = 4):
+        data = load_checkpoint(checkpoint, "coordinator", num_segments)
+        self.num_segments = int(data["num_segments"])
+        cfg = DQNConfig(**{**data["dqn_config"], "hidden": tuple(data["dqn_config"]["hidden"])})
+        self.qnet = q_network(3 * self.num_segments + 3, cfg.hidden, len(STEPS))
+        try:
+            self.qnet.load_state_dict(data["q_state_dict"])
+        except RuntimeError as exc:
+            raise ValueError(f"checkpoint {checkpoint}: Q-network weights do not match ({exc})") from exc
+        self.qnet.eval()
+        self.data = data
+
+    @torch.no_grad()
+    def act(self, tips: torch.Tensor, goal: torch.Tensor, reach: float) -> torch.Tensor:
+        if tips.shape[1] != self.num_segments:
+            raise ValueError(f"num_segments: this coordinator was trained for {self.num_segments} segments, "
+                             f"got an arm of {tips.shape[1]}")
+        return self.qnet(features(tips, goal, reach)).argmax(-1)
+
+
+def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0, num_segments: int = 4,
+                     **env_cfg) -> dict:
+    """Greedy reach success of a coordinator checkpoint over its own local policy, on the batched engine."""
+    from .hierarchy import reach_rollout
+
+    coord = DQNCoordinator(checkpoint, num_segments)
+    n = coord.num_segments
+    policy = policy_from_checkpoint(checkpoint, kind="hierarchical", num_segments=n)[0]
+    arm = make_config(num_segments=n).arm
+    plans, reach = PlanActions(arm), float(arm.reach)
+    result = reach_rollout(lambda e: plans(e, coord.act(e.tips, e.goal, reach)), policy, n, num_arms, seed,
+                           **env_cfg)
+    return {**result, "coordinator": "dqn"}
+
+
+class HierarchicalController:
+    """DQN coordinator + shared local policy for every agent of a ``parallel_env`` (``agents.load(kind=...)``).
+
+    Reads everything from the observations: the coordinator's (tips, goal, acting flag) and each segment's joint
+    angles (its first 6 entries), which the IK distributor needs. A new plan is made whenever the env says the
+    coordinator acts; in between the last plan is repeated (the env ignores it anyway).
+    """
+
+    def __init__(self, checkpoint: str | Path, num_segments: int, device: str = "cpu"):
+        from segmented_arm_env.multiagent import segment_agent
+
+        from .local import LocalController
+
+        self.coordinator = DQNCoordinator(checkpoint, num_segments)
+        if self.coordinator.num_segments != num_segments:
+            raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {self.coordinator.num_segments} "
+                             f"segments, got {num_segments}")
+        self.local = LocalController(checkpoint, num_segments, device, kind="hierarchical")
+        arm = make_config(num_segments=num_segments).arm
+        self.ik, self.reach, self.n = IKPlanner(arm), float(arm.reach), num_segments
+        self.agents = [segment_agent(i) for i in range(num_segments)]
+        self._plan: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._plan = None
+
+    def act(self, observations: dict) -> dict:
+        from segmented_arm_env.multiagent import COORDINATOR
+
+        actions = self.local.act(observations)
+        obs, n = np.asarray(observations[COORDINATOR]), self.n
+        if self._plan is None or obs[6 * n + 6] > 0.5:
+            tips = torch.as_tensor(obs[: 3 * n], dtype=torch.float64).reshape(1, n, 3)
+            goal = torch.as_tensor(obs[3 * n + 3 : 3 * n + 6], dtype=torch.float64)
+            k = int(self.coordinator.act(tips, goal[None], self.reach)[0])
+            q = np.concatenate([np.asarray(observations[a][:6], dtype=float) for a in self.agents])
+            self._plan = self.ik.plan(q, goal.numpy(), STEPS[k]).astype(np.float32)
+        actions[COORDINATOR] = self._plan
+        return actions
+
+
+def finetune_local(checkpoint: str | Path, iterations: int = 150, num_envs: int = 256, seed: int = 0,
+                   log_dir: str = "runs/hierarchical", explore: float = 0.1, num_segments: int | None = None,
+                   local_checkpoint: str | None = None) -> dict:
+    """Phase 2b: PPO on the local policy under this coordinator's sub-goal plans (coordinator frozen).
+
+    Starts from the local policy the coordinator was trained over (its full rsl-rl checkpoint, critic and
+    optimizer included: ``local_checkpoint``, or the source recorded in ``checkpoint``). ``explore`` is the
+    chance that a deciding arm takes a random plan, so the local policy also meets the plans the coordinator
+    might try. Returns the new local checkpoint and a hierarchical checkpoint pairing it with the coordinator.
+    """
+    from . import local
+
+    data = load_checkpoint(checkpoint, "coordinator", num_segments or 4)
+    n = int(data["num_segments"])
+    coord = DQNCoordinator(checkpoint, n)
+    arm = make_config(num_segments=n).arm
+    plans, reach = PlanActions(arm), float(arm.reach)
+    gen = torch.Generator().manual_seed(seed)
+    log = Path(log_dir)
+    start = resolve(local_checkpoint or data["local_source"])  # the full rsl-rl checkpoint (critic, optimizer)
+
+    def coordinator(engine) -> torch.Tensor:
+        a = coord.act(engine.tips, engine.goal, reach)
+        rand = torch.randint(len(STEPS), a.shape, generator=gen)
+        return plans(engine, torch.where(torch.rand(a.shape, generator=gen) < explore, rand, a))
+
+    result = local.train(num_envs=num_envs, num_segments=n, iterations=iterations, seed=seed,
+                         log_dir=str(log / "local"), resume=str(start), coordinator=coordinator,
+                         terminate_on_success=True)
+    path = log / f"hierarchical_n{n}.pt"
+    qnet = coord.qnet
+    optim = torch.optim.Adam(qnet.parameters())
+    optim.load_state_dict(data["optimizer"])
+    cfg = DQNConfig(**{**data["dqn_config"], "hidden": tuple(data["dqn_config"]["hidden"])})
+    save(path, qnet, optim, int(data["env_steps"]), cfg, n, result["checkpoint"], data["env_cfg"])
+    return {**result, "hierarchical_checkpoint": str(path)}

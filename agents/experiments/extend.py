@@ -1,0 +1,83 @@
+"""More segments without retraining: the local policy trained on 4 segments, unchanged, on longer arms.
+
+For every N the DQN coordinator is retrained (its input is N x 3 tips + goal) over the frozen local policy;
+the scripted IK-oracle coordinator (full solution, and a 0.3 rad step toward it) is measured alongside.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+from segmented_arm_env.config import make_config
+
+from ..checkpoints import policy_from_checkpoint
+from ..coordinator import DQNConfig, evaluate_batched, train
+from ..hierarchy import reach_rollout
+from ..planning import IKPlanner
+from ..rollout import markdown_table
+
+COLUMNS = ["num_segments", "coordinator", "success_rate", "mean_final_error", "mean_steps", "train_wall_s"]
+
+
+def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 6000, num_arms: int = 256,
+        seed: int = 0, out: str | Path = "runs/extend", progress: bool = True) -> list[dict]:
+    """Train a coordinator per N, evaluate it and the IK references on held-out seeds; write the results."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    policy = policy_from_checkpoint(local)[0]
+    rows = []
+    for n in segments:
+        dqn = DQNConfig(num_arms=min(num_arms, 128), env_steps=env_steps, eps_decay=max(1, env_steps // 2),
+                        learning_starts=min(1000, env_steps * 4))
+        trained = train(n, local, seed, dqn,
+                        log_dir=str(out / f"coordinator_n{n}"), progress=progress)
+        result = evaluate_batched(trained["checkpoint"], num_arms, seed + 10_000, num_segments=n)
+        rows.append(_row(n, "dqn", result, trained["wall_time_s"], trained["checkpoint"]))
+        for name, step in (("ik-oracle", math.inf), ("ik-oracle-step-0.3", 0.3)):
+            planner = IKPlanner(make_config(num_segments=n).arm, step)
+            rows.append(_row(n, name, reach_rollout(planner, policy, n, num_arms, seed + 10_000), 0.0, ""))
+        if progress:
+            print(json.dumps(rows[-3:]))
+    write(rows, out)
+    return rows
+
+
+def _row(n: int, name: str, result: dict, wall: float, checkpoint: str) -> dict:
+    return {"num_segments": n, "coordinator": name, "success_rate": result["success_rate"],
+            "mean_final_error": result["mean_final_error"], "mean_steps": result["mean_steps"],
+            "train_wall_s": round(wall, 1), "checkpoint": checkpoint}
+
+
+def write(rows: list[dict], out: Path) -> None:
+    """extend.csv, extend.png (success vs N per coordinator) and extend.md."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with (out / "extend.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[*COLUMNS, "checkpoint"])
+        w.writeheader()
+        w.writerows(rows)
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for name in dict.fromkeys(r["coordinator"] for r in rows):
+        pts = [(r["num_segments"], r["success_rate"]) for r in rows if r["coordinator"] == name]
+        ax.plot(*zip(*pts, strict=True), marker="o", label=name)
+    ax.set_xlabel("segments (local policy trained on 4, unchanged)")
+    ax.set_ylabel("reach success")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "extend.png", dpi=100)
+    plt.close(fig)
+    table = markdown_table(COLUMNS, [[r["num_segments"], r["coordinator"], f"{100 * r['success_rate']:.1f}%",
+                                      f"{r['mean_final_error']:.3f}", f"{r['mean_steps']:.0f}", r["train_wall_s"]]
+                                     for r in rows])
+    (out / "extend.md").write_text(table + "\n")
+
+
+__all__ = ["run", "write"]

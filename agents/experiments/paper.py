@@ -1,0 +1,144 @@
+"""The paper's experiment: hierarchy (DQN coordinator over the shared local policy) vs flat PPO vs flat DQN.
+
+12-, 24- and 48-DOF arms (2, 4, 8 segments), several seeds, an equal budget of arm-steps (one arm advanced
+one step) per run. The hierarchical runs reuse the phase-1 local policy (trained once, on 4 segments, for
+every N); by default its cost is added to the flat methods' budget so that the comparison is at equal total
+compute (``count_pretraining=False`` compares phase 2 alone). Outputs, as in the paper: the success-rate trend
+during training (Fig. 5), the moving reward (Fig. 6: the dense reward, minus the mean end-effector distance),
+and Table I (final success and error on held-out goals, mean +- std over seeds).
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import coordinator, flat, flat_dqn
+from ..checkpoints import load_checkpoint
+from ..curves import read_scalars
+from ..dqn import DQNConfig
+from ..local import TRAIN_CFG
+from ..rollout import markdown_table
+
+METHODS = ("hierarchical", "flat-ppo", "flat-dqn")
+DQN_ARMS, PPO_ENVS = 128, 512
+# TensorBoard tags of each method: (success, distance to goal), and the arm-steps per logged step
+_TAGS = {"hierarchical": ("coordinator/episode_success", "coordinator/distance_to_goal"),
+         "flat-dqn": ("flat_dqn/episode_success", "flat_dqn/distance_to_goal"),
+         "flat-ppo": ("/episode_success", "/distance_to_goal")}
+
+
+def pretraining_arm_steps(local: str = "default") -> int:
+    """Arm-steps spent on the phase-1 local policy: iterations x steps per iteration x arms."""
+    data = load_checkpoint(local)
+    arms = int(data["infos"].get("num_envs", 256))  # 256: the shipped recipe (README), older files lack the key
+    return (int(data.get("iter", 0)) + 1) * TRAIN_CFG["num_steps_per_env"] * arms
+
+
+def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: str = "default",
+            eval_arms: int = 256, progress: bool = False) -> dict:
+    """Train one method on one arm size with one seed; evaluate on held-out goals."""
+    log = out / f"{method}_n{n}_s{seed}"
+    t0 = time.time()
+    if method == "hierarchical":
+        cfg = DQNConfig(num_arms=DQN_ARMS, env_steps=max(1, arm_steps // DQN_ARMS),
+                        eps_decay=max(1, arm_steps // DQN_ARMS // 2), learning_starts=min(1000, arm_steps // 4))
+        ck = coordinator.train(n, local, seed, cfg, log_dir=str(log), progress=progress)["checkpoint"]
+        result = coordinator.evaluate_batched(ck, eval_arms, seed + 10_000, num_segments=n)
+    elif method == "flat-ppo":
+        iters = max(1, arm_steps // (PPO_ENVS * TRAIN_CFG["num_steps_per_env"]))
+        ck = flat.train(PPO_ENVS, n, iters, seed, log_dir=str(log))["checkpoint"]
+        result = flat.evaluate_batched(ck, eval_arms, seed + 10_000)
+    elif method == "flat-dqn":
+        cfg = DQNConfig(num_arms=DQN_ARMS, env_steps=max(1, arm_steps // DQN_ARMS), eps_end=0.1,
+                        eps_decay=max(1, arm_steps // DQN_ARMS // 2), learning_starts=min(1000, arm_steps // 4))
+        ck = flat_dqn.train(n, seed, cfg, log_dir=str(log), progress=progress)["checkpoint"]
+        result = flat_dqn.evaluate_batched(ck, eval_arms, seed + 10_000)
+    else:
+        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    return {"method": method, "dof": 6 * n, "num_segments": n, "seed": seed, "arm_steps": arm_steps,
+            "success_rate": result["success_rate"], "mean_final_error": result["mean_final_error"],
+            "wall_time_s": round(time.time() - t0, 1), "log_dir": str(log)}
+
+
+def curves(row: dict) -> list[dict]:
+    """The training curve of one run from its TensorBoard log, on an arm-steps axis."""
+    method = row["method"]
+    success_tag, dist_tag = _TAGS[method]
+    series = read_scalars(row["log_dir"], [success_tag, dist_tag])
+    per_step = PPO_ENVS * TRAIN_CFG["num_steps_per_env"] if method == "flat-ppo" else DQN_ARMS
+    success = dict(series[success_tag])
+    return [{"method": method, "dof": row["dof"], "seed": row["seed"], "arm_steps": (s + 1) * per_step,
+             "success": success.get(s, ""), "moving_reward": -v} for s, v in series[dist_tag]]
+
+
+def run(segments=(2, 4, 8), seeds=(0, 1, 2), arm_steps: int = 1_000_000, out: str | Path = "runs/paper",
+        local: str = "default", count_pretraining: bool = True, methods=METHODS, eval_arms: int = 256,
+        progress: bool = True) -> list[dict]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    extra = pretraining_arm_steps(local) if count_pretraining else 0
+    rows = []
+    jobs = [(m, n, s) for n in segments for m in methods for s in seeds]
+    from tqdm import tqdm
+
+    for method, n, seed in tqdm(jobs, disable=not progress, desc="paper runs"):
+        budget = arm_steps + (extra if method != "hierarchical" else 0)
+        rows.append(run_one(method, n, seed, budget, out, local, eval_arms))
+    write(rows, [c for r in rows for c in curves(r)], out)
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    """Table I: success % and final error, mean +- std over seeds, per method and DOF."""
+    lines = []
+    for dof in sorted({r["dof"] for r in rows}):
+        for method in dict.fromkeys(r["method"] for r in rows):
+            sel = [r for r in rows if r["dof"] == dof and r["method"] == method]
+            if not sel:
+                continue
+            s = np.array([r["success_rate"] for r in sel]) * 100
+            e = np.array([r["mean_final_error"] for r in sel])
+            lines.append([dof, method, len(sel), f"{sel[0]['arm_steps']:,}", f"{s.mean():.1f} +- {s.std():.1f}",
+                          f"{e.mean():.3f} +- {e.std():.3f}", f"{np.mean([r['wall_time_s'] for r in sel]):.0f}"])
+    return markdown_table(["DOF", "method", "seeds", "arm-steps per run", "success %", "final error",
+                           "wall s per run"], lines)
+
+
+def write(rows: list[dict], curve_rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for name, data in (("paper.csv", rows), ("paper_curves.csv", curve_rows)):
+        with (out / name).open("w", newline="") as f:
+            if data:
+                w = csv.DictWriter(f, fieldnames=list(data[0]))
+                w.writeheader()
+                w.writerows(data)
+    dofs = sorted({r["dof"] for r in rows})
+    for key, fname, ylabel in (("success", "fig5_success.png", "episode success (training, last 200)"),
+                               ("moving_reward", "fig6_reward.png", "moving reward (-distance to goal)")):
+        fig, axes = plt.subplots(1, len(dofs), figsize=(4.5 * len(dofs), 3.4), squeeze=False)
+        for ax, dof in zip(axes[0], dofs, strict=True):
+            for method in dict.fromkeys(r["method"] for r in rows):
+                for seed in sorted({c["seed"] for c in curve_rows}):
+                    pts = [(c["arm_steps"], c[key]) for c in curve_rows if c["method"] == method
+                           and c["dof"] == dof and c["seed"] == seed and c[key] != ""]
+                    if pts:
+                        ax.plot(*zip(*pts, strict=True), color=f"C{METHODS.index(method)}", alpha=0.7,
+                                label=method if seed == 0 else None)
+            ax.set_title(f"{dof} DOF")
+            ax.set_xlabel("arm-steps")
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel(ylabel)
+        if axes[0][0].get_legend_handles_labels()[0]:
+            axes[0][0].legend()
+        fig.tight_layout()
+        fig.savefig(out / fname, dpi=100)
+        plt.close(fig)
+    (out / "table1.md").write_text(table(rows) + "\n")

@@ -1,0 +1,126 @@
+"""Geometric sub-goal planning for any N: FABRIK over the segment tips, batched in torch.
+
+The coordinator's job is to turn one end-effector target into N tip targets that the segments can reach.
+FABRIK (forward-and-backward reaching IK, Aristidou & Lasenby 2011) does that on points alone: pull the tip
+chain to the target, then back to the base, keeping every segment's base-to-tip distance inside the range a
+segment can span. It knows nothing of joint limits or tip orientation; the local policy handles those, and
+the plan is redone from the current tips at every decision.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from segmented_arm_env.spec import ArmSpec
+
+
+def span_range(arm: ArmSpec, samples: int = 4096, seed: int = 0) -> tuple[float, float]:
+    """(low, high) base-to-tip distances a segment spans: the 5th and 99th percentile over random angles."""
+    from segmented_arm_env.torch_kinematics import TorchArmFK
+
+    fk = TorchArmFK(arm.with_segments(1), "cpu", torch.float64)
+    gen = torch.Generator().manual_seed(seed)
+    lo, hi = (torch.tensor(x, dtype=torch.float64) for x in (arm.segment.lower, arm.segment.upper))
+    q = lo + torch.rand(samples, 6, generator=gen, dtype=torch.float64) * (hi - lo)
+    r = fk.segment_frames(q)[:, :3, 3].norm(dim=-1)
+    return float(r.quantile(0.05)), float(r.quantile(0.99))
+
+
+def _place(anchor: torch.Tensor, toward: torch.Tensor, lo: float, hi: float) -> torch.Tensor:
+    """A point on the segment from ``anchor`` toward ``toward`` at its distance clamped to [lo, hi]."""
+    diff = toward - anchor
+    norm = diff.norm(dim=-1, keepdim=True)
+    unit = diff / norm.clamp(min=1e-9)
+    return anchor + unit * norm.clamp(lo, hi)
+
+
+def fabrik(tips: torch.Tensor, target: torch.Tensor, lo: float, hi: float, iters: int = 4) -> torch.Tensor:
+    """(B, N, 3) tip targets from the current tips (B, N, 3) for an end-effector target (B, 3); base at 0."""
+    b, n, _ = tips.shape
+    base = torch.zeros(b, 3, dtype=tips.dtype, device=tips.device)
+    points = [tips[:, i] for i in range(n)]
+    for _ in range(iters):
+        points[-1] = target  # backward: hang the chain from the target
+        for i in range(n - 2, -1, -1):
+            points[i] = _place(points[i + 1], points[i], lo, hi)
+        anchor = base  # forward: re-attach it to the base
+        for i in range(n):
+            points[i] = _place(anchor, points[i], lo, hi)
+            anchor = points[i]
+    return torch.stack(points, dim=1)
+
+
+def waypoint(ee: torch.Tensor, goal: torch.Tensor, step: float) -> torch.Tensor:
+    """The end-effector target of one decision: toward the goal, at most ``step`` away (inf: the goal)."""
+    if math.isinf(step):
+        return goal
+    diff = goal - ee
+    norm = diff.norm(dim=-1, keepdim=True)
+    return ee + diff * (step / norm.clamp(min=step))
+
+
+class GeometricCoordinator:
+    """Scripted, N-agnostic coordinator: FABRIK sub-goals toward the goal (or a waypoint ``step`` along the way)."""
+
+    def __init__(self, arm: ArmSpec, step: float = math.inf, iters: int = 4):
+        self.lo, self.hi = span_range(arm)
+        self.step, self.iters = step, iters
+
+    def plan(self, tips: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return fabrik(tips, waypoint(tips[:, -1], goal, self.step), self.lo, self.hi, self.iters)
+
+
+class NearbyConfigurations:
+    """Sub-goals for phase 2b: the tips of a random configuration near the current one (all segments at once).
+
+    Whole-chain plans such as the IK oracle's hand every segment the tip of one consistent configuration, a
+    joint-space step away; this draws such plans without a goal: ``q + U(-s, s)`` per joint, clipped to the
+    limits, with ``s ~ U(0, max_step)`` per arm.
+    """
+
+    def __init__(self, max_step: float = 1.2, seed: int = 0):
+        self.max_step = max_step
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __call__(self, engine) -> torch.Tensor:
+        q = engine.q.reshape(engine.b, -1)
+        u = torch.rand(q.shape, generator=self.generator, dtype=q.dtype) * 2.0 - 1.0
+        s = torch.rand((engine.b, 1), generator=self.generator, dtype=q.dtype) * self.max_step
+        lo, hi = engine.lower.repeat(engine.n), engine.upper.repeat(engine.n)
+        target = torch.clamp(q + s * u.to(q.device), lo, hi)
+        return engine.chain_frames_fn(target)[:, 1:, :3, 3]
+
+
+class IKPlanner:
+    """The IK oracle on the batched engine: per deciding arm, Pinocchio DLS IK from its current angles.
+
+    ``max_step`` (rad) limits the plan to a step along the joint-space line toward the IK solution: measured,
+    0.3 rad beats the full solution at 8 segments (94% vs 80% reach with the shipped local policy), since the
+    whole-chain solution puts the far sub-goals out of reach of their segments' current bases.
+    """
+
+    def __init__(self, arm: ArmSpec, max_step: float = math.inf):
+        from segmented_arm_env import ArmKinematics
+
+        self.kin, self.max_step = ArmKinematics(arm), max_step
+
+    def __call__(self, engine) -> torch.Tensor:
+        q = engine.q.reshape(engine.b, -1).double().cpu().numpy()
+        goal = engine.goal.double().cpu().numpy()
+        out = engine.subgoal_world.clone()
+        for i in torch.nonzero(engine.decision)[:, 0].tolist():
+            out[i] = torch.as_tensor(self.plan(q[i], goal[i], self.max_step))
+        return out
+
+    def plan(self, q: np.ndarray, goal: np.ndarray, max_step: float) -> np.ndarray:
+        """(N, 3) tip targets for one arm at angles ``q`` (6N,): a step of at most ``max_step`` toward IK."""
+        from .controllers import solve_ik
+
+        if max_step <= 0:
+            return self.kin.tip_positions(q)
+        target = solve_ik(self.kin, goal, q)
+        delta = target - q
+        return self.kin.tip_positions(q + delta / max(1.0, float(np.abs(delta).max()) / max_step))

@@ -1,0 +1,68 @@
+"""Flat baselines (PPO through rsl-rl, DQN over joint steps), phase 2b and the paper experiment at smoke size."""
+
+import math
+
+import torch
+
+from agents import flat, flat_dqn
+from agents.checkpoints import load_checkpoint
+from agents.coordinator import DQNConfig, finetune_local, train
+from agents.experiments import paper
+
+TINY = DQNConfig(num_arms=8, env_steps=40, learning_starts=16, batch_size=16, target_update=10, eps_decay=20)
+
+
+def test_flat_ppo_smoke(tmp_path):
+    result = flat.train(num_envs=16, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path))
+    data = load_checkpoint(result["checkpoint"], "flat")
+    assert data["infos"]["kind"] == "flat" and data["infos"]["num_actions"] == 12
+    ev = flat.evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
+    assert ev["episodes"] == 8 and 0.0 <= ev["success_rate"] <= 1.0 and math.isfinite(ev["mean_final_error"])
+
+
+def test_flat_dqn_action_table_and_smoke(tmp_path):
+    table = flat_dqn.action_table(2)
+    assert table.shape == (25, 12) and torch.all(table[0] == 0)
+    assert torch.all(table.abs().sum(-1)[1:] == 1) and table[1, 0] == 1 and table[2, 0] == -1
+    result = flat_dqn.train(2, seed=0, config=TINY, log_dir=str(tmp_path), progress=False)
+    assert math.isfinite(result["final_loss"])
+    ev = flat_dqn.evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
+    assert ev["episodes"] == 8 and 0.0 <= ev["success_rate"] <= 1.0
+
+
+def test_phase_2b_finetunes_the_local_policy(tmp_path):
+    coord = train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path / "a"), progress=False)
+    result = finetune_local(coord["checkpoint"], iterations=2, num_envs=8, log_dir=str(tmp_path / "b"))
+    local = load_checkpoint(result["checkpoint"])
+    both = load_checkpoint(result["hierarchical_checkpoint"], "coordinator")
+    assert local["infos"]["subgoals"] == "coordinator"
+    for key, value in local["actor_state_dict"].items():
+        assert torch.equal(both["local"]["actor_state_dict"][key], value)
+
+
+def test_paper_experiment_smoke(tmp_path):
+    rows = paper.run(segments=(2,), seeds=(0,), arm_steps=6400, out=tmp_path, count_pretraining=False,
+                     eval_arms=8, progress=False)
+    assert {r["method"] for r in rows} == set(paper.METHODS)
+    assert all(r["arm_steps"] == 6400 and 0.0 <= r["success_rate"] <= 1.0 for r in rows)
+    for name in ("paper.csv", "paper_curves.csv", "fig5_success.png", "fig6_reward.png", "table1.md"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert "| 12 | hierarchical | 1 |" in (tmp_path / "table1.md").read_text()
+    assert paper.pretraining_arm_steps() > 1_000_000
+
+
+def test_cli_train_coordinator_and_flat(tmp_path, capsys):
+    import json
+
+    from agents.cli import main
+
+    assert main(["train", "coordinator", "--num-segments", "2", "--num-envs", "8", "--env-steps", "60",
+                 "--log-dir", str(tmp_path / "c"), "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{") :])
+    assert result["checkpoint"].endswith("coordinator_60.pt") and result["eval"]["num_segments"] == 2
+    assert (tmp_path / "c" / "learning_curve.png").is_file()
+    assert main(["train", "flat", "--num-segments", "2", "--num-envs", "16", "--iterations", "2",
+                 "--log-dir", str(tmp_path / "f"), "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert json.loads(out[out.index("{") :])["eval"]["controller"] == "flat-ppo"

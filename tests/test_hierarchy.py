@@ -1,0 +1,136 @@
+"""The DQN coordinator, the hierarchical controller, the planners and the extend experiment (smoke sizes)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import agents
+import segmented_arm_env as sae
+from agents.checkpoints import SHIPPED, load_checkpoint
+from agents.cli import main
+from agents.coordinator import STEPS, DQNConfig, DQNCoordinator, epsilon, train
+from agents.experiments import extend
+from agents.planning import IKPlanner, fabrik, span_range, waypoint
+from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.vec_env import LocalSegmentsVecEnv, TorchArm
+
+TINY = DQNConfig(num_arms=8, env_steps=40, learning_starts=16, batch_size=16, target_update=10, eps_decay=20)
+
+
+@pytest.fixture(scope="module")
+def coordinator_checkpoint(tmp_path_factory):
+    return train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path_factory.mktemp("dqn")), progress=False)
+
+
+def test_dqn_smoke_training_round_trip(coordinator_checkpoint, tmp_path):
+    result = coordinator_checkpoint
+    assert math.isfinite(result["final_loss"]) and result["episodes"] >= 0
+    data = load_checkpoint(result["checkpoint"], "coordinator")
+    assert data["env_steps"] == TINY.env_steps and data["num_segments"] == 2
+    assert data["steps_table"] == list(STEPS)
+    again = train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path), resume=result["checkpoint"],
+                  progress=False)
+    assert load_checkpoint(again["checkpoint"], "coordinator")["env_steps"] == 2 * TINY.env_steps
+    coord = DQNCoordinator(result["checkpoint"])
+    tips, goal = torch.zeros(3, 2, 3), torch.ones(3, 3)
+    assert coord.act(tips, goal, 2.0).shape == (3,)
+    with pytest.raises(ValueError, match="num_segments"):
+        coord.act(torch.zeros(3, 4, 3), goal, 4.0)
+
+
+def test_epsilon_schedules():
+    lin, exp = DQNConfig(eps_decay=100), DQNConfig(eps_decay=100, eps_schedule="exponential")
+    assert epsilon(lin, 0) == 1.0 and epsilon(lin, 100) == pytest.approx(0.05) and epsilon(lin, 50) > 0.5
+    assert epsilon(exp, 0) == 1.0 and 0.05 < epsilon(exp, 100) < epsilon(exp, 50) < 1.0
+    with pytest.raises(ValueError, match="eps_schedule"):
+        DQNConfig(eps_schedule="cosine")
+
+
+def test_hierarchical_controller_plays_every_agent(coordinator_checkpoint):
+    controller = agents.load(coordinator_checkpoint["checkpoint"], kind="hierarchical", num_segments=2)
+    env = sae.parallel_env(num_segments=2, max_cycles=30)
+    obs, _ = env.reset(seed=3)
+    controller.reset()
+    while env.agents:
+        actions = controller.act(obs)
+        assert set(actions) == set(env.agents)
+        assert actions[COORDINATOR].shape == (2, 3)
+        obs, *_ = env.step(actions)
+    with pytest.raises(ValueError, match="num_segments"):
+        agents.load(coordinator_checkpoint["checkpoint"], kind="hierarchical", num_segments=3)
+
+
+@pytest.mark.parametrize("n", [4, 8, 16])
+def test_shipped_hierarchy_loads_for_n(n):
+    controller = agents.load("default", kind="hierarchical", num_segments=n)
+    env = sae.parallel_env(num_segments=n, max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(controller.act(obs))
+    assert np.allclose(env.subgoals, controller.act(obs)[COORDINATOR], atol=1e-5)
+
+
+def test_missing_shipped_size_is_a_clear_error():
+    with pytest.raises(ValueError, match="num_segments=7"):
+        agents.load("default", kind="hierarchical", num_segments=7)
+
+
+def test_evaluate_default_reach_json(capsys):
+    assert main(["evaluate", "default", "--task", "reach", "--num-segments", "4", "--episodes", "3", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {"success_rate", "mean_final_error", "episodes", "num_segments"} <= set(result)
+    assert result["episodes"] == 3 and result["num_segments"] == 4 and result["coordinator"] == "dqn"
+
+
+def test_ik_planner_steps_toward_the_solution():
+    cfg = sae.make_config(num_segments=3)
+    engine = TorchArm(cfg, 2, seed=0).engine
+    planner = IKPlanner(cfg.arm, 0.2)
+    q = engine.q.reshape(2, -1).double().numpy()
+    kin = planner.kin
+    assert np.allclose(planner.plan(q[0], engine.goal[0].double().numpy(), 0.0), kin.tip_positions(q[0]))
+    full = planner.plan(q[0], engine.goal[0].double().numpy(), math.inf)
+    assert np.linalg.norm(full[-1] - engine.goal[0].double().numpy()) < 1e-2
+    plans = planner(engine)
+    assert plans.shape == (2, 3, 3) and torch.isfinite(plans).all()
+
+
+def test_fabrik_keeps_spans_and_reaches_reachable_targets():
+    lo, hi = span_range(sae.ArmSpec())
+    assert 0 < lo < hi <= 1.0
+    tips = torch.tensor([[[0.0, 0.0, 0.9], [0.0, 0.0, 1.8], [0.0, 0.0, 2.7]]])
+    target = torch.tensor([[1.0, 0.5, 1.5]])
+    plan = fabrik(tips, target, lo, hi, iters=20)
+    pts = torch.cat([torch.zeros(1, 1, 3), plan], dim=1)
+    spans = (pts[:, 1:] - pts[:, :-1]).norm(dim=-1)
+    assert torch.all(spans >= lo - 1e-6) and torch.all(spans <= hi + 1e-6)
+    assert (plan[0, -1] - target[0]).norm() < 1e-3
+    assert torch.allclose(waypoint(tips[:, -1], target, 0.5)[0].sub(tips[0, -1]).norm(), torch.tensor(0.5))
+
+
+def test_local_vec_env_under_a_coordinator():
+    calls = []
+
+    def hold(engine):
+        calls.append(int(engine.decision.sum()))
+        return engine.tips.clone()
+
+    env = LocalSegmentsVecEnv(4, num_segments=2, coordinator=hold, subgoal_period=3, max_cycles=10)
+    assert env.cfg.subgoal_source == "coordinator"
+    for _ in range(6):
+        obs, rewards, dones, extras = env.step(torch.zeros(env.num_envs, 6))
+    assert calls and calls[0] == 4 and torch.isfinite(rewards).all()
+
+
+def test_extend_experiment_smoke(tmp_path):
+    rows = extend.run(segments=(2, 3), env_steps=30, num_arms=8, out=tmp_path, progress=False)
+    assert {r["coordinator"] for r in rows} == {"dqn", "ik-oracle", "ik-oracle-step-0.3"}
+    for name in ("extend.csv", "extend.png", "extend.md"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert "| 3 | dqn |" in (tmp_path / "extend.md").read_text()
+
+
+def test_shipped_files_exist():
+    assert (SHIPPED / "hierarchical_default_n4.pt").is_file()
