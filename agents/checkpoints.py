@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 
 SHIPPED = Path(__file__).parent / "shipped"
+RSL_RL_KINDS = ("local", "flat", "coordinator_ppo")  # rsl-rl's checkpoint format
 
 
 def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
@@ -43,7 +44,7 @@ def load_checkpoint(checkpoint: str | Path, kind: str = "local", num_segments: i
         data = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch raises many types for damaged files
         raise ValueError(f"checkpoint {path}: cannot be read ({type(exc).__name__}: {exc})") from exc
-    if kind in ("local", "flat"):
+    if kind in RSL_RL_KINDS:
         if not isinstance(data, dict) or "actor_state_dict" not in data or not isinstance(data.get("infos"), dict):
             raise ValueError(f"checkpoint {path}: not a segarm {kind} checkpoint (expected rsl-rl keys and 'infos')")
     else:
@@ -63,7 +64,7 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
     from tensordict import TensorDict
 
     data = load_checkpoint(checkpoint, kind, num_segments)
-    if kind not in ("local", "flat"):
+    if kind not in RSL_RL_KINDS:
         data = data["local"]
     meta = data["infos"]
     cls, cfg = resolve_class(meta["actor_cfg"])

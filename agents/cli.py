@@ -67,14 +67,26 @@ def _train_hierarchical(args) -> int:
 
 def _train_flat(args) -> int:
     from .curves import export
-    from .flat import evaluate_batched, train
 
+    args.algo = args.algo or "ppo"
     log_dir = args.log_dir or f"runs/flat_{args.algo}_n{args.num_segments}"
-    result = train(num_envs=args.num_envs or 512, num_segments=args.num_segments, iterations=args.iterations,
-                   seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device)
-    csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve",
-                                ["/episode_success", "/distance_to_goal", "Train/mean_reward"],
-                                title=f"flat PPO, {args.num_segments} segments, seed {args.seed}")
+    if args.algo == "ppo":
+        from .flat import evaluate_batched, train
+
+        result = train(num_envs=args.num_envs or 512, num_segments=args.num_segments, iterations=args.iterations,
+                       seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device)
+        tags = ["/episode_success", "/distance_to_goal", "Train/mean_reward"]
+    else:
+        from . import flat_dqn
+        from .dqn import DQNConfig
+
+        cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_end=0.1,
+                        eps_decay=max(1, args.env_steps // 2), eps_schedule=args.eps_schedule)
+        result = flat_dqn.train(args.num_segments, args.seed, cfg, log_dir=log_dir)
+        evaluate_batched = flat_dqn.evaluate_batched
+        tags = ["flat_dqn/episode_success", "flat_dqn/distance_to_goal", "flat_dqn/loss"]
+    csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve", tags,
+                                title=f"flat {args.algo}, {args.num_segments} segments, seed {args.seed}")
     result["eval"] = evaluate_batched(result["checkpoint"], 256, args.seed + 10_000)
     result["learning_curve"] = [str(csv_path), str(png_path)]
     print(json.dumps(result, indent=1))
@@ -94,6 +106,16 @@ def _ship(path: str, name: str) -> str:
 def _train_coordinator(args) -> int:
     from .coordinator import DQNConfig, evaluate_batched, train
     from .curves import export
+
+    if args.algo == "ppo":  # the continuous variant
+        from . import coordinator_ppo
+
+        log_dir = args.log_dir or f"runs/coordinator_ppo_n{args.num_segments}"
+        result = coordinator_ppo.train(args.num_segments, args.num_envs or 128, args.iterations, args.seed, log_dir,
+                                       args.local)
+        result["eval"] = coordinator_ppo.evaluate_batched(result["checkpoint"], 256, args.seed + 10_000)
+        print(json.dumps(result, indent=1))
+        return 0
 
     log_dir = args.log_dir or f"runs/coordinator_n{args.num_segments}"
     cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
@@ -143,6 +165,11 @@ def _evaluate(args) -> int:
     elif args.task == "hold":
         result = ev.hold_and_move_last(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
                                        progress=progress)
+    elif args.checkpoint == "scripted":  # the classical reference: IK-oracle coordinator + DLS in every segment
+        from .controllers import ScriptedController
+
+        result = ev.reach(ScriptedController, n, args.episodes, args.seed, progress=progress)
+        result["coordinator"] = "ik-oracle"
     elif checkpoint_kind(args.checkpoint) == "hierarchical":  # reach: the checkpoint plays every agent
         from . import load
 
@@ -216,12 +243,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local: the shared segment policy on random sub-goals (rsl-rl PPO); coordinator: the DQN "
                         "goal-setter over a frozen local policy; hierarchical: that, then the local policy "
                         "fine-tuned under the coordinator's plans; flat: one PPO policy over all 6N joints")
-    t.add_argument("--algo", choices=["ppo"], default="ppo", help="flat: the algorithm")
+    t.add_argument("--algo", choices=["ppo", "dqn"], default=None,
+                   help="flat: rsl-rl PPO (default, --iterations) or DQN over discretised joint steps (--env-steps);"
+                        " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations)")
     t.add_argument("--num-envs", type=int, default=None, help="arms simulated at once (local 256, coordinator 128)")
     t.add_argument("--num-segments", type=int, default=4)
     t.add_argument("--iterations", type=int, default=700,
                    help="PPO iterations (local, flat; hierarchical: the phase-2b fine-tuning)")
-    t.add_argument("--env-steps", type=int, default=6000, help="coordinator: batched env steps")
+    t.add_argument("--env-steps", type=int, default=6000, help="DQN (coordinator, flat dqn): batched env steps")
     t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
     t.add_argument("--eps-schedule", choices=["linear", "exponential"], default="linear",
                    help="coordinator: epsilon decay")
@@ -235,7 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(fn=_train)
     e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
     # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
-    e.add_argument("checkpoint", help="a checkpoint file, or 'default' for the one shipped in the package")
+    e.add_argument("checkpoint", help="a checkpoint file, 'default' for the one shipped in the package, or "
+                                      "'scripted' (--task reach) for the classical IK reference")
     e.add_argument("--task", choices=["local", "reach", "hold"], default="local",
                    help="local: random sub-goals per segment; hold: move the last sub-goal, hold the others; "
                         "reach: global goals; a hierarchical checkpoint ('default' included) plays every agent, "

@@ -39,18 +39,13 @@ def features(tips: torch.Tensor, goal: torch.Tensor, reach: float) -> torch.Tens
 
 
 class PlanActions:
-    """Discrete coordinator action -> world-frame sub-goals for the deciding arms of an engine."""
+    """Discrete coordinator action (B,) -> world-frame sub-goals for the deciding arms of an engine."""
 
     def __init__(self, arm):
-        self.ik = IKPlanner(arm)
+        self.ik, self.steps = IKPlanner(arm), torch.tensor(STEPS, dtype=torch.float64)
 
     def __call__(self, engine, actions: torch.Tensor) -> torch.Tensor:
-        q = engine.q.reshape(engine.b, -1).double().cpu().numpy()
-        goal = engine.goal.double().cpu().numpy()
-        out = engine.subgoal_world.clone()
-        for i in torch.nonzero(engine.decision)[:, 0].tolist():
-            out[i] = torch.as_tensor(self.ik.plan(q[i], goal[i], STEPS[int(actions[i])]))
-        return out
+        return self.ik(engine, self.steps[actions.cpu()])
 
 
 def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 0, config: DQNConfig | None = None,
@@ -155,14 +150,18 @@ def save(path: str | Path, qnet, optim, env_steps: int, cfg: DQNConfig, num_segm
                 "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}}, path)
 
 
+def dqn_config(data: dict) -> DQNConfig:
+    """The DQNConfig stored in a checkpoint."""
+    return DQNConfig(**{**data["dqn_config"], "hidden": tuple(data["dqn_config"]["hidden"])})
+
+
 class DQNCoordinator:
     """Greedy DQN coordinator from a checkpoint: ``act(tips (B, N, 3), goal (B, 3)) -> action index (B,)``."""
 
     def __init__(self, checkpoint: str | Path, num_segments: int = 4):
         data = load_checkpoint(checkpoint, "coordinator", num_segments)
         self.num_segments = int(data["num_segments"])
-        cfg = DQNConfig(**{**data["dqn_config"], "hidden": tuple(data["dqn_config"]["hidden"])})
-        self.qnet = q_network(3 * self.num_segments + 3, cfg.hidden, len(STEPS))
+        self.qnet = q_network(3 * self.num_segments + 3, dqn_config(data).hidden, len(STEPS))
         try:
             self.qnet.load_state_dict(data["q_state_dict"])
         except RuntimeError as exc:
@@ -253,7 +252,7 @@ def finetune_local(checkpoint: str | Path, iterations: int = 150, num_envs: int 
     plans, reach = PlanActions(arm), float(arm.reach)
     gen = torch.Generator().manual_seed(seed)
     log = Path(log_dir)
-    start = resolve(local_checkpoint or data["local_source"])  # the full rsl-rl checkpoint (critic, optimizer)
+    start = resolve(local_checkpoint or data.get("local_source", "default"))  # full rsl-rl checkpoint
 
     def coordinator(engine) -> torch.Tensor:
         a = coord.act(engine.tips, engine.goal, reach)
@@ -267,6 +266,5 @@ def finetune_local(checkpoint: str | Path, iterations: int = 150, num_envs: int 
     qnet = coord.qnet
     optim = torch.optim.Adam(qnet.parameters())
     optim.load_state_dict(data["optimizer"])
-    cfg = DQNConfig(**{**data["dqn_config"], "hidden": tuple(data["dqn_config"]["hidden"])})
-    save(path, qnet, optim, int(data["env_steps"]), cfg, n, result["checkpoint"], data["env_cfg"])
+    save(path, qnet, optim, int(data["env_steps"]), dqn_config(data), n, result["checkpoint"], data["env_cfg"])
     return {**result, "hierarchical_checkpoint": str(path)}

@@ -72,26 +72,9 @@ class GeometricCoordinator:
     def plan(self, tips: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return fabrik(tips, waypoint(tips[:, -1], goal, self.step), self.lo, self.hi, self.iters)
 
-
-class NearbyConfigurations:
-    """Sub-goals for phase 2b: the tips of a random configuration near the current one (all segments at once).
-
-    Whole-chain plans such as the IK oracle's hand every segment the tip of one consistent configuration, a
-    joint-space step away; this draws such plans without a goal: ``q + U(-s, s)`` per joint, clipped to the
-    limits, with ``s ~ U(0, max_step)`` per arm.
-    """
-
-    def __init__(self, max_step: float = 1.2, seed: int = 0):
-        self.max_step = max_step
-        self.generator = torch.Generator().manual_seed(seed)
-
     def __call__(self, engine) -> torch.Tensor:
-        q = engine.q.reshape(engine.b, -1)
-        u = torch.rand(q.shape, generator=self.generator, dtype=q.dtype) * 2.0 - 1.0
-        s = torch.rand((engine.b, 1), generator=self.generator, dtype=q.dtype) * self.max_step
-        lo, hi = engine.lower.repeat(engine.n), engine.upper.repeat(engine.n)
-        target = torch.clamp(q + s * u.to(q.device), lo, hi)
-        return engine.chain_frames_fn(target)[:, 1:, :3, 3]
+        """Sub-goals for every arm of a batched engine (those of non-deciding arms are ignored)."""
+        return self.plan(engine.tips, engine.goal)
 
 
 class IKPlanner:
@@ -107,12 +90,15 @@ class IKPlanner:
 
         self.kin, self.max_step = ArmKinematics(arm), max_step
 
-    def __call__(self, engine) -> torch.Tensor:
+    def __call__(self, engine, steps: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, 3) sub-goals for the deciding arms of ``engine`` (the others keep theirs); ``steps`` (B,) rad
+        per arm overrides ``max_step``."""
         q = engine.q.reshape(engine.b, -1).double().cpu().numpy()
         goal = engine.goal.double().cpu().numpy()
         out = engine.subgoal_world.clone()
         for i in torch.nonzero(engine.decision)[:, 0].tolist():
-            out[i] = torch.as_tensor(self.plan(q[i], goal[i], self.max_step))
+            step = self.max_step if steps is None else float(steps[i])
+            out[i] = torch.as_tensor(self.plan(q[i], goal[i], step), dtype=out.dtype)
         return out
 
     def plan(self, q: np.ndarray, goal: np.ndarray, max_step: float) -> np.ndarray:

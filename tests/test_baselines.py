@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from agents import flat, flat_dqn
@@ -40,6 +41,21 @@ def test_phase_2b_finetunes_the_local_policy(tmp_path):
         assert torch.equal(both["local"]["actor_state_dict"][key], value)
 
 
+def test_continuous_coordinator_smoke(tmp_path):
+    from agents import coordinator_ppo
+
+    assert coordinator_ppo.step_size(torch.tensor([-1.0, 1.0])).tolist() == pytest.approx([0.05, 0.05 * 2**7])
+    env = coordinator_ppo.CoordinatorVecEnv(4, num_segments=2, subgoal_period=3, max_cycles=8)
+    obs = env.get_observations()["policy"]
+    assert obs.shape == (4, 10) and torch.all(obs[:, -1] == 1)  # every arm decides at reset
+    for _ in range(9):
+        obs, rewards, dones, extras = env.step(torch.zeros(4, 1))
+    assert torch.isfinite(rewards).all() and "time_outs" in extras
+    result = coordinator_ppo.train(2, num_envs=8, iterations=2, log_dir=str(tmp_path))
+    ev = coordinator_ppo.evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
+    assert ev["coordinator"] == "ppo" and 0.0 <= ev["success_rate"] <= 1.0
+
+
 def test_paper_experiment_smoke(tmp_path):
     rows = paper.run(segments=(2,), seeds=(0,), arm_steps=6400, out=tmp_path, count_pretraining=False,
                      eval_arms=8, progress=False)
@@ -66,3 +82,7 @@ def test_cli_train_coordinator_and_flat(tmp_path, capsys):
                  "--log-dir", str(tmp_path / "f"), "--threads", "1"]) == 0
     out = capsys.readouterr().out
     assert json.loads(out[out.index("{") :])["eval"]["controller"] == "flat-ppo"
+    assert main(["train", "flat", "--algo", "dqn", "--num-segments", "2", "--num-envs", "8", "--env-steps", "60",
+                 "--log-dir", str(tmp_path / "d"), "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert json.loads(out[out.index("{") :])["eval"]["controller"] == "flat-dqn"

@@ -126,7 +126,7 @@ def test_local_vec_env_under_a_coordinator():
 
 def test_extend_experiment_smoke(tmp_path):
     rows = extend.run(segments=(2, 3), env_steps=30, num_arms=8, out=tmp_path, progress=False)
-    assert {r["coordinator"] for r in rows} == {"dqn", "ik-oracle", "ik-oracle-step-0.3"}
+    assert {r["coordinator"] for r in rows} == {"dqn", "ik-oracle", "ik-oracle-step-0.3", "geometric-fabrik"}
     for name in ("extend.csv", "extend.png", "extend.md"):
         assert (tmp_path / name).stat().st_size > 0
     assert "| 3 | dqn |" in (tmp_path / "extend.md").read_text()
@@ -134,3 +134,9 @@ def test_extend_experiment_smoke(tmp_path):
 
 def test_shipped_files_exist():
     assert (SHIPPED / "hierarchical_default_n4.pt").is_file()
+
+
+def test_evaluate_scripted_reference_json(capsys):
+    assert main(["evaluate", "scripted", "--task", "reach", "--num-segments", "2", "--episodes", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["coordinator"] == "ik-oracle" and result["episodes"] == 2

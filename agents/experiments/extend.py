@@ -1,14 +1,14 @@
 """More segments without retraining: the local policy trained on 4 segments, unchanged, on longer arms.
 
 For every N the DQN coordinator is retrained (its input is N x 3 tips + goal) over the frozen local policy;
-the scripted IK-oracle coordinator (full solution, and a 0.3 rad step toward it) is measured alongside.
+the scripted references are measured alongside: the IK-oracle coordinator (full solution, and a 0.3 rad step
+toward it) and the geometric one (FABRIK on the tip points, no arm model beyond the segment span).
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 
 from segmented_arm_env.config import make_config
@@ -16,7 +16,7 @@ from segmented_arm_env.config import make_config
 from ..checkpoints import policy_from_checkpoint
 from ..coordinator import DQNConfig, evaluate_batched, train
 from ..hierarchy import reach_rollout
-from ..planning import IKPlanner
+from ..planning import GeometricCoordinator, IKPlanner
 from ..rollout import markdown_table
 
 COLUMNS = ["num_segments", "coordinator", "success_rate", "mean_final_error", "mean_steps", "train_wall_s"]
@@ -36,11 +36,12 @@ def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 
                         log_dir=str(out / f"coordinator_n{n}"), progress=progress)
         result = evaluate_batched(trained["checkpoint"], num_arms, seed + 10_000, num_segments=n)
         rows.append(_row(n, "dqn", result, trained["wall_time_s"], trained["checkpoint"]))
-        for name, step in (("ik-oracle", math.inf), ("ik-oracle-step-0.3", 0.3)):
-            planner = IKPlanner(make_config(num_segments=n).arm, step)
+        arm = make_config(num_segments=n).arm
+        for name, planner in (("ik-oracle", IKPlanner(arm)), ("ik-oracle-step-0.3", IKPlanner(arm, 0.3)),
+                              ("geometric-fabrik", GeometricCoordinator(arm))):
             rows.append(_row(n, name, reach_rollout(planner, policy, n, num_arms, seed + 10_000), 0.0, ""))
         if progress:
-            print(json.dumps(rows[-3:]))
+            print(json.dumps(rows[-4:]))
     write(rows, out)
     return rows
 

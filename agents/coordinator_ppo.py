@@ -1,0 +1,121 @@
+"""The continuous coordinator variant: rsl-rl PPO chooses how far each plan steps toward the IK solution.
+
+Same plans as the DQN coordinator, with the discrete step table replaced by one continuous action
+``a in [-1, 1]`` -> step ``0.05 * 2 ** (3.5 * (a + 1))`` rad (0.05 .. 6.4: the full solution). The rsl-rl view
+has one row per arm and acts at every env step, as ``coordinator_0`` does in the PettingZoo env: the action
+is applied when the arm's coordinator decides and ignored in between; the reward is the window's global
+reward, paid when the window closes.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from segmented_arm_env.config import make_config
+from segmented_arm_env.vec_env import TorchArm
+
+from .checkpoints import policy_from_checkpoint
+from .coordinator import SUCCESS_BONUS, features
+from .hierarchy import local_actions, reach_rollout
+from .local import TRAIN_CFG, SegarmRunner
+from .planning import IKPlanner
+
+PPO_CFG = copy.deepcopy(TRAIN_CFG)
+PPO_CFG["actor"].update(hidden_dims=[64, 64], distribution_cfg={"class_name": "GaussianDistribution",
+                                                                 "init_std": 0.5})
+PPO_CFG["critic"].update(hidden_dims=[64, 64])
+PPO_CFG["algorithm"]["gamma"] = 0.99
+PPO_CFG["obs_groups"] = {"actor": ["policy"], "critic": ["policy"]}
+
+
+def step_size(action: torch.Tensor) -> torch.Tensor:
+    """Continuous action in [-1, 1] -> joint-space step (rad) toward the IK solution."""
+    return 0.05 * 2.0 ** (3.5 * (action.clamp(-1.0, 1.0) + 1.0))
+
+
+def observation(engine, reach: float) -> torch.Tensor:
+    """(B, 3N + 4): the DQN's input (tips, goal) and whether the coordinator acts this step."""
+    return torch.cat([features(engine.tips, engine.goal, reach), engine.decision[:, None].float()], dim=-1)
+
+
+class CoordinatorVecEnv(VecEnv):
+    """rsl-rl view of the coordinator over a frozen local policy: rows = arms, one action (the plan's step)."""
+
+    def __init__(self, num_envs: int, num_segments: int = 4, local: str = "default", seed: int = 0, **cfg):
+        cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, **cfg}
+        self.cfg = make_config(num_segments=num_segments, subgoal_source="coordinator",
+                               coordinator_action="continuous", **cfg)
+        self.engine = TorchArm(self.cfg, num_envs, seed=seed).engine
+        self.policy = policy_from_checkpoint(local)[0]
+        self.planner = IKPlanner(self.cfg.arm)
+        self.reach = float(self.cfg.arm.reach)
+        self.num_envs, self.num_actions = num_envs, 1
+        self.max_episode_length, self.device = self.cfg.max_cycles, torch.device("cpu")
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.engine.steps
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.engine.steps[:] = value.to(self.engine.steps)
+
+    def get_observations(self) -> TensorDict:
+        e = self.engine
+        return TensorDict({"policy": observation(e, self.reach)}, batch_size=[self.num_envs])
+
+    def step(self, actions: torch.Tensor):
+        e = self.engine
+        coord = self.planner(e, step_size(actions[:, 0].detach())) if bool(e.decision.any()) else None
+        with torch.no_grad():
+            out = e.step(local_actions(self.policy, e), coord)
+        done = out.terminated | out.truncated
+        log = {"/distance_to_goal": out.distance.mean()}
+        if done.any():
+            log["/episode_success"] = out.success[done].float().mean()
+        e.reset(torch.nonzero(done)[:, 0])
+        time_outs = out.truncated & ~out.terminated
+        return self.get_observations(), out.coordinator_reward.float(), done, {"time_outs": time_outs, "log": log}
+
+    def reset(self):
+        self.engine.reset()
+        return self.get_observations(), {}
+
+
+def train(num_segments: int = 4, num_envs: int = 128, iterations: int = 100, seed: int = 0,
+          log_dir: str | None = "runs/coordinator_ppo", local: str = "default") -> dict:
+    torch.manual_seed(seed)
+    env = CoordinatorVecEnv(num_envs, num_segments, local, seed)
+    cfg = copy.deepcopy(PPO_CFG)
+    cfg["seed"] = seed
+    meta = {"kind": "coordinator_ppo", "num_segments_trained": num_segments, "local_source": str(local),
+            "actor_cfg": PPO_CFG["actor"], "obs_dim": 3 * num_segments + 4, "num_actions": 1}
+    runner = SegarmRunner(env, cfg, log_dir, "cpu", meta)
+    t0 = time.time()
+    runner.learn(iterations)
+    wall = time.time() - t0
+    path = str(Path(log_dir) / f"model_{runner.current_learning_iteration}.pt") if log_dir else None
+    steps = iterations * cfg["num_steps_per_env"] * num_envs
+    return {"checkpoint": path, "wall_time_s": wall, "arm_steps": steps, "iterations": iterations}
+
+
+@torch.inference_mode()
+def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0) -> dict:
+    """Reach success with the actor's mean step at every decision, over the local policy it was trained with."""
+    actor, meta = policy_from_checkpoint(checkpoint, kind="coordinator_ppo")
+    n = int(meta["num_segments_trained"])
+    local = policy_from_checkpoint(meta["local_source"])[0]
+    arm = make_config(num_segments=n).arm
+    planner, reach = IKPlanner(arm), float(arm.reach)
+
+    def plan(engine):
+        obs = TensorDict({"policy": observation(engine, reach)}, batch_size=[engine.b])
+        return planner(engine, step_size(actor(obs)[:, 0]))
+
+    return {**reach_rollout(plan, local, n, num_arms, seed), "coordinator": "ppo"}
