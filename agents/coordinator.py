@@ -50,12 +50,16 @@ class PlanActions:
 
 def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 0, config: DQNConfig | None = None,
           log_dir: str | None = "runs/coordinator", resume: str | None = None, progress: bool = True,
-          **env_cfg) -> dict:
-    """Train the DQN coordinator with the local policy frozen; returns the checkpoint path and statistics."""
+          save_every: int | None = None, **env_cfg) -> dict:
+    """Train the DQN coordinator with the local policy frozen; returns the checkpoint path and statistics.
+
+    ``resume`` restores the Q-network, the optimiser and the step count (so epsilon goes on decaying), not the
+    replay buffer. ``save_every``: also write a checkpoint every this many env steps (learning curves).
+    """
     cfg = config or DQNConfig()
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    policy, local_meta = policy_from_checkpoint(local_checkpoint)
+    policy = policy_from_checkpoint(local_checkpoint)[0]
     # window reward = distance gained, and a bonus on success worth about a whole episode's progress: the
     # coordinator must prefer plans that end at the goal over plans that only get close fast
     env_cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, **env_cfg}
@@ -84,7 +88,8 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
     action = torch.zeros(b, dtype=torch.long)
     pending = torch.zeros(b, dtype=torch.bool)
     successes, episodes, losses, t0 = [], 0, [], time.time()
-    for step in tqdm(range(start_step, start_step + cfg.env_steps), disable=not progress, desc="coordinator DQN"):
+    end = start_step + cfg.env_steps
+    for step in tqdm(range(start_step, end), disable=not progress, desc="coordinator DQN"):
         if bool(engine.decision.any()):  # choose for the deciding arms (eps-greedy), keep the others
             eps = epsilon(cfg, step)
             with torch.no_grad():
@@ -117,6 +122,9 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
             losses.append(update(qnet, target, optim, replay.sample(cfg.batch_size, gen), cfg))
         if (step + 1) % cfg.target_update == 0:
             target.load_state_dict(qnet.state_dict())
+        if log_dir is not None and save_every and (step + 1) % save_every == 0 and step + 1 < end:
+            save(Path(log_dir) / f"coordinator_{step + 1}.pt", qnet, optim, step + 1, cfg, num_segments,
+                 local_checkpoint, env_cfg)
         if writer is not None and (step + 1) % 50 == 0:
             recent = successes[-200:]
             writer.add_scalar("coordinator/epsilon", epsilon(cfg, step), step + 1)
@@ -126,7 +134,6 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
                 writer.add_scalar("coordinator/loss", float(np.mean(losses[-50:])), step + 1)
             writer.add_scalar("coordinator/distance_to_goal", float(out.distance.mean()), step + 1)
     wall = time.time() - t0
-    end = start_step + cfg.env_steps
     result = {"env_steps": end, "arm_steps": cfg.env_steps * b, "episodes": episodes, "wall_time_s": wall,
               "train_success_last_200": float(np.mean(successes[-200:])) if successes else 0.0,
               "final_loss": float(np.mean(losses[-50:])) if losses else float("nan"), "checkpoint": None}

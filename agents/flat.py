@@ -25,23 +25,25 @@ FLAT_CFG["algorithm"]["gamma"] = 0.99
 
 
 def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",
-                **env_cfg) -> tuple[SegarmRunner, FlatArmVecEnv]:
+                save_interval: int | None = None, **env_cfg) -> tuple[SegarmRunner, FlatArmVecEnv]:
     torch.manual_seed(seed)
     env_cfg = {**FLAT_ENV, **env_cfg}
     env = FlatArmVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed, **env_cfg)
     cfg = copy.deepcopy(FLAT_CFG)
     cfg["seed"] = seed
+    cfg["save_interval"] = save_interval or cfg["save_interval"]
     meta = {"kind": "flat", "num_segments_trained": num_segments, "env_cfg": env_cfg, "actor_cfg": FLAT_CFG["actor"],
             "obs_dim": int(env.get_observations()["policy"].shape[-1]), "num_actions": env.num_actions}
     return SegarmRunner(env, cfg, log_dir, device, meta), env
 
 
 def train(num_envs: int = 512, num_segments: int = 4, iterations: int = 300, seed: int = 0,
-          log_dir: str | None = "runs/flat_ppo", resume: str | None = None, device: str = "cpu", **env_cfg) -> dict:
+          log_dir: str | None = "runs/flat_ppo", resume: str | None = None, device: str = "cpu",
+          save_interval: int | None = None, **env_cfg) -> dict:
     """Train (or resume) flat PPO; returns the checkpoint path, wall time and env-step count."""
     from .checkpoints import load_checkpoint
 
-    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, **env_cfg)
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, save_interval, **env_cfg)
     if resume:
         load_checkpoint(resume, "flat")
         runner.load(resume)

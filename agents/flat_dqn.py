@@ -39,8 +39,11 @@ def default_config() -> DQNConfig:
 
 
 def train(num_segments: int = 4, seed: int = 0, config: DQNConfig | None = None, log_dir: str | None = "runs/flat_dqn",
-          progress: bool = True, **env_cfg) -> dict:
-    """Train flat DQN on ``FlatArmVecEnv``; returns the checkpoint path and statistics."""
+          progress: bool = True, save_every: int | None = None, **env_cfg) -> dict:
+    """Train flat DQN on ``FlatArmVecEnv``; returns the checkpoint path and statistics.
+
+    ``save_every``: also write a checkpoint every this many env steps (learning curves).
+    """
     cfg = config or default_config()
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
@@ -73,6 +76,8 @@ def train(num_segments: int = 4, seed: int = 0, config: DQNConfig | None = None,
             losses.append(update(qnet, target, optim, replay.sample(cfg.batch_size, gen), cfg))
         if (step + 1) % cfg.target_update == 0:
             target.load_state_dict(qnet.state_dict())
+        if log_dir is not None and save_every and (step + 1) % save_every == 0 and step + 1 < cfg.env_steps:
+            _save(Path(log_dir) / f"flat_dqn_{step + 1}.pt", qnet, cfg, num_segments, env_cfg, obs.shape[-1])
         if writer is not None and (step + 1) % 50 == 0:
             writer.add_scalar("flat_dqn/epsilon", epsilon(cfg, step), step + 1)
             writer.add_scalar("flat_dqn/distance_to_goal", float(env.last_distance.mean()), step + 1)
@@ -87,10 +92,15 @@ def train(num_segments: int = 4, seed: int = 0, config: DQNConfig | None = None,
     if log_dir is not None:
         writer.close()
         path = Path(log_dir) / f"flat_dqn_{cfg.env_steps}.pt"
-        torch.save({"kind": "flat_dqn", "q_state_dict": qnet.state_dict(), "dqn_config": asdict(cfg),
-                    "num_segments": num_segments, "env_cfg": env_cfg, "obs_dim": int(obs.shape[-1])}, path)
+        _save(path, qnet, cfg, num_segments, env_cfg, obs.shape[-1])
         result["checkpoint"] = str(path)
     return result
+
+
+def _save(path: Path, qnet, cfg: DQNConfig, num_segments: int, env_cfg: dict, obs_dim: int) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"kind": "flat_dqn", "q_state_dict": qnet.state_dict(), "dqn_config": asdict(cfg),
+                "num_segments": num_segments, "env_cfg": env_cfg, "obs_dim": int(obs_dim)}, path)
 
 
 @torch.no_grad()

@@ -1,5 +1,6 @@
 """Flat baselines (PPO through rsl-rl, DQN over joint steps), phase 2b and the paper experiment at smoke size."""
 
+import csv
 import math
 
 import pytest
@@ -61,7 +62,8 @@ def test_paper_experiment_smoke(tmp_path):
                      eval_arms=8, progress=False)
     assert {r["method"] for r in rows} == set(paper.METHODS)
     assert all(r["arm_steps"] == 6400 and 0.0 <= r["success_rate"] <= 1.0 for r in rows)
-    for name in ("paper.csv", "paper_curves.csv", "fig5_success.png", "fig6_reward.png", "table1.md"):
+    for name in ("paper.csv", "paper_curves.csv", "paper_reward.csv", "fig5_success.png", "fig6_reward.png",
+                 "table1.md"):
         assert (tmp_path / name).stat().st_size > 0
     assert "| 12 | hierarchical | 1 |" in (tmp_path / "table1.md").read_text()
     assert paper.pretraining_arm_steps() > 1_000_000
@@ -86,3 +88,6 @@ def test_cli_train_coordinator_and_flat(tmp_path, capsys):
                  "--log-dir", str(tmp_path / "d"), "--threads", "1"]) == 0
     out = capsys.readouterr().out
     assert json.loads(out[out.index("{") :])["eval"]["controller"] == "flat-dqn"
+    curve = list(csv.DictReader((tmp_path / "paper_curves.csv").open()))
+    assert {c["method"] for c in curve} == set(paper.METHODS)  # held-out success at several checkpoints
+    assert len([c for c in curve if c["method"] == "hierarchical"]) >= 2

@@ -5,13 +5,16 @@ one step) per run. The hierarchical runs reuse the phase-1 local policy (trained
 every N); by default its cost is added to the flat methods' budget so that the comparison is at equal total
 compute (``count_pretraining=False`` compares phase 2 alone). Outputs, as in the paper: the success-rate trend
 during training (Fig. 5), the moving reward (Fig. 6: the dense reward, minus the mean end-effector distance),
-and Table I (final success and error on held-out goals, mean +- std over seeds).
+and Table I (final success and error on held-out goals, mean +- std over seeds). The success trend is measured
+on held-out goals at a few checkpoints of every run: the training success of completed episodes is biased
+upward, since successful episodes end first.
 """
 
 from __future__ import annotations
 
 import csv
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +28,7 @@ from ..rollout import markdown_table
 
 METHODS = ("hierarchical", "flat-ppo", "flat-dqn")
 DQN_ARMS, PPO_ENVS = 128, 512
-# TensorBoard tags of each method: (success, distance to goal), and the arm-steps per logged step
+# TensorBoard tags of each method: (training success, distance to goal)
 _TAGS = {"hierarchical": ("coordinator/episode_success", "coordinator/distance_to_goal"),
          "flat-dqn": ("flat_dqn/episode_success", "flat_dqn/distance_to_goal"),
          "flat-ppo": ("/episode_success", "/distance_to_goal")}
@@ -39,40 +42,54 @@ def pretraining_arm_steps(local: str = "default") -> int:
 
 
 def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: str = "default",
-            eval_arms: int = 256, progress: bool = False) -> dict:
-    """Train one method on one arm size with one seed; evaluate on held-out goals."""
+            eval_arms: int = 256, points: int = 5, progress: bool = False) -> tuple[dict, list[dict]]:
+    """Train one method on one arm size with one seed; evaluate on held-out goals at ``points`` checkpoints.
+
+    Returns the final result row and the learning-curve rows (held-out success and error vs arm-steps).
+    """
     log = out / f"{method}_n{n}_s{seed}"
     t0 = time.time()
+    dqn_steps = max(1, arm_steps // DQN_ARMS)
+    dqn = DQNConfig(num_arms=DQN_ARMS, env_steps=dqn_steps, eps_decay=max(1, dqn_steps // 2),
+                    learning_starts=min(1000, arm_steps // 4), eps_end=0.1 if method == "flat-dqn" else 0.05)
     if method == "hierarchical":
-        cfg = DQNConfig(num_arms=DQN_ARMS, env_steps=max(1, arm_steps // DQN_ARMS),
-                        eps_decay=max(1, arm_steps // DQN_ARMS // 2), learning_starts=min(1000, arm_steps // 4))
-        ck = coordinator.train(n, local, seed, cfg, log_dir=str(log), progress=progress)["checkpoint"]
-        result = coordinator.evaluate_batched(ck, eval_arms, seed + 10_000, num_segments=n)
+        coordinator.train(n, local, seed, dqn, log_dir=str(log), progress=progress,
+                          save_every=max(1, dqn_steps // points))
+        files, per_step = "coordinator_*.pt", DQN_ARMS
+        evaluate = partial(coordinator.evaluate_batched, num_segments=n)
     elif method == "flat-ppo":
         iters = max(1, arm_steps // (PPO_ENVS * TRAIN_CFG["num_steps_per_env"]))
-        ck = flat.train(PPO_ENVS, n, iters, seed, log_dir=str(log))["checkpoint"]
-        result = flat.evaluate_batched(ck, eval_arms, seed + 10_000)
+        flat.train(PPO_ENVS, n, iters, seed, log_dir=str(log), save_interval=max(1, iters // points))
+        files, per_step = "model_*.pt", PPO_ENVS * TRAIN_CFG["num_steps_per_env"]
+        evaluate = flat.evaluate_batched
     elif method == "flat-dqn":
-        cfg = DQNConfig(num_arms=DQN_ARMS, env_steps=max(1, arm_steps // DQN_ARMS), eps_end=0.1,
-                        eps_decay=max(1, arm_steps // DQN_ARMS // 2), learning_starts=min(1000, arm_steps // 4))
-        ck = flat_dqn.train(n, seed, cfg, log_dir=str(log), progress=progress)["checkpoint"]
-        result = flat_dqn.evaluate_batched(ck, eval_arms, seed + 10_000)
+        flat_dqn.train(n, seed, dqn, log_dir=str(log), progress=progress, save_every=max(1, dqn_steps // points))
+        files, per_step = "flat_dqn_*.pt", DQN_ARMS
+        evaluate = flat_dqn.evaluate_batched
     else:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
-    return {"method": method, "dof": 6 * n, "num_segments": n, "seed": seed, "arm_steps": arm_steps,
-            "success_rate": result["success_rate"], "mean_final_error": result["mean_final_error"],
-            "wall_time_s": round(time.time() - t0, 1), "log_dir": str(log)}
+    wall = time.time() - t0
+    checkpoints = sorted(log.glob(files), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
+    curve = []
+    for k, path in enumerate(checkpoints):
+        last = k == len(checkpoints) - 1
+        result = evaluate(path, eval_arms if last else max(1, eval_arms // 2), seed + 10_000)
+        step = int(path.stem.rsplit("_", 1)[1]) + (1 if method == "flat-ppo" else 0)  # rsl-rl counts from 0
+        curve.append({"method": method, "dof": 6 * n, "seed": seed, "arm_steps": step * per_step,
+                      "success": result["success_rate"], "final_error": result["mean_final_error"]})
+    row = {"method": method, "dof": 6 * n, "num_segments": n, "seed": seed, "arm_steps": arm_steps,
+           "success_rate": result["success_rate"], "mean_final_error": result["mean_final_error"],
+           "wall_time_s": round(wall, 1), "log_dir": str(log)}
+    return row, curve
 
 
-def curves(row: dict) -> list[dict]:
-    """The training curve of one run from its TensorBoard log, on an arm-steps axis."""
+def moving_reward(row: dict) -> list[dict]:
+    """The training reward curve of one run (dense reward: minus the mean end-effector distance), on arm-steps."""
     method = row["method"]
-    success_tag, dist_tag = _TAGS[method]
-    series = read_scalars(row["log_dir"], [success_tag, dist_tag])
+    series = read_scalars(row["log_dir"], [_TAGS[method][1]])[_TAGS[method][1]]
     per_step = PPO_ENVS * TRAIN_CFG["num_steps_per_env"] if method == "flat-ppo" else DQN_ARMS
-    success = dict(series[success_tag])
     return [{"method": method, "dof": row["dof"], "seed": row["seed"], "arm_steps": (s + 1) * per_step,
-             "success": success.get(s, ""), "moving_reward": -v} for s, v in series[dist_tag]]
+             "moving_reward": -v} for s, v in series]
 
 
 def run(segments=(2, 4, 8), seeds=(0, 1, 2), arm_steps: int = 1_000_000, out: str | Path = "runs/paper",
@@ -85,10 +102,14 @@ def run(segments=(2, 4, 8), seeds=(0, 1, 2), arm_steps: int = 1_000_000, out: st
     jobs = [(m, n, s) for n in segments for m in methods for s in seeds]
     from tqdm import tqdm
 
+    curves, rewards = [], []
     for method, n, seed in tqdm(jobs, disable=not progress, desc="paper runs"):
         budget = arm_steps + (extra if method != "hierarchical" else 0)
-        rows.append(run_one(method, n, seed, budget, out, local, eval_arms))
-    write(rows, [c for r in rows for c in curves(r)], out)
+        row, curve = run_one(method, n, seed, budget, out, local, eval_arms)
+        rows.append(row)
+        curves += curve
+        rewards += moving_reward(row)
+    write(rows, curves, rewards, out)
     return rows
 
 
@@ -108,30 +129,33 @@ def table(rows: list[dict]) -> str:
                            "wall s per run"], lines)
 
 
-def write(rows: list[dict], curve_rows: list[dict], out: Path) -> None:
+def write(rows: list[dict], curves: list[dict], rewards: list[dict], out: Path) -> None:
+    """paper.csv, paper_curves.csv, paper_reward.csv, fig5_success.png, fig6_reward.png, table1.md."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    for name, data in (("paper.csv", rows), ("paper_curves.csv", curve_rows)):
+    for name, data in (("paper.csv", rows), ("paper_curves.csv", curves), ("paper_reward.csv", rewards)):
         with (out / name).open("w", newline="") as f:
             if data:
                 w = csv.DictWriter(f, fieldnames=list(data[0]))
                 w.writeheader()
                 w.writerows(data)
     dofs = sorted({r["dof"] for r in rows})
-    for key, fname, ylabel in (("success", "fig5_success.png", "episode success (training, last 200)"),
-                               ("moving_reward", "fig6_reward.png", "moving reward (-distance to goal)")):
+    for data, key, fname, ylabel, marker in (
+            (curves, "success", "fig5_success.png", "success on held-out goals", "o"),
+            (rewards, "moving_reward", "fig6_reward.png", "moving reward (-mean distance to goal)", None)):
         fig, axes = plt.subplots(1, len(dofs), figsize=(4.5 * len(dofs), 3.4), squeeze=False)
+        first_seed = min((c["seed"] for c in data), default=0)
         for ax, dof in zip(axes[0], dofs, strict=True):
             for method in dict.fromkeys(r["method"] for r in rows):
-                for seed in sorted({c["seed"] for c in curve_rows}):
-                    pts = [(c["arm_steps"], c[key]) for c in curve_rows if c["method"] == method
-                           and c["dof"] == dof and c["seed"] == seed and c[key] != ""]
+                for seed in sorted({c["seed"] for c in data}):
+                    pts = [(c["arm_steps"], c[key]) for c in data
+                           if c["method"] == method and c["dof"] == dof and c["seed"] == seed]
                     if pts:
                         ax.plot(*zip(*pts, strict=True), color=f"C{METHODS.index(method)}", alpha=0.7,
-                                label=method if seed == 0 else None)
+                                marker=marker, label=method if seed == first_seed else None)
             ax.set_title(f"{dof} DOF")
             ax.set_xlabel("arm-steps")
             ax.grid(alpha=0.3)
