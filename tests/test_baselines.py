@@ -67,6 +67,9 @@ def test_paper_experiment_smoke(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     assert "| 12 | hierarchical | 1 |" in (tmp_path / "table1.md").read_text()
     assert paper.pretraining_arm_steps() > 1_000_000
+    curve = list(csv.DictReader((tmp_path / "paper_curves.csv").open()))
+    assert {c["method"] for c in curve} == set(paper.METHODS)  # held-out success at several checkpoints
+    assert len([c for c in curve if c["method"] == "hierarchical"]) >= 2
 
 
 def test_cli_train_coordinator_and_flat(tmp_path, capsys):
@@ -88,6 +91,3 @@ def test_cli_train_coordinator_and_flat(tmp_path, capsys):
                  "--log-dir", str(tmp_path / "d"), "--threads", "1"]) == 0
     out = capsys.readouterr().out
     assert json.loads(out[out.index("{") :])["eval"]["controller"] == "flat-dqn"
-    curve = list(csv.DictReader((tmp_path / "paper_curves.csv").open()))
-    assert {c["method"] for c in curve} == set(paper.METHODS)  # held-out success at several checkpoints
-    assert len([c for c in curve if c["method"] == "hierarchical"]) >= 2

@@ -151,8 +151,12 @@ def write(rows: list[dict], curves: list[dict], rewards: list[dict], out: Path) 
         for ax, dof in zip(axes[0], dofs, strict=True):
             for method in dict.fromkeys(r["method"] for r in rows):
                 for seed in sorted({c["seed"] for c in data}):
-                    pts = [(c["arm_steps"], c[key]) for c in data
+                    pts = [(c["arm_steps"], float(c[key])) for c in data
                            if c["method"] == method and c["dof"] == dof and c["seed"] == seed]
+                    if pts and marker is None:  # a moving average over (up to) 20 logged points
+                        w = min(20, len(pts))
+                        ys = np.convolve([y for _, y in pts], np.ones(w) / w, mode="valid")
+                        pts = list(zip([x for x, _ in pts][w - 1 :], ys, strict=True))
                     if pts:
                         ax.plot(*zip(*pts, strict=True), color=f"C{METHODS.index(method)}", alpha=0.7,
                                 marker=marker, label=method if seed == first_seed else None)
