@@ -1,10 +1,11 @@
-"""Geometric sub-goal planning for any N: FABRIK over the segment tips, batched in torch.
+"""Sub-goal planners for the batched engine: the geometric one (FABRIK) and the IK oracle.
 
-The coordinator's job is to turn one end-effector target into N tip targets that the segments can reach.
-FABRIK (forward-and-backward reaching IK, Aristidou & Lasenby 2011) does that on points alone: pull the tip
-chain to the target, then back to the base, keeping every segment's base-to-tip distance inside the range a
-segment can span. It knows nothing of joint limits or tip orientation; the local policy handles those, and
-the plan is redone from the current tips at every decision.
+A coordinator turns one end-effector goal into N tip targets the segments can reach. FABRIK (forward-and-
+backward reaching IK, Aristidou & Lasenby 2011) does it on points alone: pull the tip chain to the target, then
+back to the base, keeping every segment's base-to-tip distance inside the range a segment can span; it knows
+nothing of joint limits or tip orientation. The IK oracle solves damped-least-squares IK on the whole chain
+with Pinocchio and hands out the tips of that configuration (or of a step toward it). Both re-plan from the
+current state at every decision.
 """
 
 from __future__ import annotations
@@ -81,8 +82,9 @@ class IKPlanner:
     """The IK oracle on the batched engine: per deciding arm, Pinocchio DLS IK from its current angles.
 
     ``max_step`` (rad) limits the plan to a step along the joint-space line toward the IK solution: measured,
-    0.3 rad beats the full solution at 8 segments (94% vs 80% reach with the shipped local policy), since the
-    whole-chain solution puts the far sub-goals out of reach of their segments' current bases.
+    0.3 rad beats the full solution at 8 segments (91% vs 84% reach with the shipped local policy,
+    benchmarks/RESULTS.md), since the whole-chain solution puts the far sub-goals out of reach of their
+    segments' current bases.
     """
 
     def __init__(self, arm: ArmSpec, max_step: float = math.inf):
