@@ -228,8 +228,12 @@ class HierarchicalController:
     def act(self, observations: dict) -> dict:
         from segmented_arm_env.multiagent import COORDINATOR
 
-        actions = self.local.act(observations)
+        actions = self.local.act(observations)  # checks the segments' observations
+        if COORDINATOR not in observations:
+            raise ValueError(f"observations: missing {COORDINATOR!r}")
         obs, n = np.asarray(observations[COORDINATOR]), self.n
+        if obs.shape != (6 * n + 8,):
+            raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({6 * n + 8},), got {obs.shape}")
         if self._plan is None or obs[6 * n + 6] > 0.5:
             tips = torch.as_tensor(obs[: 3 * n], dtype=torch.float64).reshape(1, n, 3)
             goal = torch.as_tensor(obs[3 * n + 3 : 3 * n + 6], dtype=torch.float64)

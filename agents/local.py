@@ -117,7 +117,15 @@ class LocalController:
         return out.clamp(-1.0, 1.0).cpu().numpy()
 
     def act(self, observations: dict) -> dict:
-        actions = self.act_batch(np.stack([observations[a] for a in self.agents]))
+        missing = [a for a in self.agents if a not in observations]
+        if missing:
+            raise ValueError(f"observations: missing {missing} (this controller drives {self.num_segments} "
+                             f"segments: {self.agents[0]} .. {self.agents[-1]})")
+        obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
+        if obs.shape[1] != int(self.meta["obs_dim"]) or not np.isfinite(obs).all():
+            raise ValueError(f"observations: expected finite segment observations of size {self.meta['obs_dim']}, "
+                             f"got shape {obs.shape[1:]}")
+        actions = self.act_batch(obs)
         return dict(zip(self.agents, actions, strict=True))
 
 

@@ -140,3 +140,24 @@ def test_evaluate_scripted_reference_json(capsys):
     assert main(["evaluate", "scripted", "--task", "reach", "--num-segments", "2", "--episodes", "2", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["coordinator"] == "ik-oracle" and result["episodes"] == 2
+
+
+def test_controllers_reject_bad_observations(tmp_path):
+    controller = agents.load("default", kind="hierarchical", num_segments=4)
+    obs, _ = sae.parallel_env(num_segments=4).reset(seed=0)
+    with pytest.raises(ValueError, match="segment_3"):
+        controller.act({k: v for k, v in obs.items() if k != "segment_3"})
+    with pytest.raises(ValueError, match="coordinator_0"):
+        controller.act({k: v for k, v in obs.items() if k != COORDINATOR})
+    with pytest.raises(ValueError, match="finite"):
+        controller.act({**obs, "segment_1": np.full_like(obs["segment_1"], np.nan)})
+    with pytest.raises(ValueError, match="shape"):
+        controller.act({**obs, COORDINATOR: obs[COORDINATOR][:-1]})
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"kind": "local"}, foreign)
+    with pytest.raises(ValueError, match="not a segarm coordinator checkpoint"):
+        agents.load(str(foreign), kind="hierarchical", num_segments=4)
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="broken.pt"):
+        agents.load(str(broken), kind="hierarchical", num_segments=4)
