@@ -13,18 +13,18 @@ RSL_RL_KINDS = ("local", "flat", "coordinator_ppo")  # rsl-rl's checkpoint forma
 def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
     """``"default"`` -> the checkpoint of that kind shipped in the package; otherwise the path itself.
 
-    The local policy ships once (it runs on any N); coordinators ship per N (``hierarchical_default_n{N}.pt``).
+    The local policy ships once (it runs on any N); coordinators ship per N (``hierarchical_default_n{N}.pt``),
+    and an N-agnostic one (``hierarchical_default_any.pt``) serves every other N.
     """
     if str(checkpoint) != "default":
         return Path(checkpoint)
     if kind in ("hierarchical", "coordinator"):
         path = SHIPPED / f"hierarchical_default_n{num_segments}.pt"
-        if not path.is_file():
-            have = sorted(int(p.stem.rsplit("_n", 1)[1]) for p in SHIPPED.glob("hierarchical_default_n*.pt"))
-            raise ValueError(f"checkpoint 'default': no shipped hierarchical checkpoint for num_segments="
-                             f"{num_segments} (shipped: {have}); train one with "
-                             f"`segarm train coordinator --num-segments {num_segments}`")
-        return path
+        if path.is_file():
+            return path
+        if isinstance(num_segments, bool) or not isinstance(num_segments, int) or num_segments < 1:
+            raise ValueError(f"num_segments: expected an integer >= 1, got {num_segments!r}")
+        return SHIPPED / "hierarchical_default_any.pt"  # the N-agnostic coordinator
     path = SHIPPED / f"{kind}_default.pt"
     if not path.is_file():
         raise ValueError(f"checkpoint 'default': no shipped {kind!r} checkpoint (looked for {path})")

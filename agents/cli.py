@@ -120,14 +120,16 @@ def _train_coordinator(args) -> int:
     log_dir = args.log_dir or f"runs/coordinator_n{args.num_segments}"
     cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
                     eps_schedule=args.eps_schedule)
-    result = train(args.num_segments, args.local, args.seed, cfg, log_dir=log_dir, resume=args.resume)
+    result = train(args.num_segments, args.local, args.seed, cfg, log_dir=log_dir, resume=args.resume,
+                   agnostic=args.agnostic)
     csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve",
                                 ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
                                 title=f"DQN coordinator, {args.num_segments} segments, seed {args.seed}")
     result["eval"] = evaluate_batched(result["checkpoint"], 256, args.seed + 10_000, args.num_segments)
     result["learning_curve"] = [str(csv_path), str(png_path)]
     if args.ship:
-        result["shipped"] = _ship(result["checkpoint"], f"hierarchical_default_n{args.num_segments}.pt")
+        name = "any" if args.agnostic else f"n{args.num_segments}"
+        result["shipped"] = _ship(result["checkpoint"], f"hierarchical_default_{name}.pt")
     print(json.dumps(result, indent=1))
     return 0
 
@@ -252,6 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PPO iterations (local, flat; hierarchical: the phase-2b fine-tuning)")
     t.add_argument("--env-steps", type=int, default=6000, help="DQN (coordinator, flat dqn): batched env steps")
     t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
+    t.add_argument("--agnostic", action="store_true",
+                   help="coordinator: N-agnostic input (goal - end effector, end effector, goal): runs on any N")
     t.add_argument("--eps-schedule", choices=["linear", "exponential"], default="linear",
                    help="coordinator: epsilon decay")
     t.add_argument("--seed", type=int, default=0)

@@ -38,6 +38,17 @@ def features(tips: torch.Tensor, goal: torch.Tensor, reach: float) -> torch.Tens
     return torch.cat([tips.reshape(tips.shape[0], -1), goal], dim=-1).float() / reach
 
 
+def agnostic_features(tips: torch.Tensor, goal: torch.Tensor, reach: float) -> torch.Tensor:
+    """(B, 10) input of the N-agnostic coordinator: goal - end effector, end effector, goal, their distance."""
+    ee = tips[:, -1]
+    gap = goal - ee
+    return torch.cat([gap, ee, goal, gap.norm(dim=-1, keepdim=True)], dim=-1).float() / reach
+
+
+def obs_size(num_segments: int, agnostic: bool) -> int:
+    return 10 if agnostic else 3 * num_segments + 3
+
+
 class PlanActions:
     """Discrete coordinator action (B,) -> world-frame sub-goals for the deciding arms of an engine."""
 
@@ -50,11 +61,13 @@ class PlanActions:
 
 def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 0, config: DQNConfig | None = None,
           log_dir: str | None = "runs/coordinator", resume: str | None = None, progress: bool = True,
-          save_every: int | None = None, **env_cfg) -> dict:
+          save_every: int | None = None, agnostic: bool = False, **env_cfg) -> dict:
     """Train the DQN coordinator with the local policy frozen; returns the checkpoint path and statistics.
 
     ``resume`` restores the Q-network, the optimiser and the step count (so epsilon goes on decaying), not the
     replay buffer. ``save_every``: also write a checkpoint every this many env steps (learning curves).
+    ``agnostic``: the input does not depend on N (:func:`agnostic_features`), so the checkpoint coordinates an
+    arm of any N.
     """
     cfg = config or DQNConfig()
     torch.manual_seed(seed)
@@ -67,7 +80,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
                        **env_cfg)
     engine = TorchArm(ecfg, cfg.num_arms, seed=seed).engine
     reach, plans = float(ecfg.arm.reach), PlanActions(ecfg.arm)
-    obs_dim = 3 * num_segments + 3
+    obs_dim, feats = obs_size(num_segments, agnostic), agnostic_features if agnostic else features
     qnet = q_network(obs_dim, cfg.hidden, len(STEPS))
     optim = torch.optim.Adam(qnet.parameters(), lr=cfg.learning_rate)
     start_step = 0
@@ -84,7 +97,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
 
         writer = SummaryWriter(log_dir)
     b = cfg.num_arms
-    state = features(engine.tips, engine.goal, reach)
+    state = feats(engine.tips, engine.goal, reach)
     action = torch.zeros(b, dtype=torch.long)
     pending = torch.zeros(b, dtype=torch.bool)
     successes, episodes, losses, t0 = [], 0, [], time.time()
@@ -105,7 +118,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
             out = engine.step(local_actions(policy, engine), coord)
         done = out.terminated | out.truncated
         closing = pending & (engine.decision | done)
-        next_state = features(engine.tips, engine.goal, reach)
+        next_state = feats(engine.tips, engine.goal, reach)
         if bool(closing.any()):
             ids = torch.nonzero(closing)[:, 0]
             replay.add(state[ids], action[ids], out.coordinator_reward[ids].float(), next_state[ids],
@@ -116,7 +129,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
             successes += out.success[ids].tolist()
             episodes += len(ids)
             engine.reset(ids)
-            next_state = features(engine.tips, engine.goal, reach)
+            next_state = feats(engine.tips, engine.goal, reach)
         state = next_state
         if len(replay) >= cfg.learning_starts:
             losses.append(update(qnet, target, optim, replay.sample(cfg.batch_size, gen), cfg))
@@ -124,7 +137,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
             target.load_state_dict(qnet.state_dict())
         if log_dir is not None and save_every and (step + 1) % save_every == 0 and step + 1 < end:
             save(Path(log_dir) / f"coordinator_{step + 1}.pt", qnet, optim, step + 1, cfg, num_segments,
-                 local_checkpoint, env_cfg)
+                 local_checkpoint, env_cfg, agnostic)
         if writer is not None and (step + 1) % 50 == 0:
             recent = successes[-200:]
             writer.add_scalar("coordinator/epsilon", epsilon(cfg, step), step + 1)
@@ -140,13 +153,13 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
     if log_dir is not None:
         writer.close()
         path = Path(log_dir) / f"coordinator_{end}.pt"
-        save(path, qnet, optim, end, cfg, num_segments, local_checkpoint, env_cfg)
+        save(path, qnet, optim, end, cfg, num_segments, local_checkpoint, env_cfg, agnostic)
         result["checkpoint"] = str(path)
     return result
 
 
 def save(path: str | Path, qnet, optim, env_steps: int, cfg: DQNConfig, num_segments: int,
-         local_checkpoint: str, env_cfg: dict) -> None:
+         local_checkpoint: str, env_cfg: dict, agnostic: bool = False) -> None:
     """A self-contained hierarchical checkpoint: the Q-network and the local policy it was trained over."""
     local = load_checkpoint(local_checkpoint)
     path = Path(path)
@@ -154,6 +167,7 @@ def save(path: str | Path, qnet, optim, env_steps: int, cfg: DQNConfig, num_segm
     torch.save({"kind": "coordinator", "q_state_dict": qnet.state_dict(), "optimizer": optim.state_dict(),
                 "env_steps": env_steps, "dqn_config": asdict(cfg), "num_segments": num_segments,
                 "steps_table": list(STEPS), "env_cfg": env_cfg, "local_source": str(local_checkpoint),
+                "agnostic": agnostic,
                 "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}}, path)
 
 
@@ -163,12 +177,17 @@ def dqn_config(data: dict) -> DQNConfig:
 
 
 class DQNCoordinator:
-    """Greedy DQN coordinator from a checkpoint: ``act(tips (B, N, 3), goal (B, 3)) -> action index (B,)``."""
+    """Greedy DQN coordinator from a checkpoint: ``act(tips (B, N, 3), goal (B, 3)) -> action index (B,)``.
+
+    An N-agnostic checkpoint (trained with ``agnostic=True``) coordinates any N; the others only theirs.
+    """
 
     def __init__(self, checkpoint: str | Path, num_segments: int = 4):
         data = load_checkpoint(checkpoint, "coordinator", num_segments)
-        self.num_segments = int(data["num_segments"])
-        self.qnet = q_network(3 * self.num_segments + 3, dqn_config(data).hidden, len(STEPS))
+        self.agnostic = bool(data.get("agnostic", False))
+        self.num_segments = num_segments if self.agnostic else int(data["num_segments"])
+        self.features = agnostic_features if self.agnostic else features
+        self.qnet = q_network(obs_size(self.num_segments, self.agnostic), dqn_config(data).hidden, len(STEPS))
         try:
             self.qnet.load_state_dict(data["q_state_dict"])
         except RuntimeError as exc:
@@ -178,10 +197,10 @@ class DQNCoordinator:
 
     @torch.no_grad()
     def act(self, tips: torch.Tensor, goal: torch.Tensor, reach: float) -> torch.Tensor:
-        if tips.shape[1] != self.num_segments:
+        if not self.agnostic and tips.shape[1] != self.num_segments:
             raise ValueError(f"num_segments: this coordinator was trained for {self.num_segments} segments, "
                              f"got an arm of {tips.shape[1]}")
-        return self.qnet(features(tips, goal, reach)).argmax(-1)
+        return self.qnet(self.features(tips, goal, reach)).argmax(-1)
 
 
 def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0, num_segments: int = 4,

@@ -72,9 +72,15 @@ def test_shipped_hierarchy_loads_for_n(n):
     assert np.allclose(env.subgoals, controller.act(obs)[COORDINATOR], atol=1e-5)
 
 
-def test_missing_shipped_size_is_a_clear_error():
-    with pytest.raises(ValueError, match="num_segments=7"):
-        agents.load("default", kind="hierarchical", num_segments=7)
+def test_sizes_without_their_own_coordinator_get_the_n_agnostic_one():
+    controller = agents.load("default", kind="hierarchical", num_segments=7)
+    assert controller.coordinator.agnostic
+    env = sae.parallel_env(num_segments=7, max_cycles=3)
+    obs, _ = env.reset(seed=0)
+    env.step(controller.act(obs))
+    assert not agents.load("default", kind="hierarchical", num_segments=8).coordinator.agnostic
+    with pytest.raises(ValueError, match="num_segments"):
+        agents.load("default", kind="hierarchical", num_segments=0)
 
 
 def test_evaluate_default_reach_json(capsys):
@@ -161,3 +167,13 @@ def test_controllers_reject_bad_observations(tmp_path):
     broken.write_bytes(b"garbage")
     with pytest.raises(ValueError, match="broken.pt"):
         agents.load(str(broken), kind="hierarchical", num_segments=4)
+
+
+def test_n_agnostic_coordinator_runs_on_any_n(tmp_path):
+    result = train(3, "default", seed=0, config=TINY, log_dir=str(tmp_path), progress=False, agnostic=True)
+    for n in (2, 5):
+        controller = agents.load(result["checkpoint"], kind="hierarchical", num_segments=n)
+        env = sae.parallel_env(num_segments=n, max_cycles=4)
+        obs, _ = env.reset(seed=1)
+        while env.agents:
+            obs, *_ = env.step(controller.act(obs))
