@@ -8,6 +8,8 @@ segment then tracks its own sub-goal from its local observation alone (a DLS ste
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from segmented_arm_env import ArmKinematics, ArmSpec
@@ -40,8 +42,10 @@ class IKCoordinator:
     """Oracle coordinator: sub-goals = segment tips of a whole-chain IK solution from the current pose."""
 
     def __init__(self, cfg: EnvConfig):
+        from .planning import IKPlanner
+
         self.cfg = cfg
-        self.kin = ArmKinematics(cfg.arm)
+        self.planner = IKPlanner(cfg.arm)
         self._plan: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -51,7 +55,7 @@ class IKCoordinator:
         n = self.cfg.num_segments
         acting = obs[6 * n + 6] > 0.5
         if acting or self._plan is None:
-            self._plan = self.kin.tip_positions(solve_ik(self.kin, goal, q))
+            self._plan = self.planner.plan(q, goal, math.inf)
         if self.cfg.coordinator_action == "discrete":
             raise ValueError("IKCoordinator drives the continuous coordinator action (world-frame tip targets)")
         return self._plan.astype(np.float32)

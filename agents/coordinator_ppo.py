@@ -14,11 +14,10 @@ import time
 from pathlib import Path
 
 import torch
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from segmented_arm_env.config import make_config
-from segmented_arm_env.vec_env import TorchArm
+from segmented_arm_env.vec_env import ArmVecEnv
 
 from .checkpoints import policy_from_checkpoint
 from .coordinator import SUCCESS_BONUS, features
@@ -44,48 +43,28 @@ def observation(engine, reach: float) -> torch.Tensor:
     return torch.cat([features(engine.tips, engine.goal, reach), engine.decision[:, None].float()], dim=-1)
 
 
-class CoordinatorVecEnv(VecEnv):
+class CoordinatorVecEnv(ArmVecEnv):
     """rsl-rl view of the coordinator over a frozen local policy: rows = arms, one action (the plan's step)."""
 
     def __init__(self, num_envs: int, num_segments: int = 4, local: str = "default", seed: int = 0, **cfg):
         cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, **cfg}
-        self.cfg = make_config(num_segments=num_segments, subgoal_source="coordinator",
-                               coordinator_action="continuous", **cfg)
-        self.engine = TorchArm(self.cfg, num_envs, seed=seed).engine
+        super().__init__(num_envs, num_segments, "cpu", seed, subgoals=True, subgoal_source="coordinator",
+                         coordinator_action="continuous", **cfg)
         self.policy = policy_from_checkpoint(local)[0]
         self.planner = IKPlanner(self.cfg.arm)
         self.reach = float(self.cfg.arm.reach)
-        self.num_envs, self.num_actions = num_envs, 1
-        self.max_episode_length, self.device = self.cfg.max_cycles, torch.device("cpu")
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:
-        return self.engine.steps
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        self.engine.steps[:] = value.to(self.engine.steps)
+        self.num_actions = 1
 
     def get_observations(self) -> TensorDict:
-        e = self.engine
-        return TensorDict({"policy": observation(e, self.reach)}, batch_size=[self.num_envs])
+        return TensorDict({"policy": observation(self.engine, self.reach)}, batch_size=[self.num_envs])
 
     def step(self, actions: torch.Tensor):
         e = self.engine
         coord = self.planner(e, step_size(actions[:, 0].detach())) if bool(e.decision.any()) else None
         with torch.no_grad():
             out = e.step(local_actions(self.policy, e), coord)
-        done = out.terminated | out.truncated
-        log = {"/distance_to_goal": out.distance.mean()}
-        if done.any():
-            log["/episode_success"] = out.success[done].float().mean()
-        e.reset(torch.nonzero(done)[:, 0])
-        time_outs = out.truncated & ~out.terminated
+        done, time_outs, log = self._finish(out)
         return self.get_observations(), out.coordinator_reward.float(), done, {"time_outs": time_outs, "log": log}
-
-    def reset(self):
-        self.engine.reset()
-        return self.get_observations(), {}
 
 
 def train(num_segments: int = 4, num_envs: int = 128, iterations: int = 100, seed: int = 0,

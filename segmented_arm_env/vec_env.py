@@ -50,12 +50,13 @@ def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:
     return actions
 
 
-class _ArmVecEnv(VecEnv):
-    """What both rsl-rl views share: config, engine, episode bookkeeping."""
+class ArmVecEnv(VecEnv):
+    """What the rsl-rl views share: config, engine, episode bookkeeping (one episode length per arm)."""
 
     def __init__(self, num_envs: int, num_segments: int, device, seed: int, subgoals: bool, **cfg):
         self.cfg: EnvConfig = make_config(num_segments=num_segments, **cfg)
         self.num_arms, self.num_segments = num_envs, self.cfg.num_segments
+        self.num_envs = num_envs  # rows: one per arm (the local view has one per segment)
         self.device = torch.device(device)
         self._arm = TorchArm(self.cfg, num_envs, self.device, seed=seed, subgoals=subgoals)
         self.engine = self._arm.engine
@@ -76,8 +77,16 @@ class _ArmVecEnv(VecEnv):
         self.engine.reset()
         return self.get_observations(), {}
 
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.engine.steps
 
-class LocalSegmentsVecEnv(_ArmVecEnv):
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.engine.steps[:] = value.to(self.engine.steps)
+
+
+class LocalSegmentsVecEnv(ArmVecEnv):
     """rsl-rl ``VecEnv`` whose rows are the B x N segments of B arms (one shared local policy).
 
     ``num_envs`` arms are simulated; ``self.num_envs`` is the number of rows, ``num_envs * num_segments``, as
@@ -138,7 +147,7 @@ class LocalSegmentsVecEnv(_ArmVecEnv):
         return self.get_observations(), out.segment_reward.reshape(-1), done.repeat_interleave(n), extras
 
 
-class FlatArmVecEnv(_ArmVecEnv):
+class FlatArmVecEnv(ArmVecEnv):
     """rsl-rl ``VecEnv`` with one row per arm and 6N actions (the flat baseline on the same task).
 
     Observation ``policy`` (and ``critic``): joint angles (6N), tips (3N), goal (3), goal - end effector (3).
@@ -146,16 +155,7 @@ class FlatArmVecEnv(_ArmVecEnv):
 
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
         super().__init__(num_envs, num_segments, device, seed, subgoals=False, **cfg)
-        self.num_envs = num_envs
         self.num_actions = 6 * self.num_segments
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:
-        return self.engine.steps
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:
-        self.engine.steps[:] = value.to(self.engine.steps)
 
     def get_observations(self) -> TensorDict:
         e, b = self.engine, self.num_arms
@@ -171,4 +171,4 @@ class FlatArmVecEnv(_ArmVecEnv):
         return self.get_observations(), out.global_reward, done, {"time_outs": time_outs, "log": log}
 
 
-__all__ = ["FlatArmVecEnv", "LocalSegmentsVecEnv", "TorchArm"]
+__all__ = ["ArmVecEnv", "FlatArmVecEnv", "LocalSegmentsVecEnv", "TorchArm"]
