@@ -7,13 +7,18 @@
 from __future__ import annotations
 
 
-def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4, device: str = "cpu"):
+def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4, device: str = "cpu",
+         **options):
     """A trained (or shipped, ``"default"``) controller for a ``parallel_env`` with ``num_segments`` segments.
 
     ``kind="local"``: the shared local policy; it returns actions for every ``segment_*`` agent and leaves
     ``coordinator_0`` to the caller (world-frame tip targets). ``kind="hierarchical"``: the DQN coordinator
     and the local policy it was trained over, playing every agent; ``"default"`` is shipped for several N.
+    ``options`` go to the hierarchical controller: the ``subgoal_frame`` (default ``"world"``),
+    ``subgoal_period`` and ``goal_tolerance`` of the env it plays, if not the defaults.
     """
+    if kind != "hierarchical" and options:
+        raise TypeError(f"load(kind={kind!r}): unexpected options {sorted(options)}")
     if kind == "local":
         from .local import LocalController
 
@@ -21,7 +26,7 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     if kind == "hierarchical":
         from .coordinator import HierarchicalController
 
-        return HierarchicalController(checkpoint, num_segments, device)
+        return HierarchicalController(checkpoint, num_segments, device, **options)
     if kind == "flat":
         raise ValueError("kind='flat': no flat checkpoint is shipped yet (train one with the flat baselines)")
     raise ValueError(f"kind: expected 'local', 'hierarchical' or 'flat', got {kind!r}")

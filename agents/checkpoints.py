@@ -13,8 +13,9 @@ RSL_RL_KINDS = ("local", "flat", "coordinator_ppo")  # rsl-rl's checkpoint forma
 def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
     """``"default"`` -> the checkpoint of that kind shipped in the package; otherwise the path itself.
 
-    The local policy ships once (it runs on any N); coordinators ship per N (``hierarchical_default_n{N}.pt``),
-    and an N-agnostic one (``hierarchical_default_any.pt``) serves every other N.
+    The local policy ships once (it runs on any N), and so does the N-agnostic coordinator
+    (``hierarchical_default_any.pt``); a per-N coordinator (``hierarchical_default_n{N}.pt``, installed by
+    ``segarm train coordinator --num-segments N --ship``) takes precedence for its N.
     """
     if str(checkpoint) != "default":
         return Path(checkpoint)

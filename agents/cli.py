@@ -24,8 +24,8 @@ def _demo(args) -> int:
         from . import load
 
         controller = load("default", "hierarchical", n)
-        what = ("shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK) + the shared local PPO "
-                "policy in every segment")
+        what = ("shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK, each in its segment's "
+                "base frame) + the shared local policy in every segment")
     print(f"{what}; {6 * n}-DOF arm ({n} segments, {args.backend} backend)")
     stats = evaluate(env, controller, args.episodes, seed=args.seed)
     print(table(stats))
@@ -47,20 +47,28 @@ def _train(args) -> int:
 
 
 def _train_hierarchical(args) -> int:
-    """Phase 2a (DQN coordinator, local frozen), then 2b (local PPO under the coordinator's plans)."""
+    """Phase 2a (DQN coordinator, local frozen; or --coordinator), then 2b (the local policy under its plans)."""
     from .coordinator import DQNConfig, evaluate_batched, finetune_local, train
 
     log_dir = args.log_dir or f"runs/hierarchical_n{args.num_segments}"
-    cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
-                    eps_schedule=args.eps_schedule)
-    phase_a = train(args.num_segments, args.local, args.seed, cfg, log_dir=f"{log_dir}/coordinator")
-    result = {"phase_2a": phase_a,
-              "eval_2a": evaluate_batched(phase_a["checkpoint"], 256, args.seed + 10_000, args.num_segments)}
-    phase_b = finetune_local(phase_a["checkpoint"], args.iterations, 256, args.seed, log_dir,
-                             local_checkpoint=args.local)
+    result = {}
+    coordinator = args.coordinator
+    if coordinator is None:
+        cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps,
+                        eps_decay=max(1, args.env_steps // 2), eps_schedule=args.eps_schedule)
+        result["phase_2a"] = train(args.num_segments, args.local, args.seed, cfg, log_dir=f"{log_dir}/coordinator",
+                                   subgoal_frame=args.subgoal_frame, agnostic=args.agnostic)
+        coordinator = result["phase_2a"]["checkpoint"]
+    result["eval_2a"] = evaluate_batched(coordinator, 256, args.seed + 10_000, args.num_segments)
+    rounds = args.demonstrations if args.demonstrations or args.iterations else 6
+    phase_b = finetune_local(coordinator, args.iterations or 0, args.num_envs or 64, args.seed, log_dir,
+                             num_segments=args.num_segments, local_checkpoint=None if args.local == "default"
+                             else args.local, demonstrations=rounds)
     result["phase_2b"] = phase_b
     result["eval_2b"] = evaluate_batched(phase_b["hierarchical_checkpoint"], 256, args.seed + 10_000,
                                          args.num_segments)
+    if args.ship:
+        result["shipped"] = _ship(phase_b["hierarchical_checkpoint"], "hierarchical_default_any.pt")
     print(json.dumps(result, indent=1))
     return 0
 
@@ -73,7 +81,7 @@ def _train_flat(args) -> int:
     if args.algo == "ppo":
         from .flat import evaluate_batched, train
 
-        result = train(num_envs=args.num_envs or 512, num_segments=args.num_segments, iterations=args.iterations,
+        result = train(num_envs=args.num_envs or 512, num_segments=args.num_segments, iterations=args.iterations or 700,
                        seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device)
         tags = ["/episode_success", "/distance_to_goal", "Train/mean_reward"]
     else:
@@ -111,7 +119,8 @@ def _train_coordinator(args) -> int:
         from . import coordinator_ppo
 
         log_dir = args.log_dir or f"runs/coordinator_ppo_n{args.num_segments}"
-        result = coordinator_ppo.train(args.num_segments, args.num_envs or 128, args.iterations, args.seed, log_dir,
+        result = coordinator_ppo.train(args.num_segments, args.num_envs or 128, args.iterations or 700, args.seed,
+                                       log_dir,
                                        args.local)
         result["eval"] = coordinator_ppo.evaluate_batched(result["checkpoint"], 256, args.seed + 10_000)
         print(json.dumps(result, indent=1))
@@ -121,7 +130,7 @@ def _train_coordinator(args) -> int:
     cfg = DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
                     eps_schedule=args.eps_schedule)
     result = train(args.num_segments, args.local, args.seed, cfg, log_dir=log_dir, resume=args.resume,
-                   agnostic=args.agnostic)
+                   agnostic=args.agnostic, subgoal_frame=args.subgoal_frame)
     csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve",
                                 ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
                                 title=f"DQN coordinator, {args.num_segments} segments, seed {args.seed}")
@@ -139,10 +148,14 @@ def _train_local(args) -> int:
     from .local import evaluate_random_subgoals, train
 
     args.log_dir = args.log_dir or "runs/local"
-    result = train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=args.iterations,
-                   seed=args.seed, log_dir=args.log_dir, resume=args.resume, device=args.device)
-    csv_path, png_path = export(args.log_dir, f"{args.log_dir}/learning_curve",
-                                ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"],
+    iterations = 700 if args.iterations is None else args.iterations
+    result = train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=iterations,
+                   seed=args.seed, log_dir=args.log_dir, resume=args.resume, device=args.device,
+                   demonstrations=args.demonstrations)
+    tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
+    if args.demonstrations:
+        tags = ["dagger/loss", "dagger/subgoal_success", *tags]
+    csv_path, png_path = export(args.log_dir, f"{args.log_dir}/learning_curve", tags,
                                 title=f"local policy, {args.num_segments} segments, seed {args.seed}")
     result["eval"] = evaluate_random_subgoals(result["checkpoint"], num_segments=args.num_segments,
                                               seed=args.seed + 10_000)
@@ -204,11 +217,8 @@ def _experiment(args) -> int:
         print(json.dumps(rows) if args.json else (Path(args.out) / "table1.md").read_text())
         return 0
     rows = extend.run(tuple(args.segments or (4, 5, 6, 8, 12, 16)), args.local, args.env_steps, args.episodes,
-                      args.seed, args.out, progress=not args.json)
-    if args.ship:
-        for r in rows:
-            if r["coordinator"] == "dqn":
-                r["shipped"] = _ship(r["checkpoint"], f"hierarchical_default_n{r['num_segments']}.pt")
+                      args.seed, args.out, progress=not args.json, subgoal_frame=args.subgoal_frame,
+                      agnostic_on=args.agnostic_on)
     print(json.dumps(rows) if args.json else (Path(args.out) / "extend.md").read_text())
     return 0
 
@@ -250,21 +260,31 @@ def build_parser() -> argparse.ArgumentParser:
                         " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations)")
     t.add_argument("--num-envs", type=int, default=None, help="arms simulated at once (local 256, coordinator 128)")
     t.add_argument("--num-segments", type=int, default=4)
-    t.add_argument("--iterations", type=int, default=700,
-                   help="PPO iterations (local, flat; hierarchical: the phase-2b fine-tuning)")
+    t.add_argument("--iterations", type=int, default=None,
+                   help="PPO iterations (local, flat, coordinator --algo ppo: default 700; hierarchical: PPO in phase "
+                        "2b, default 0)")
+    t.add_argument("--coordinator", default=None,
+                   help="hierarchical: skip phase 2a and fine-tune under this coordinator ('default': the shipped one)")
     t.add_argument("--env-steps", type=int, default=6000, help="DQN (coordinator, flat dqn): batched env steps")
     t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
     t.add_argument("--agnostic", action="store_true",
                    help="coordinator: N-agnostic input (goal - end effector, end effector, goal): runs on any N")
     t.add_argument("--eps-schedule", choices=["linear", "exponential"], default="linear",
                    help="coordinator: epsilon decay")
+    t.add_argument("--subgoal-frame", choices=["base", "world"], default="base",
+                   help="coordinator, hierarchical: sub-goals each in its segment's base frame (default) or in the "
+                        "world frame")
+    t.add_argument("--demonstrations", type=int, default=0,
+                   help="DAgger rounds from the IK expert (agents/demonstrations.py); local: before PPO; "
+                        "hierarchical: phase 2b, on the states the hierarchy visits (default 6)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--log-dir", default=None, help="default: runs/local, runs/coordinator_n{N}")
     t.add_argument("--resume", default=None, help="checkpoint to continue from")
     t.add_argument("--device", default="cpu")
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads")
-    t.add_argument("--ship", action="store_true", help="copy the final checkpoint into the package as 'default' "
-                                                       "(coordinator: for this --num-segments)")
+    t.add_argument("--ship", action="store_true",
+                   help="copy the final checkpoint into the package as 'default' (coordinator: for this "
+                        "--num-segments, or for every N with --agnostic; hierarchical: for every N)")
     t.set_defaults(fn=_train)
     e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
     # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
@@ -297,7 +317,10 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--seed", type=int, default=0, help="extend: training seed")
     x.add_argument("--out", default=None, help="output folder (default runs/paper, runs/extend)")
     x.add_argument("--threads", type=int, default=2, help="torch CPU threads")
-    x.add_argument("--ship", action="store_true", help="extend: ship each N's coordinator as its 'default'")
+    x.add_argument("--agnostic-on", type=int, default=8,
+                   help="extend: train the N-agnostic coordinator on this many segments (0: skip it)")
+    x.add_argument("--subgoal-frame", choices=["base", "world"], default="base",
+                   help="extend: how the coordinators hand out sub-goals (each segment's base frame, or world)")
     x.add_argument("--json", action="store_true", help="print the rows as one JSON list")
     x.set_defaults(fn=_experiment)
     b = sub.add_parser("bench", help="env step vs the bare Pinocchio / MuJoCo call; batched engine throughput")

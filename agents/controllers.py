@@ -39,26 +39,34 @@ def solve_ik(kin: ArmKinematics, goal: np.ndarray, q0: np.ndarray, iters: int = 
 
 
 class IKCoordinator:
-    """Oracle coordinator: sub-goals = segment tips of a whole-chain IK solution from the current pose."""
+    """Oracle coordinator: sub-goals = segment tips of a whole-chain IK solution from the current pose.
+
+    ``act`` returns the plan's world-frame tips (``coordinator_0``'s action in a default env); after it,
+    ``local_targets`` holds the same tips each in its segment's base frame of the planned configuration.
+    """
 
     def __init__(self, cfg: EnvConfig):
         from .planning import IKPlanner
 
+        if cfg.coordinator_action == "discrete":
+            raise ValueError("IKCoordinator drives the continuous coordinator action (world-frame tip targets)")
         self.cfg = cfg
         self.planner = IKPlanner(cfg.arm)
         self._plan: np.ndarray | None = None
+        self.local_targets: np.ndarray | None = None
 
     def reset(self) -> None:
-        self._plan = None
+        self._plan = self.local_targets = None
 
-    def act(self, obs: np.ndarray, q: np.ndarray, goal: np.ndarray):
-        n = self.cfg.num_segments
-        acting = obs[6 * n + 6] > 0.5
-        if acting or self._plan is None:
-            self._plan = self.planner.plan(q, goal, math.inf)
-        if self.cfg.coordinator_action == "discrete":
-            raise ValueError("IKCoordinator drives the continuous coordinator action (world-frame tip targets)")
-        return self._plan.astype(np.float32)
+    def act(self, obs: np.ndarray, q: np.ndarray, goal: np.ndarray, replan: bool | None = None):
+        """World-frame tip targets; re-planned when the env says the coordinator acts (or when ``replan``)."""
+        if replan is None:
+            replan = obs[6 * self.cfg.num_segments + 6] > 0.5
+        if replan or self._plan is None:
+            planned = self.planner.plan_angles(q, goal, math.inf)
+            self._plan = self.planner.targets(planned, "world").astype(np.float32)
+            self.local_targets = self.planner.targets(planned, "base").astype(np.float32)
+        return self._plan
 
 
 class DLSSegmentController:
@@ -94,25 +102,46 @@ class IKHierarchy:
     """The IK-oracle coordinator over any segment controller (``act(obs)`` for the ``segment_*`` agents).
 
     ``act(observations) -> actions`` for every agent of a ``parallel_env``. The oracle needs the true joint
-    angles and goal; it reads them from the env it is bound to.
+    angles and goal; it reads them from the env it is bound to. ``subgoal_frame="base"`` (default): each segment
+    is handed its target in its own base frame of the plan (in a world-frame env through a
+    :class:`~agents.hierarchy.Relay`, the env getting the plan's world-frame tips); ``"world"``: the env's
+    world-frame sub-goals as they are, each segment chasing its point while the segments above it move.
     """
 
-    def __init__(self, env, segments):
+    def __init__(self, env, segments, subgoal_frame: str = "base"):
+        from .hierarchy import Relay
+
+        if subgoal_frame not in ("world", "base"):
+            raise ValueError(f"subgoal_frame: expected 'world' or 'base', got {subgoal_frame!r}")
         self.env, self.segments = env, segments
         self.coordinator = IKCoordinator(env.cfg)
+        self.agents = [segment_agent(i) for i in range(env.cfg.num_segments)]
+        self.base_env = env.cfg.subgoal_frame == "base"
+        relay = subgoal_frame == "base" and not self.base_env
+        self.relay = Relay(env.cfg.subgoal_period, env.cfg.goal_tolerance) if relay else None
 
     def reset(self) -> None:
         self.coordinator.reset()
         self.segments.reset()
+        if self.relay is not None:
+            self.relay.reset()
 
     def act(self, observations: dict) -> dict:
+        due = None  # the env's acting flag decides when the oracle plans, or else the relay
+        if self.relay is not None:
+            stack = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
+            stack, due = self.relay.step(stack)
+            observations = {**observations, **dict(zip(self.agents, stack, strict=True))}
         actions = self.segments.act(observations)
-        actions[COORDINATOR] = self.coordinator.act(observations[COORDINATOR], self.env.joint_angles, self.env.goal)
+        coord = self.coordinator.act(observations[COORDINATOR], self.env.joint_angles, self.env.goal, due)
+        if due:
+            self.relay.plan(self.coordinator.local_targets)
+        actions[COORDINATOR] = self.coordinator.local_targets if self.base_env else coord
         return actions
 
 
 class ScriptedController(IKHierarchy):
     """The classical reference: IK-oracle coordinator + DLS tracking in every segment (no learning)."""
 
-    def __init__(self, env):
-        super().__init__(env, DLSSegmentController(env.cfg))
+    def __init__(self, env, subgoal_frame: str = "base"):
+        super().__init__(env, DLSSegmentController(env.cfg), subgoal_frame)

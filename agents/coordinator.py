@@ -3,8 +3,9 @@
 Every ``subgoal_period`` steps (or once all sub-goals are reached) the coordinator of each arm picks one of a
 small discrete set of sub-goal plans; the local policy drives every segment toward its tip target in between.
 Action ``k`` moves the whole chain a joint-space step of ``STEPS[k]`` rad toward the Pinocchio DLS-IK solution
-for the goal (``0``: hold the current tips; ``inf``: the full solution), and hands every segment the tip of
-that configuration: the DQN learns how far to commit at each decision. Input: the sparsified global state
+for the goal (``inf``: the full solution), and hands every segment the tip of that configuration: the DQN learns
+how far to commit at each decision. (There is no "hold" action: with a local policy that stands still on its
+sub-goal it is a no-op whose next state is its own, and the DQN got stuck on it.) Input: the sparsified global state
 (N x 3 tips + goal, scaled by the arm's reach), as in the paper. Double DQN, target network, replay,
 linear or exponential epsilon decay; trained on the batched engine, one transition per arm and decision.
 """
@@ -29,8 +30,11 @@ from .dqn import DQNConfig, Replay, epsilon, q_network, update
 from .hierarchy import local_actions
 from .planning import IKPlanner
 
-STEPS = (0.0, 0.1, 0.2, 0.4, 0.8, math.inf)  # the discrete action set: rad toward the IK solution
+STEPS = (0.1, 0.2, 0.4, 0.8, math.inf)  # the discrete action set: rad toward the IK solution
 SUCCESS_BONUS = 20.0
+# sub-goals go to each segment in its own base frame of the plan (measured far better than world-frame points on
+# long arms, benchmarks/RESULTS.md); the controllers carry them so in an env of either frame
+SUBGOAL_FRAME = "base"
 
 
 def features(tips: torch.Tensor, goal: torch.Tensor, reach: float) -> torch.Tensor:
@@ -75,7 +79,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
     policy = policy_from_checkpoint(local_checkpoint)[0]
     # window reward = distance gained, and a bonus on success worth about a whole episode's progress: the
     # coordinator must prefer plans that end at the goal over plans that only get close fast
-    env_cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, **env_cfg}
+    env_cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, "subgoal_frame": SUBGOAL_FRAME, **env_cfg}
     ecfg = make_config(num_segments=num_segments, subgoal_source="coordinator", coordinator_action="continuous",
                        **env_cfg)
     engine = TorchArm(ecfg, cfg.num_arms, seed=seed).engine
@@ -184,6 +188,9 @@ class DQNCoordinator:
 
     def __init__(self, checkpoint: str | Path, num_segments: int = 4):
         data = load_checkpoint(checkpoint, "coordinator", num_segments)
+        if [float(x) for x in data.get("steps_table", ())] != list(STEPS):
+            raise ValueError(f"checkpoint {resolve(checkpoint, 'coordinator', num_segments)}: trained for the plan "
+                             f"steps {data.get('steps_table')}, this version plans {list(STEPS)}; retrain it")
         self.agnostic = bool(data.get("agnostic", False))
         self.num_segments = num_segments if self.agnostic else int(data["num_segments"])
         self.features = agnostic_features if self.agnostic else features
@@ -213,6 +220,7 @@ def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0,
     policy = policy_from_checkpoint(checkpoint, kind="hierarchical", num_segments=n)[0]
     arm = make_config(num_segments=n).arm
     plans, reach = PlanActions(arm), float(arm.reach)
+    env_cfg.setdefault("subgoal_frame", coord.data["env_cfg"].get("subgoal_frame", "world"))  # as trained
     result = reach_rollout(lambda e: plans(e, coord.act(e.tips, e.goal, reach)), policy, n, num_arms, seed,
                            **env_cfg)
     return {**result, "coordinator": "dqn"}
@@ -224,13 +232,25 @@ class HierarchicalController:
     Reads everything from the observations: the coordinator's (tips, goal, acting flag) and each segment's joint
     angles (its first 6 entries), which the IK distributor needs. A new plan is made whenever the env says the
     coordinator acts; in between the last plan is repeated (the env ignores it anyway).
+
+    A coordinator trained with ``subgoal_frame="base"`` hands each segment its target in that segment's own base
+    frame, where the local policy was trained to reach it. In an env of the default ``subgoal_frame="world"``
+    the controller carries those targets to its local policy itself (a :class:`~agents.hierarchy.Relay`: it plays
+    both levels, and re-plans by the base-frame rule, every ``subgoal_period`` steps or once all are within
+    ``goal_tolerance``: give it the env's values if they are not the defaults), sending the env the plan's
+    world-frame tips as ``coordinator_0``'s action; pass ``subgoal_frame="base"`` for an env built so, and the
+    plan goes through the env.
     """
 
-    def __init__(self, checkpoint: str | Path, num_segments: int, device: str = "cpu"):
+    def __init__(self, checkpoint: str | Path, num_segments: int, device: str = "cpu", subgoal_frame: str = "world",
+                 subgoal_period: int = 10, goal_tolerance: float = 0.05):
         from segmented_arm_env.multiagent import segment_agent
 
+        from .hierarchy import Relay
         from .local import LocalController
 
+        if subgoal_frame not in ("world", "base"):
+            raise ValueError(f"subgoal_frame: expected 'world' or 'base', got {subgoal_frame!r}")
         self.coordinator = DQNCoordinator(checkpoint, num_segments)
         if self.coordinator.num_segments != num_segments:
             raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {self.coordinator.num_segments} "
@@ -239,44 +259,62 @@ class HierarchicalController:
         arm = make_config(num_segments=num_segments).arm
         self.ik, self.reach, self.n = IKPlanner(arm), float(arm.reach), num_segments
         self.agents = [segment_agent(i) for i in range(num_segments)]
-        self._plan: np.ndarray | None = None
+        self.plan_frame = self.coordinator.data["env_cfg"].get("subgoal_frame", "world")
+        self.env_frame = subgoal_frame
+        relay = self.plan_frame == "base" and subgoal_frame == "world"
+        self.relay = Relay(subgoal_period, goal_tolerance) if relay else None
+        self._action: np.ndarray | None = None
 
     def reset(self) -> None:
-        self._plan = None
+        self._action = None
+        if self.relay is not None:
+            self.relay.reset()
 
     def act(self, observations: dict) -> dict:
         from segmented_arm_env.multiagent import COORDINATOR
 
-        actions = self.local.act(observations)  # checks the segments' observations
+        segments = self.local.check(observations)
         if COORDINATOR not in observations:
             raise ValueError(f"observations: missing {COORDINATOR!r}")
         obs, n = np.asarray(observations[COORDINATOR]), self.n
         if obs.shape != (6 * n + 8,):
             raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({6 * n + 8},), got {obs.shape}")
-        if self._plan is None or obs[6 * n + 6] > 0.5:
+        if self.relay is not None:
+            segments, due = self.relay.step(segments)
+        else:
+            due = self._action is None or obs[6 * n + 6] > 0.5
+        actions = dict(zip(self.agents, self.local.act_batch(segments), strict=True))
+        if due:
             tips = torch.as_tensor(obs[: 3 * n], dtype=torch.float64).reshape(1, n, 3)
             goal = torch.as_tensor(obs[3 * n + 3 : 3 * n + 6], dtype=torch.float64)
             k = int(self.coordinator.act(tips, goal[None], self.reach)[0])
-            q = np.concatenate([np.asarray(observations[a][:6], dtype=float) for a in self.agents])
-            self._plan = self.ik.plan(q, goal.numpy(), STEPS[k]).astype(np.float32)
-        actions[COORDINATOR] = self._plan
+            q = self.ik.plan_angles(segments[:, :6].reshape(-1).astype(float), goal.numpy(), STEPS[k])
+            self._action = self.ik.targets(q, self.env_frame if self.plan_frame == "base" else "world")
+            self._action = self._action.astype(np.float32)
+            if self.relay is not None:
+                self.relay.plan(self.ik.targets(q, "base"))
+        actions[COORDINATOR] = self._action
         return actions
 
 
-def finetune_local(checkpoint: str | Path, iterations: int = 150, num_envs: int = 256, seed: int = 0,
-                   log_dir: str = "runs/hierarchical", explore: float = 0.1, num_segments: int | None = None,
-                   local_checkpoint: str | None = None) -> dict:
-    """Phase 2b: PPO on the local policy under this coordinator's sub-goal plans (coordinator frozen).
+def finetune_local(checkpoint: str | Path, iterations: int = 0, num_envs: int = 64, seed: int = 0,
+                   log_dir: str = "runs/hierarchical", explore: float = 0.0, num_segments: int | None = None,
+                   local_checkpoint: str | None = None, demonstrations: int = 6) -> dict:
+    """Phase 2b: the local policy trained on under this coordinator's sub-goal plans (coordinator frozen).
 
-    Starts from the local policy the coordinator was trained over (its full rsl-rl checkpoint, critic and
-    optimizer included: ``local_checkpoint``, or the source recorded in ``checkpoint``). ``explore`` is the
-    chance that a deciding arm takes a random plan, so the local policy also meets the plans the coordinator
-    might try. Returns the new local checkpoint and a hierarchical checkpoint pairing it with the coordinator.
+    ``demonstrations`` DAgger rounds: the hierarchy drives, the IK expert labels every segment state it visits
+    (measured, it helps: 16 segments 82% -> 98%), then ``iterations`` of PPO (measured, it hurts). Starts from the
+    local policy the coordinator was trained over (``local_checkpoint``, or the source recorded in
+    ``checkpoint``); ``explore`` is the chance that a deciding arm takes a random plan, so the local policy also
+    meets the plans the coordinator might try (0.1 measured worse than 0 for DAgger: 94.5% vs 97.7% at 16
+    segments). An N-agnostic coordinator is fine-tuned on ``num_segments``.
+    Returns the new local checkpoint and a hierarchical checkpoint pairing it with the coordinator.
     """
     from . import local
 
     data = load_checkpoint(checkpoint, "coordinator", num_segments or 4)
-    n = int(data["num_segments"])
+    agnostic = bool(data.get("agnostic", False))
+    n = num_segments if agnostic and num_segments else int(data["num_segments"])
     coord = DQNCoordinator(checkpoint, n)
     arm = make_config(num_segments=n).arm
     plans, reach = PlanActions(arm), float(arm.reach)
@@ -291,10 +329,12 @@ def finetune_local(checkpoint: str | Path, iterations: int = 150, num_envs: int 
 
     result = local.train(num_envs=num_envs, num_segments=n, iterations=iterations, seed=seed,
                          log_dir=str(log / "local"), resume=str(start), coordinator=coordinator,
-                         terminate_on_success=True)
+                         demonstrations=demonstrations, terminate_on_success=True,
+                         subgoal_frame=data["env_cfg"].get("subgoal_frame", "world"))
     path = log / f"hierarchical_n{n}.pt"
     qnet = coord.qnet
     optim = torch.optim.Adam(qnet.parameters())
     optim.load_state_dict(data["optimizer"])
-    save(path, qnet, optim, int(data["env_steps"]), dqn_config(data), n, result["checkpoint"], data["env_cfg"])
+    save(path, qnet, optim, int(data["env_steps"]), dqn_config(data), int(data["num_segments"]),
+         result["checkpoint"], data["env_cfg"], agnostic)
     return {**result, "hierarchical_checkpoint": str(path)}

@@ -20,7 +20,7 @@ from segmented_arm_env.config import make_config
 from segmented_arm_env.vec_env import ArmVecEnv
 
 from .checkpoints import policy_from_checkpoint
-from .coordinator import SUCCESS_BONUS, features
+from .coordinator import SUBGOAL_FRAME, SUCCESS_BONUS, features
 from .hierarchy import local_actions, reach_rollout
 from .local import TRAIN_CFG, SegarmRunner
 from .planning import IKPlanner
@@ -47,7 +47,7 @@ class CoordinatorVecEnv(ArmVecEnv):
     """rsl-rl view of the coordinator over a frozen local policy: rows = arms, one action (the plan's step)."""
 
     def __init__(self, num_envs: int, num_segments: int = 4, local: str = "default", seed: int = 0, **cfg):
-        cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, **cfg}
+        cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, "subgoal_frame": SUBGOAL_FRAME, **cfg}
         super().__init__(num_envs, num_segments, "cpu", seed, subgoals=True, subgoal_source="coordinator",
                          coordinator_action="continuous", **cfg)
         self.policy = policy_from_checkpoint(local)[0]
@@ -74,7 +74,8 @@ def train(num_segments: int = 4, num_envs: int = 128, iterations: int = 100, see
     cfg = copy.deepcopy(PPO_CFG)
     cfg["seed"] = seed
     meta = {"kind": "coordinator_ppo", "num_segments_trained": num_segments, "local_source": str(local),
-            "actor_cfg": PPO_CFG["actor"], "obs_dim": 3 * num_segments + 4, "num_actions": 1}
+            "actor_cfg": PPO_CFG["actor"], "obs_dim": 3 * num_segments + 4, "num_actions": 1,
+            "subgoal_frame": env.cfg.subgoal_frame}
     runner = SegarmRunner(env, cfg, log_dir, "cpu", meta)
     t0 = time.time()
     runner.learn(iterations)
@@ -97,4 +98,5 @@ def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0)
         obs = TensorDict({"policy": observation(engine, reach)}, batch_size=[engine.b])
         return planner(engine, step_size(actor(obs)[:, 0]))
 
-    return {**reach_rollout(plan, local, n, num_arms, seed), "coordinator": "ppo"}
+    frame = meta.get("subgoal_frame", "world")
+    return {**reach_rollout(plan, local, n, num_arms, seed, subgoal_frame=frame), "coordinator": "ppo"}

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 
+from segmented_arm_env import task
 from segmented_arm_env.config import make_config
 from segmented_arm_env.vec_env import TorchArm
 
@@ -24,6 +26,49 @@ def local_actions(policy, engine) -> torch.Tensor:
     b, n, d = obs.shape
     out = policy(TensorDict({"policy": obs.reshape(b * n, d)}, batch_size=[b * n]))
     return out.clamp(-1.0, 1.0).reshape(b, n, 6).to(engine.dtype)
+
+
+def with_subgoals(obs: np.ndarray, sub_local: np.ndarray) -> np.ndarray:
+    """One arm's segment observations (N, D) with every sub-goal replaced by ``sub_local`` (N, 3), each in its
+    segment's base frame: the error, the sub-goal and the neighbour slots are recomputed, the rest is kept."""
+    n, d = obs.shape
+    idx, present = task.neighbour_tables(n, (d - task.SEGMENT_CORE) // (2 * task.SLOT_SIZE))
+    slots = np.asarray(idx), np.asarray(present, dtype=np.float32)[:, None]
+    return task.segment_observations(np, obs[None, :, :6], obs[None, :, 9:12], sub_local[None], slots,
+                                     np.float32)[0]
+
+
+class Relay:
+    """Base-frame sub-goals carried from a controller's coordinator to its own segments, in a world-frame env.
+
+    The env applies a coordinator action only at its decisions and judges "reached" against world points, which
+    these sub-goals are not; so the relay keeps the base-frame env's rules itself: the segments start by holding
+    their tips, act on the sub-goals in force, and a new plan takes effect from the next step; a plan is due every
+    ``period`` steps or once every segment is within ``tolerance`` of its target (the env's defaults). Each
+    segment gets its target by a rewrite of its observation (:func:`with_subgoals`). Measured: the same timing
+    as the env matters (16 segments: 87% of goals; acting on a plan in the step it is made, 57%).
+    """
+
+    def __init__(self, period: int = 10, tolerance: float = 0.05):
+        self.period, self.tolerance = period, tolerance
+        self.reset()
+
+    def reset(self) -> None:
+        self.targets: np.ndarray | None = None
+        self.age = 0
+
+    def step(self, segments: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The env's (N, D) segment observations relabelled with the targets in force, and whether a plan is due."""
+        if self.targets is None:
+            self.targets = segments[:, 9:12].copy()  # hold the pose until the coordinator speaks
+        relabelled = with_subgoals(segments, self.targets)
+        reached = bool((np.linalg.norm(relabelled[:, 6:9], axis=-1) < self.tolerance).all())
+        self.age += 1
+        return relabelled, reached or self.age >= self.period
+
+    def plan(self, targets: np.ndarray) -> None:
+        """New (N, 3) base-frame targets, in force from the next step."""
+        self.targets, self.age = np.asarray(targets, dtype=np.float32), 0
 
 
 @torch.inference_mode()

@@ -23,6 +23,9 @@ from .checkpoints import load_checkpoint, policy_from_checkpoint
 TRAIN_TOLERANCE = 0.03
 TRAIN_ACTION_PENALTY = 0.0  # 0.1 was tried: no better at holding, worse at reaching (see RESULTS.md)
 EVAL_TOLERANCE = 0.05
+DEMO_STD = 0.05  # action noise PPO starts from after cloning the IK expert
+DEMO_HOLD = 20  # DAgger: a reached random sub-goal is redrawn after this many more steps within tolerance
+DEMO_STEPS = 48  # DAgger: env steps per round
 TRAIN_CFG = {
     "num_steps_per_env": 32,
     "save_interval": 25,
@@ -67,29 +70,56 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
 
 def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
-          **env_cfg) -> dict:
+          demonstrations: int = 0, progress: bool = True, **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
+    ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
+    DAgger rounds (:mod:`agents.demonstrations`), then run ``iterations`` of PPO (0: the cloned policy as it is).
     Training uses a tighter tolerance (``TRAIN_TOLERANCE``) than the 0.05 the policy is evaluated at: the reward
     pays for being inside the ball, so the policy settles just inside its edge; training on a smaller ball puts
     that edge well inside the evaluation one.
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
+    if demonstrations:
+        env_cfg.setdefault("subgoal_hold", DEMO_HOLD)  # more states on a reached sub-goal: learn to hold still
     runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, **env_cfg)
+    start = time.time()
+    result = {}
     if resume:
         trained_n = load_checkpoint(resume)["infos"].get("num_segments_trained")  # clear error if bad
         # the critic sees the arm's global state, sized by N: on another N only the actor carries over
         runner.load(resume, None if trained_n == num_segments else {"actor": True, "iteration": True})
-    start = time.time()
-    runner.learn(iterations)
+    if demonstrations:
+        from .demonstrations import SegmentIKExpert, dagger
+
+        expert = SegmentIKExpert(env.cfg.arm.segment, env.cfg.max_joint_step, device=device, seed=seed)
+        writer = None
+        if log_dir is not None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(log_dir)
+        result["dagger_losses"] = dagger(runner.alg.actor, env, expert, demonstrations, DEMO_STEPS,
+                                         writer=writer, progress=progress)
+        if writer is not None:
+            writer.close()
+        with torch.no_grad():  # PPO explores around the cloned mean, not with the initial (large) noise
+            runner.alg.actor.distribution.std_param.fill_(DEMO_STD)
+        result["dagger_wall_time_s"] = time.time() - start
+        runner.meta = {**runner.meta, "demonstrations": demonstrations, "ppo_iterations": iterations,
+                       "demonstration_arm_steps": demonstrations * DEMO_STEPS * num_envs}
+    if iterations:
+        runner.learn(iterations)
     wall = time.time() - start
     samples = iterations * TRAIN_CFG["num_steps_per_env"] * env.num_envs
     path = None
     if log_dir is not None:
         path = str(Path(log_dir) / f"model_{runner.current_learning_iteration}.pt")
+        if not iterations:
+            Path(log_dir).mkdir(parents=True, exist_ok=True)
+            runner.save(path)
     return {"checkpoint": path, "wall_time_s": wall, "segment_samples": samples,
-            "segment_samples_per_s": samples / wall, "iterations": iterations}
+            "segment_samples_per_s": samples / wall, "iterations": iterations, **result}
 
 
 class LocalController:
@@ -116,7 +146,8 @@ class LocalController:
         out = self.policy(TensorDict({"policy": x}, batch_size=[x.shape[0]]))
         return out.clamp(-1.0, 1.0).cpu().numpy()
 
-    def act(self, observations: dict) -> dict:
+    def check(self, observations: dict) -> np.ndarray:
+        """(N, D) segment observations from a PettingZoo dict; a ``ValueError`` names what is missing or wrong."""
         missing = [a for a in self.agents if a not in observations]
         if missing:
             raise ValueError(f"observations: missing {missing} (this controller drives {self.num_segments} "
@@ -125,8 +156,10 @@ class LocalController:
         if obs.shape[1] != int(self.meta["obs_dim"]) or not np.isfinite(obs).all():
             raise ValueError(f"observations: expected finite segment observations of size {self.meta['obs_dim']}, "
                              f"got shape {obs.shape[1:]}")
-        actions = self.act_batch(obs)
-        return dict(zip(self.agents, actions, strict=True))
+        return obs
+
+    def act(self, observations: dict) -> dict:
+        return dict(zip(self.agents, self.act_batch(self.check(observations)), strict=True))
 
 
 def evaluate_random_subgoals(checkpoint: str | Path, num_segments: int = 4, num_envs: int = 256, steps: int = 400,

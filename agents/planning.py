@@ -93,22 +93,37 @@ class IKPlanner:
         self.kin, self.max_step = ArmKinematics(arm), max_step
 
     def __call__(self, engine, steps: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, N, 3) sub-goals for the deciding arms of ``engine`` (the others keep theirs); ``steps`` (B,) rad
-        per arm overrides ``max_step``."""
+        """(B, N, 3) sub-goals for the deciding arms of ``engine`` (the others keep theirs), in the frame its
+        config asks for (``subgoal_frame``); ``steps`` (B,) rad per arm overrides ``max_step``."""
         q = engine.q.reshape(engine.b, -1).double().cpu().numpy()
         goal = engine.goal.double().cpu().numpy()
-        out = engine.subgoal_world.clone()
+        frame = engine.cfg.subgoal_frame
+        out = (engine.subgoal_local if frame == "base" else engine.subgoal_world).clone()
         for i in torch.nonzero(engine.decision)[:, 0].tolist():
             step = self.max_step if steps is None else float(steps[i])
-            out[i] = torch.as_tensor(self.plan(q[i], goal[i], step), dtype=out.dtype)
+            out[i] = torch.as_tensor(self.plan(q[i], goal[i], step, frame), dtype=out.dtype)
         return out
 
-    def plan(self, q: np.ndarray, goal: np.ndarray, max_step: float) -> np.ndarray:
-        """(N, 3) tip targets for one arm at angles ``q`` (6N,): a step of at most ``max_step`` toward IK."""
+    def plan(self, q: np.ndarray, goal: np.ndarray, max_step: float, frame: str = "world") -> np.ndarray:
+        """(N, 3) tip targets for one arm at angles ``q`` (6N,): those of :meth:`plan_angles`, in ``frame``."""
+        return self.targets(self.plan_angles(q, goal, max_step), frame)
+
+    def plan_angles(self, q: np.ndarray, goal: np.ndarray, max_step: float) -> np.ndarray:
+        """(6N,) angles a step of at most ``max_step`` rad from ``q`` toward the DLS-IK solution for ``goal``."""
         from .controllers import solve_ik
 
         if max_step <= 0:
-            return self.kin.tip_positions(q)
-        target = solve_ik(self.kin, goal, q)
-        delta = target - q
-        return self.kin.tip_positions(q + delta / max(1.0, float(np.abs(delta).max()) / max_step))
+            return np.asarray(q, dtype=float)
+        delta = solve_ik(self.kin, goal, q) - q
+        return q + delta / max(1.0, float(np.abs(delta).max()) / max_step)
+
+    def targets(self, q: np.ndarray, frame: str = "world") -> np.ndarray:
+        """(N, 3) tips of the arm at ``q``: world frame, or (``frame="base"``) each in its own segment's base frame
+        of that configuration, so that every segment can reach its own independently of the others."""
+        from segmented_arm_env.task import to_local
+
+        frames = self.kin.tip_frames(q)
+        if frame == "world":
+            return frames[:, :3, 3]
+        bases = np.concatenate([np.eye(4)[None], frames[:-1]])
+        return to_local(bases, frames[:, :3, 3])

@@ -6,7 +6,7 @@
 import agents
 import segmented_arm_env as sae
 
-for n in (4, 8):
+for n in (4, 8, 16):
     env = sae.parallel_env(num_segments=n)
     controller = agents.load("default", kind="hierarchical", num_segments=n)
     reached = 0

@@ -10,6 +10,7 @@ from .spec import ArmSpec
 _CHOICES = {
     "backend": ("kinematic", "mujoco"),
     "subgoal_source": ("coordinator", "random"),
+    "subgoal_frame": ("world", "base"),
     "coordinator_action": ("continuous", "discrete"),
     "reward_mode": ("dense", "sparse", "progress"),
     "action_mode": ("delta", "absolute"),
@@ -28,6 +29,9 @@ class EnvConfig:
     render_mode: str | None = None
     subgoal_period: int = 10  # coordinator decision period (steps); also the random sub-goal timeout
     subgoal_source: str = "coordinator"
+    # coordinator sub-goals: "world" targets stay put in the world frame; "base" targets are given and held in
+    # each segment's own base frame (as random sub-goals are), so they move with the segments above it
+    subgoal_frame: str = "world"
     subgoal_timeout: int = 40  # random sub-goals: steps before an unreached one is redrawn
     subgoal_hold: int = 0  # random sub-goals: redrawn after the tip stayed within tolerance this many more steps
     coordinator_action: str = "continuous"
@@ -37,6 +41,7 @@ class EnvConfig:
     success_bonus: float = 1.0
     progress_scale: float = 10.0  # reward_mode="progress": reward per metre of distance gained
     action_penalty: float = 0.0  # segment reward -= action_penalty * mean(action^2): move only when it pays
+    hold_penalty: float = 0.0  # ... and -= hold_penalty * mean(action^2) while within tolerance: stay still there
     terminate_on_success: bool = True
     action_mode: str = "delta"
     max_joint_step: float = 0.1  # rad per env step (rate limit, and the scale of delta actions)
@@ -68,7 +73,8 @@ class EnvConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-        for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty"):
+        for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty",
+                     "hold_penalty"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")

@@ -54,6 +54,8 @@ class ArmEngine:
         self.subgoals = subgoals
         self.random_subgoals = config.subgoal_source == "random"
         self.coordinated = subgoals and not self.random_subgoals
+        # sub-goals held in each segment's base frame (random ones, or the coordinator's with subgoal_frame="base")
+        self.local_subgoals = self.random_subgoals or (self.coordinated and config.subgoal_frame == "base")
         self.progress = config.reward_mode == "progress"  # rewards need the distances of the step before
         self.obs_dtype = xp.float32
         arm = config.arm
@@ -65,6 +67,7 @@ class ArmEngine:
         self.directions = self.asarray(task.DIRECTIONS)
         self.fractions = self.asarray([(i + 1) / self.n for i in range(self.n)])
         self.reach = float(arm.reach)
+        self.segment_reach = float(arm.segment.reach)
         b, n = batch_size, self.n
 
         def zeros(*shape, dtype=None):
@@ -113,7 +116,7 @@ class ArmEngine:
         self.frames, self.bases = chain[:, 1:], chain[:, :-1]
         self.tips = self.frames[..., :3, 3]
         self.tip_local = task.to_local(self.bases, self.tips)
-        if self.random_subgoals:
+        if self.local_subgoals:
             self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
 
     def _sample_q(self, k: int, dof: int) -> Array:
@@ -154,17 +157,23 @@ class ArmEngine:
         if self.random_subgoals:
             self.subgoal_local[ids] = self._sample_local_subgoals(k * n).reshape(k, n, 3)
         self._refresh()
-        if not self.random_subgoals:
-            self.subgoal_world[ids] = self.tips[ids]  # hold the pose until the coordinator speaks
+        if not self.random_subgoals:  # hold the pose until the coordinator speaks
+            self.subgoal_world[ids] = self.tips[ids]
+            self.subgoal_local[ids] = self.tip_local[ids]
         if self.progress:
             self._measure_targets()
 
     # ------------------------------------------------------------------ step
     def coordinator_subgoals(self, action: Array) -> Array:
-        """World-frame sub-goals (B, N, 3) from a continuous (B, N, 3) or discrete (B,) coordinator action."""
+        """Sub-goals (B, N, 3) from a continuous (B, N, 3) or discrete (B,) coordinator action: world-frame, or
+        in every segment's base frame with ``subgoal_frame="base"`` (the continuous action is then given so)."""
+        base = self.cfg.subgoal_frame == "base"
         if self.cfg.coordinator_action == "discrete":
             action = task.discrete_subgoals(self.tips, self.directions[action], self.fractions, self.cfg.subgoal_step)
-        return task.clip(self.xp, action, -self.reach, self.reach)  # targets stay inside the reach box
+            if base:
+                action = task.to_local(self.bases, action)
+        reach = self.segment_reach if base else self.reach
+        return task.clip(self.xp, action, -reach, reach)  # targets stay inside the reach box
 
     def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
         """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
@@ -174,7 +183,11 @@ class ArmEngine:
         if self.coordinated and coordinator_action is not None and (xp is not np or self.decision.any()):
             decided = self.decision
             new = self.coordinator_subgoals(coordinator_action)
-            self.subgoal_world[...] = xp.where(decided[:, None, None], new, self.subgoal_world)
+            if self.local_subgoals:
+                self.subgoal_local = xp.where(decided[:, None, None], new, self.subgoal_local)
+                self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
+            else:
+                self.subgoal_world[...] = xp.where(decided[:, None, None], new, self.subgoal_world)
             self.since_decision = xp.where(decided, 0, self.since_decision)
             if self.progress:
                 self._measure_targets()
@@ -200,8 +213,9 @@ class ArmEngine:
         sub_dist = sub_reached = s_reward = None
         if self.subgoals:
             sub_dist, sub_reached, s_reward = dists[:, :n], reached[:, :n], rewards[:, :n]
-            if cfg.action_penalty:
-                s_reward = s_reward - cfg.action_penalty * (action * action).mean(-1)
+            if cfg.action_penalty or cfg.hold_penalty:
+                effort = (action * action).mean(-1)
+                s_reward = s_reward - cfg.action_penalty * effort - cfg.hold_penalty * (effort * sub_reached)
             if self.random_subgoals:
                 self._resample_random(sub_reached)
             if self.coordinated:
@@ -246,7 +260,7 @@ class ArmEngine:
 
     # ------------------------------------------------------------------ views
     def segment_observations(self) -> Array:
-        sub_local = self.subgoal_local if self.random_subgoals else task.to_local(self.bases, self.subgoal_world)
+        sub_local = self.subgoal_local if self.local_subgoals else task.to_local(self.bases, self.subgoal_world)
         return task.segment_observations(self.xp, self.q, self.tip_local, sub_local, self.slots, self.obs_dtype)
 
     def coordinator_observations(self) -> Array:

@@ -85,7 +85,10 @@ class SegmentedArmParallelEnv(ParallelEnv):
         n = self.num_segments = cfg.num_segments
         self.segment_agents = [segment_agent(i) for i in range(n)]
         self.possible_agents = [COORDINATOR, *self.segment_agents]
-        self._coord_bounds = f"world-frame tip targets within +-{cfg.arm.reach:g}"
+        base = cfg.subgoal_frame == "base"
+        self._coord_reach = np.float32(cfg.arm.segment.reach if base else cfg.arm.reach)
+        self._coord_bounds = (f"tip targets in each segment's base frame within +-{self._coord_reach:g}" if base
+                              else f"world-frame tip targets within +-{self._coord_reach:g}")
         self._discrete = cfg.coordinator_action == "discrete"
         self._seg_shape, self._coord_shape = (n, 6), (() if self._discrete else (n, 3))
         self.agents: list[str] = []
@@ -107,7 +110,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         segment_action = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self.action_spaces = {
             COORDINATOR: spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
-            else spaces.Box(-r, r, (n, 3), dtype=np.float32)
+            else spaces.Box(-self._coord_reach, self._coord_reach, (n, 3), dtype=np.float32)
         }
         self._n_discrete = len(self._engine.directions)
         for a in self.segment_agents:

@@ -35,7 +35,9 @@ def _copy_state(src, dst):
 
 @pytest.mark.parametrize("cfg", [{}, {"coordinator_action": "discrete"}, {"action_mode": "absolute"},
                                  {"reward_mode": "sparse", "neighbor_depth": 2},
-                                 {"reward_mode": "progress", "action_penalty": 0.3}])
+                                 {"reward_mode": "progress", "action_penalty": 0.3},
+                                 {"subgoal_frame": "base", "hold_penalty": 0.5},
+                                 {"subgoal_frame": "base", "coordinator_action": "discrete"}])
 def test_torch_engine_equals_single_env_step_by_step(cfg):
     """One engine, two array libraries: the same state and actions give the same observations and rewards."""
     n = 3
@@ -47,7 +49,8 @@ def test_torch_engine_equals_single_env_step_by_step(cfg):
     for _ in range(60):
         seg = rng.uniform(-1.2, 1.2, (1, n, 6))
         coord = (rng.integers(0, 7, (1,)) if env.cfg.coordinator_action == "discrete"
-                 else env.tip_positions[None] + rng.normal(0, 0.3, (1, n, 3)))
+                 else (env._engine.tip_local if env.cfg.subgoal_frame == "base" else env.tip_positions[None])
+                 + rng.normal(0, 0.3, (1, n, 3)))
         a = env._engine.step(seg, coord)
         b = batch.step(torch.as_tensor(seg), torch.as_tensor(coord))
         for field in ("global_reward", "segment_reward", "coordinator_reward", "distance", "success",

@@ -23,10 +23,12 @@ def test_ik_reaches_random_goals():
     assert np.median(errors) < 1e-3
 
 
-@pytest.mark.parametrize("n", [2, 4])
-def test_scripted_hierarchy_reaches_goals(n):
-    env = sae.parallel_env(num_segments=n)
-    stats = summary(evaluate(env, ScriptedController(env), episodes=10, seed=100, progress=False), n)
+@pytest.mark.parametrize("n, env_frame, frame", [(2, "world", "base"), (4, "world", "base"),
+                                                  (4, "world", "world"), (4, "base", "base"), (10, "world", "base")])
+def test_scripted_hierarchy_reaches_goals(n, env_frame, frame):
+    """Base-frame sub-goals, relayed in a world-frame env or through a base-frame env; world-frame ones."""
+    env = sae.parallel_env(num_segments=n, subgoal_frame=env_frame)
+    stats = summary(evaluate(env, ScriptedController(env, frame), episodes=10, seed=100, progress=False), n)
     assert stats["success_rate"] >= 0.8, stats
 
 

@@ -72,13 +72,13 @@ def test_shipped_hierarchy_loads_for_n(n):
     assert np.allclose(env.subgoals, controller.act(obs)[COORDINATOR], atol=1e-5)
 
 
-def test_sizes_without_their_own_coordinator_get_the_n_agnostic_one():
-    controller = agents.load("default", kind="hierarchical", num_segments=7)
-    assert controller.coordinator.agnostic
-    env = sae.parallel_env(num_segments=7, max_cycles=3)
-    obs, _ = env.reset(seed=0)
-    env.step(controller.act(obs))
-    assert not agents.load("default", kind="hierarchical", num_segments=8).coordinator.agnostic
+def test_every_size_gets_the_n_agnostic_coordinator():
+    for n in (1, 7, 8):
+        controller = agents.load("default", kind="hierarchical", num_segments=n)
+        assert controller.coordinator.agnostic and controller.plan_frame == "base"
+        env = sae.parallel_env(num_segments=n, max_cycles=3)
+        obs, _ = env.reset(seed=0)
+        env.step(controller.act(obs))
     with pytest.raises(ValueError, match="num_segments"):
         agents.load("default", kind="hierarchical", num_segments=0)
 
@@ -131,15 +131,18 @@ def test_local_vec_env_under_a_coordinator():
 
 
 def test_extend_experiment_smoke(tmp_path):
-    rows = extend.run(segments=(2, 3), env_steps=30, num_arms=8, out=tmp_path, progress=False)
-    assert {r["coordinator"] for r in rows} == {"dqn", "ik-oracle", "ik-oracle-step-0.3", "geometric-fabrik"}
+    rows = extend.run(segments=(2, 3), env_steps=30, num_arms=8, out=tmp_path, progress=False, agnostic_on=2)
+    assert {r["coordinator"] for r in rows} == {"dqn", "dqn-agnostic", "ik-oracle", "ik-oracle-step-0.3",
+                                                "geometric-fabrik"}
+    agnostic = {r["checkpoint"] for r in rows if r["coordinator"] == "dqn-agnostic"}
+    assert len(agnostic) == 1, "one N-agnostic coordinator, evaluated on every N"
     for name in ("extend.csv", "extend.png", "extend.md"):
         assert (tmp_path / name).stat().st_size > 0
     assert "| 3 | dqn |" in (tmp_path / "extend.md").read_text()
 
 
 def test_shipped_files_exist():
-    assert (SHIPPED / "hierarchical_default_n4.pt").is_file()
+    assert (SHIPPED / "hierarchical_default_any.pt").is_file() and (SHIPPED / "local_default.pt").is_file()
 
 
 def test_evaluate_scripted_reference_json(capsys):
@@ -177,3 +180,50 @@ def test_n_agnostic_coordinator_runs_on_any_n(tmp_path):
         obs, _ = env.reset(seed=1)
         while env.agents:
             obs, *_ = env.step(controller.act(obs))
+
+
+def test_with_subgoals_rebuilds_the_env_observation():
+    """The controller's relabelling equals what a subgoal_frame="base" env shows for the same sub-goals."""
+    from agents.hierarchy import with_subgoals
+
+    n = 3
+    world = sae.parallel_env(num_segments=n, neighbor_depth=2)
+    base = sae.parallel_env(num_segments=n, neighbor_depth=2, subgoal_frame="base")
+    obs_w, _ = world.reset(seed=1)
+    base.reset(seed=1)
+    target = np.random.default_rng(0).uniform(-0.5, 0.5, (n, 3)).astype(np.float32)
+    zero = {a: np.zeros(6, np.float32) for a in base.segment_agents}
+    obs_b, *_ = base.step({COORDINATOR: target, **zero})
+    obs_w, *_ = world.step({COORDINATOR: world.tip_positions.astype(np.float32), **zero})
+    stack = np.stack([obs_w[a] for a in world.segment_agents])
+    np.testing.assert_allclose(with_subgoals(stack, target), np.stack([obs_b[a] for a in base.segment_agents]),
+                               atol=1e-6)
+
+
+@pytest.mark.parametrize("frame", ["world", "base"])
+def test_base_frame_coordinator_drives_either_env(tmp_path, frame):
+    """A coordinator trained with base-frame sub-goals plays a world-frame env (relabelling its segments'
+    observations itself) and a base-frame env (through the env's own sub-goals)."""
+    ckpt = train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path), progress=False, subgoal_frame="base")
+    assert load_checkpoint(ckpt["checkpoint"], "coordinator")["env_cfg"]["subgoal_frame"] == "base"
+    controller = agents.load(ckpt["checkpoint"], kind="hierarchical", num_segments=2, subgoal_frame=frame)
+    env = sae.parallel_env(num_segments=2, max_cycles=25, subgoal_frame=frame)
+    obs, _ = env.reset(seed=4)
+    controller.reset()
+    while env.agents:
+        actions = controller.act(obs)
+        assert env.action_space(COORDINATOR).contains(actions[COORDINATOR])
+        obs, *_ = env.step(actions)
+    if frame == "base":  # the env holds the plan's base-frame targets the controller sent
+        np.testing.assert_allclose(env._engine.subgoal_local[0], controller._action, atol=1e-6)
+    with pytest.raises(ValueError, match="subgoal_frame"):
+        agents.load(ckpt["checkpoint"], kind="hierarchical", num_segments=2, subgoal_frame="tip")
+
+
+def test_coordinator_of_another_action_table_is_refused(coordinator_checkpoint, tmp_path):
+    data = torch.load(coordinator_checkpoint["checkpoint"], weights_only=False)
+    data["steps_table"] = [0.0, *STEPS]  # e.g. a checkpoint from before the "hold" plan was removed
+    path = tmp_path / "old.pt"
+    torch.save(data, path)
+    with pytest.raises(ValueError, match="retrain"):
+        DQNCoordinator(path, 2)

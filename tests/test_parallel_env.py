@@ -230,6 +230,32 @@ def test_random_subgoals_are_held_in_the_segment_base_frame():
     assert not obs[COORDINATOR][6 * 3 + 6], "in random mode the coordinator never acts"
 
 
+def test_base_frame_subgoals_are_held_in_the_segment_base_frame():
+    """subgoal_frame="base": the coordinator's action is each tip's target in its own base frame, held there."""
+    n = 3
+    env = sae.parallel_env(num_segments=n, subgoal_frame="base", subgoal_period=1000, max_cycles=100)
+    obs, infos = env.reset(seed=2)
+    space = env.action_space(COORDINATOR)
+    assert space.shape == (n, 3) and np.isclose(space.high.max(), env.cfg.arm.segment.reach)
+    for a in env.segment_agents:  # before the coordinator speaks, every segment holds its tip
+        np.testing.assert_allclose(obs[a][12:15], obs[a][9:12], atol=1e-6)
+        assert infos[a]["subgoal_distance"] < 1e-9
+    target = np.tile([0.3, -0.2, 0.8], (n, 1)).astype(np.float32)
+    rng = np.random.default_rng(0)
+    for t in range(6):
+        acts = {a: rng.uniform(-1, 1, 6).astype(np.float32) for a in env.segment_agents}
+        acts[COORDINATOR] = target if t == 0 else rng.uniform(-1, 1, (n, 3)).astype(np.float32)  # later: ignored
+        obs, *_, infos = env.step(acts)
+        for i, a in enumerate(env.segment_agents):
+            np.testing.assert_allclose(obs[a][12:15], target[i], atol=1e-6)  # fixed in its own base frame
+            base = np.eye(4) if i == 0 else env._engine.frames[0, i - 1]
+            world = base[:3, :3] @ target[i] + base[:3, 3]  # ... and so it moves with the segments above
+            np.testing.assert_allclose(env.subgoals[i], world, atol=1e-9)
+            assert np.isclose(infos[a]["subgoal_distance"], np.linalg.norm(env.tip_positions[i] - world))
+    with pytest.raises(ValueError, match="subgoal_frame"):
+        sae.parallel_env(subgoal_frame="tip")
+
+
 def test_segment_observation_is_local_and_has_neighbour_slots():
     env = sae.parallel_env(num_segments=3, max_cycles=10)
     obs, _ = env.reset(seed=2)
@@ -323,3 +349,17 @@ def test_action_penalty_is_subtracted_from_segment_rewards():
         rewards.append(rew)
     assert rewards[1]["segment_0"] == pytest.approx(rewards[0]["segment_0"] - 0.5 * (0.25 + 1 + 1) / 6)
     assert rewards[1][COORDINATOR] == rewards[0][COORDINATOR], "the global reward is the task's, unpenalised"
+
+
+def test_hold_penalty_applies_only_within_tolerance():
+    act = np.full(6, 0.01, np.float32)  # a tiny move keeps the tip on its sub-goal; a big one leaves it
+    for move, within in ((act, True), (np.ones(6, np.float32), False)):
+        rewards = []
+        for pen in (0.0, 2.0):
+            env = sae.parallel_env(num_segments=1, hold_penalty=pen)
+            env.reset(seed=0, options={"q": np.zeros(6)})
+            _, rew, _, _, infos = env.step({COORDINATOR: env.tip_positions.astype(np.float32), "segment_0": move})
+            rewards.append(rew["segment_0"])
+        assert infos["segment_0"]["subgoal_reached"] is within
+        expected = rewards[0] - 2.0 * float(np.mean(move**2)) * within
+        assert rewards[1] == pytest.approx(expected, rel=1e-6)

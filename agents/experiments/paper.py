@@ -35,10 +35,14 @@ _TAGS = {"hierarchical": ("coordinator/episode_success", "coordinator/distance_t
 
 
 def pretraining_arm_steps(local: str = "default") -> int:
-    """Arm-steps spent on the phase-1 local policy: iterations x steps per iteration x arms."""
+    """Arm-steps spent on the phase-1 local policy: DAgger rounds x steps, then PPO iterations x steps, x arms."""
     data = load_checkpoint(local)
-    arms = int(data["infos"].get("num_envs", 256))  # 256: the shipped recipe (README), older files lack the key
-    return (int(data.get("iter", 0)) + 1) * TRAIN_CFG["num_steps_per_env"] * arms
+    info = data["infos"]
+    arms = int(info.get("num_envs", 256))  # 256: the shipped recipe (README), older files lack the key
+    per_iteration = TRAIN_CFG["num_steps_per_env"] * arms
+    if "demonstrations" in info:  # the DAgger rollouts, then the PPO iterations after them (if any)
+        return int(info["demonstration_arm_steps"]) + int(info.get("ppo_iterations", 0)) * per_iteration
+    return (int(data.get("iter", 0)) + 1) * per_iteration
 
 
 def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: str = "default",
