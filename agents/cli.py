@@ -60,7 +60,7 @@ def _train_hierarchical(args) -> int:
                                    subgoal_frame=args.subgoal_frame, agnostic=args.agnostic)
         coordinator = result["phase_2a"]["checkpoint"]
     result["eval_2a"] = evaluate_batched(coordinator, 256, args.seed + 10_000, args.num_segments)
-    rounds = args.demonstrations if args.demonstrations or args.iterations else 6
+    rounds = args.demonstrations if args.demonstrations or args.iterations else 6  # neither given: DAgger, 6
     phase_b = finetune_local(coordinator, args.iterations or 0, args.num_envs or 64, args.seed, log_dir,
                              num_segments=args.num_segments, local_checkpoint=None if args.local == "default"
                              else args.local, demonstrations=rounds)

@@ -64,8 +64,8 @@ class IKCoordinator:
             replan = obs[6 * self.cfg.num_segments + 6] > 0.5
         if replan or self._plan is None:
             planned = self.planner.plan_angles(q, goal, math.inf)
-            self._plan = self.planner.targets(planned, "world").astype(np.float32)
-            self.local_targets = self.planner.targets(planned, "base").astype(np.float32)
+            world, base = self.planner.targets(planned)
+            self._plan, self.local_targets = world.astype(np.float32), base.astype(np.float32)
         return self._plan
 
 

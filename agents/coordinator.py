@@ -289,10 +289,11 @@ class HierarchicalController:
             goal = torch.as_tensor(obs[3 * n + 3 : 3 * n + 6], dtype=torch.float64)
             k = int(self.coordinator.act(tips, goal[None], self.reach)[0])
             q = self.ik.plan_angles(segments[:, :6].reshape(-1).astype(float), goal.numpy(), STEPS[k])
-            self._action = self.ik.targets(q, self.env_frame if self.plan_frame == "base" else "world")
-            self._action = self._action.astype(np.float32)
+            world, base = self.ik.targets(q)
+            through_env = self.plan_frame == "base" and self.env_frame == "base"
+            self._action = (base if through_env else world).astype(np.float32)
             if self.relay is not None:
-                self.relay.plan(self.ik.targets(q, "base"))
+                self.relay.plan(base)
         actions[COORDINATOR] = self._action
         return actions
 

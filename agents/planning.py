@@ -106,7 +106,8 @@ class IKPlanner:
 
     def plan(self, q: np.ndarray, goal: np.ndarray, max_step: float, frame: str = "world") -> np.ndarray:
         """(N, 3) tip targets for one arm at angles ``q`` (6N,): those of :meth:`plan_angles`, in ``frame``."""
-        return self.targets(self.plan_angles(q, goal, max_step), frame)
+        world, base = self.targets(self.plan_angles(q, goal, max_step))
+        return world if frame == "world" else base
 
     def plan_angles(self, q: np.ndarray, goal: np.ndarray, max_step: float) -> np.ndarray:
         """(6N,) angles a step of at most ``max_step`` rad from ``q`` toward the DLS-IK solution for ``goal``."""
@@ -117,13 +118,11 @@ class IKPlanner:
         delta = solve_ik(self.kin, goal, q) - q
         return q + delta / max(1.0, float(np.abs(delta).max()) / max_step)
 
-    def targets(self, q: np.ndarray, frame: str = "world") -> np.ndarray:
-        """(N, 3) tips of the arm at ``q``: world frame, or (``frame="base"``) each in its own segment's base frame
-        of that configuration, so that every segment can reach its own independently of the others."""
+    def targets(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) tips of the arm at ``q`` in the world frame, and each in its own segment's base frame of that
+        configuration (so that every segment can reach its own independently of the others): one FK."""
         from segmented_arm_env.task import to_local
 
         frames = self.kin.tip_frames(q)
-        if frame == "world":
-            return frames[:, :3, 3]
         bases = np.concatenate([np.eye(4)[None], frames[:-1]])
-        return to_local(bases, frames[:, :3, 3])
+        return frames[:, :3, 3], to_local(bases, frames[:, :3, 3])

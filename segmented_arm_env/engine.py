@@ -159,7 +159,8 @@ class ArmEngine:
         self._refresh()
         if not self.random_subgoals:  # hold the pose until the coordinator speaks
             self.subgoal_world[ids] = self.tips[ids]
-            self.subgoal_local[ids] = self.tip_local[ids]
+            if self.local_subgoals:
+                self.subgoal_local[ids] = self.tip_local[ids]
         if self.progress:
             self._measure_targets()
 
