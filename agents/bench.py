@@ -47,8 +47,9 @@ def bench_env_step(num_segments: int, backend: str, steps: int = 300, rounds: in
         name = "pinocchio forwardKinematics + updateFramePlacements"
     else:
         m = build_mujoco(env.cfg.arm)
-        d = mujoco.MjData(m)
-        d.ctrl[:] = rng.uniform(-0.5, 0.5, m.nu)
+        d = mujoco.MjData(m)  # the same physical state as the env's (same pose, commands and contacts)
+        ours_data = env._arm.engine.backend.data
+        d.qpos[:], d.qvel[:], d.ctrl[:] = ours_data.qpos, ours_data.qvel, ours_data.ctrl
         frame_skip = env.cfg.frame_skip
 
         def bare():

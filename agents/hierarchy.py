@@ -7,7 +7,6 @@ coordinators train in.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -29,19 +28,11 @@ def local_actions(policy, engine) -> torch.Tensor:
     return out.clamp(-1.0, 1.0).reshape(b, n, 6).to(engine.dtype)
 
 
-@functools.cache
-def _slots(num_segments: int, depth: int) -> tuple[np.ndarray, np.ndarray]:
-    idx, present = task.neighbour_tables(num_segments, depth)
-    return np.asarray(idx), np.asarray(present, dtype=np.float32)[:, None]
-
-
 def with_subgoals(obs: np.ndarray, sub_local: np.ndarray) -> np.ndarray:
     """One arm's segment observations (N, D) with every sub-goal replaced by ``sub_local`` (N, 3), each in its
     segment's base frame: the error, the sub-goal and the neighbour slots are recomputed, the rest is kept."""
-    n, d = obs.shape
-    slots = _slots(n, (d - task.SEGMENT_CORE) // (2 * task.SLOT_SIZE))
-    return task.segment_observations(np, obs[None, :, :6], obs[None, :, 9:12], sub_local[None], slots,
-                                     np.float32)[0]
+    depth = (obs.shape[1] - task.SEGMENT_CORE) // (2 * task.SLOT_SIZE)
+    return task.segment_observations(obs[:, :6], obs[:, 9:12], sub_local, depth)
 
 
 class Relay:

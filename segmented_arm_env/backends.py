@@ -27,6 +27,10 @@ class PinocchioFK:
         out[:, 1:] = self.arm.batch_tip_frames(q)
         return out
 
+    def frames_and_local(self, q: np.ndarray) -> tuple[np.ndarray, None]:
+        """The engine's kinematics: the chain, and no local tips (the engine computes them with the sub-goals)."""
+        return self.chain_frames(q), None
+
     def segment_frames(self, q: np.ndarray) -> np.ndarray:
         """(M, 6) -> (M, 4, 4) tip frames of a lone segment."""
         return self.segment.batch_tip_frames(q)[:, 0]

@@ -38,8 +38,9 @@ class StepResult:
 class ArmEngine:
     """B arms of one :class:`EnvConfig`, stepped together.
 
-    ``chain_frames(q)`` maps (K, 6N) joint angles to (K, N + 1, 4, 4): the arm base (identity), then every
-    segment tip, so segment i's base frame is entry i and its tip entry i + 1; ``segment_frames(q)`` maps (M, 6) to
+    ``chain_frames(q)`` maps (K, 6N) joint angles to the chain (K, N + 1, 4, 4): the arm base (identity), then
+    every segment tip, so segment i's base frame is entry i and its tip entry i + 1; and every tip in its own
+    segment's base frame (K, N, 3), or None when the engine is to compute them; ``segment_frames(q)`` maps (M, 6) to
     (M, 4, 4) tips of a lone segment; ``uniform(shape)`` draws U[0, 1); ``backend`` (None: kinematic, the angles
     follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q, unstable)``. ``subgoals=False`` skips the
     sub-goal maths (the flat task).
@@ -62,8 +63,11 @@ class ArmEngine:
         self.dtype, self.device = like.dtype, task.device_of(like)
         self.lower = self.asarray(arm.segment.lower)
         self.upper = self.asarray(arm.segment.upper)
-        idx, present = task.neighbour_tables(self.n, config.neighbor_depth)
-        self.slots = (self.asarray(idx, dtype=xp.int64), self.asarray(present, dtype=self.obs_dtype)[:, None])
+        self.layout = task.record_layout(self.n, config.neighbor_depth)
+        self._tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
+            ("segment", self.layout.segment.reshape(-1)), ("coordinator", self.layout.coordinator),
+            ("both", np.concatenate([self.layout.segment.reshape(-1), self.layout.coordinator])),
+            ("world", np.r_[self.layout.slices["tips"], self.layout.slices["subgoal_world"]]))}
         self.directions = self.asarray(task.DIRECTIONS)
         self.fractions = self.asarray([(i + 1) / self.n for i in range(self.n)])
         self.reach = float(arm.reach)
@@ -74,14 +78,10 @@ class ArmEngine:
             return xp.zeros(shape, dtype=dtype or self.dtype, device=self.device)
 
         self.q_cmd = zeros(b, n, 6)
-        self.q = zeros(b, n, 6)
-        # targets: every segment's world-frame sub-goal, then the global goal; views below share its memory,
-        # so one distance/reward call serves the segments and the end effector
-        self.targets = zeros(b, n + 1, 3)
-        self.goal = self.targets[:, n]
-        self.subgoal_world = self.targets[:, :n]
-        self._points = self.asarray([*range(n), n - 1], dtype=xp.int64)  # tips, then the end effector again
-        self.subgoal_local = zeros(b, n, 3)
+        # q, tips, goal, sub-goals (both frames) and errors are views of one record (:class:`task.Record`), updated
+        # in place: the state is a slice of it and every observation one gather from it
+        self.record = self.layout.empty(xp, b, self.dtype, self.device)
+        self._views()
         self.subgoal_age = zeros(b, n, dtype=xp.int64)
         # random sub-goals: how many were reached / timed out, per segment (cumulative, for evaluation)
         self.subgoal_hits = zeros(b, n, dtype=xp.int64)
@@ -94,30 +94,69 @@ class ArmEngine:
         self.coord_acc = zeros(b)
         self.prev_dist = zeros(b, n + 1)
         self._stable = zeros(b, dtype=xp.bool)
-        self._refresh()
+        self.refresh()
+
+    def _views(self) -> None:
+        view, rec, n = self.layout.view, self.record, self.n
+        self.q = view(rec, "q", n, 6)
+        self.tips, self.goal = view(rec, "tips", n, 3), view(rec, "goal", 3)
+        self.subgoal_world, self.subgoal_local = view(rec, "subgoal_world", n, 3), view(rec, "subgoal_local", n, 3)
+        self.tip_local, self.error = view(rec, "tip_local", n, 3), view(rec, "error", n, 3)
+        self.goal_error = view(rec, "goal_error", 3)
+        sl = self.layout.slices
+        self._both_local = rec[:, sl["tip_local"].start : sl["subgoal_local"].stop].reshape(self.b, 2, n, 3)
+        self._errors = rec[:, self.layout.distances].reshape(self.b, n + 1, 3) if self.subgoals \
+            else self.goal_error[:, None]
 
     def asarray(self, x, dtype=None) -> Array:
         return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
 
-    def __getstate__(self):  # views of ``targets`` are rebuilt on load, so they keep sharing its memory
-        return {k: v for k, v in self.__dict__.items() if k not in ("xp", "goal", "subgoal_world")}
+    def __getstate__(self):  # the views are rebuilt on load, so they keep sharing the record's memory
+        return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names)}
+
+    _view_names = ("q", "tips", "goal", "subgoal_world", "subgoal_local", "tip_local", "error", "goal_error",
+                   "_errors", "_both_local", "frames", "bases")
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self.xp = task.namespace(self.q)
-        self.goal, self.subgoal_world = self.targets[:, self.n], self.targets[:, : self.n]
-        self._refresh()
+        self.xp = task.namespace(self.record)
+        self._views()
+        self._kinematics(self.q)
 
     # ------------------------------------------------------------------ state
-    def _refresh(self) -> None:
-        """Recompute FK-derived quantities after ``q`` changed."""
-        b, n = self.b, self.n
-        chain = self.chain_frames_fn(self.q.reshape(b, 6 * n))
+    def _kinematics(self, q: Array) -> None:
+        """FK of the angles ``q`` (B, N, 6), just written into the record: every segment's frames and tip."""
+        chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
         self.frames, self.bases = chain[:, 1:], chain[:, :-1]
-        self.tips = self.frames[..., :3, 3]
-        self.tip_local = task.to_local(self.bases, self.tips)
-        if self.local_subgoals:
+        self.tips[...] = chain[:, 1:, :3, 3]
+        self._fk_local = local is not None
+        if self._fk_local:
+            self.tip_local[...] = local
+        elif self.local_subgoals:  # (world-frame sub-goals: transformed with them, in _frame_subgoals)
+            self.tip_local[...] = task.to_local(self.bases, self.tips)
+
+    def refresh(self) -> None:
+        """Recompute everything derived from the angles and sub-goals after editing them in place."""
+        self._kinematics(self.q)
+        self._frame_subgoals()
+
+    def _frame_subgoals(self) -> None:
+        """Tips and sub-goals into the frames they are not held in; the errors (sub-goal - tip, goal - end effector).
+
+        World-frame sub-goals go to the segments' base frames with the tips, in one transform (the two are
+        adjacent in the record)."""
+        if not self.subgoals:
+            pass
+        elif self.local_subgoals:
             self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
+        elif self._fk_local:
+            self.subgoal_local[...] = task.to_local(self.bases, self.subgoal_world)
+        else:
+            world = self.xp.take(self.record, self._tables["world"], axis=1).reshape(self.b, 2, self.n, 3)
+            self._both_local[...] = task.to_local(self.bases[:, None], world)
+        if self.subgoals:
+            self.error[...] = self.subgoal_local - self.tip_local
+        self.goal_error[...] = self.goal - self.tips[:, -1]
 
     def _sample_q(self, k: int, dof: int) -> Array:
         lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
@@ -125,7 +164,7 @@ class ArmEngine:
 
     def sample_goals(self, k: int) -> Array:
         """(k, 3) end-effector positions of random valid configurations (always reachable)."""
-        return self.chain_frames_fn(self._sample_q(k, 6 * self.n))[:, -1, :3, 3]
+        return self.chain_frames_fn(self._sample_q(k, 6 * self.n))[0][:, -1, :3, 3]
 
     def _sample_local_subgoals(self, k: int) -> Array:
         """(k, 3) tips of random configurations of one segment, in its own base frame."""
@@ -156,11 +195,13 @@ class ArmEngine:
         self.subgoal_met[ids] = False
         if self.random_subgoals:
             self.subgoal_local[ids] = self._sample_local_subgoals(k * n).reshape(k, n, 3)
-        self._refresh()
+        self._kinematics(self.q)
         if not self.random_subgoals:  # hold the pose until the coordinator speaks
-            self.subgoal_world[ids] = self.tips[ids]
             if self.local_subgoals:
-                self.subgoal_local[ids] = self.tip_local[ids]
+                self.subgoal_local[ids] = task.to_local(self.bases[ids], self.tips[ids])
+            else:
+                self.subgoal_world[ids] = self.tips[ids]
+        self._frame_subgoals()
         if self.progress:
             self._measure_targets()
 
@@ -184,22 +225,19 @@ class ArmEngine:
         if self.coordinated and coordinator_action is not None and (xp is not np or self.decision.any()):
             decided = self.decision
             new = self.coordinator_subgoals(coordinator_action)
-            if self.local_subgoals:
-                self.subgoal_local = xp.where(decided[:, None, None], new, self.subgoal_local)
-                self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
-            else:
-                self.subgoal_world[...] = xp.where(decided[:, None, None], new, self.subgoal_world)
+            held = self.subgoal_local if self.local_subgoals else self.subgoal_world
+            held[...] = xp.where(decided[:, None, None], new, held)
             self.since_decision = xp.where(decided, 0, self.since_decision)
             if self.progress:
+                self._frame_subgoals()
                 self._measure_targets()
         action = task.clip(xp, segment_actions, -1.0, 1.0)
         self.q_cmd = task.joint_targets(xp, self.q_cmd, action, self.lower, self.upper, cfg.max_joint_step,
                                         cfg.action_mode)
-        if self.backend is None:
-            self.q, unstable = self.q_cmd, self._stable
-        else:
-            self.q, unstable = self.backend.step(self.q_cmd)
-        self._refresh()
+        q, unstable = (self.q_cmd, self._stable) if self.backend is None else self.backend.step(self.q_cmd)
+        self.q[...] = q
+        self._kinematics(q)
+        self._frame_subgoals()
         # one distance and reward for every segment's sub-goal and, in the last column, the global goal
         dists = self.target_distances()
         reached = dists < cfg.goal_tolerance
@@ -231,9 +269,8 @@ class ArmEngine:
 
     def target_distances(self) -> Array:
         """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
-        if self.subgoals:
-            return task.distance(self.tips[:, self._points], self.targets)
-        return task.distance(self.tips[:, -1:], self.targets[:, self.n :])
+        errors = self._errors
+        return (errors * errors).sum(-1) ** 0.5
 
     def _measure_targets(self) -> None:
         """The baseline of the next progress reward: distances to the targets as they are now."""
@@ -249,26 +286,43 @@ class ArmEngine:
         self.subgoal_misses = self.subgoal_misses + (renew & ~self.subgoal_met)
         rows = xp.nonzero(renew.reshape(-1))[0]
         if rows.shape[0]:
-            flat = self.subgoal_local.reshape(-1, 3)
-            flat[rows] = self._sample_local_subgoals(rows.shape[0])
-            self.subgoal_local = flat.reshape(self.b, self.n, 3)
+            self.subgoal_local[rows // self.n, rows % self.n] = self._sample_local_subgoals(rows.shape[0])
             self.subgoal_age = xp.where(renew, 0, self.subgoal_age)
             self.subgoal_streak = xp.where(renew, 0, self.subgoal_streak)
             self.subgoal_met = self.subgoal_met & ~renew
-            self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
+            self._frame_subgoals()
             if self.progress:
                 self._measure_targets()
 
     # ------------------------------------------------------------------ views
+    def _gather(self, table: str) -> Array:
+        out = self.xp.take(self.record, self._tables[table], axis=1)
+        if out.dtype != self.obs_dtype:
+            out = out.astype(self.obs_dtype) if self.xp is np else self.xp.astype(out, self.obs_dtype)
+        return out
+
+    def _coordinator_fields(self) -> None:
+        rec, sl = self.record, self.layout.slices
+        rec[:, sl["acting"].start] = self.decision if self.coordinated else self._stable
+        rec[:, sl["window"].start] = self.since_decision * (1.0 / self.cfg.subgoal_period)
+
     def segment_observations(self) -> Array:
-        sub_local = self.subgoal_local if self.local_subgoals else task.to_local(self.bases, self.subgoal_world)
-        return task.segment_observations(self.xp, self.q, self.tip_local, sub_local, self.slots, self.obs_dtype)
+        """(B, N, D) every segment's observation (layout: :class:`task.Record`)."""
+        return self._gather("segment").reshape(self.b, self.n, -1)
 
     def coordinator_observations(self) -> Array:
-        acting = self.decision if self.coordinated else self._stable
-        return task.coordinator_observation(self.xp, self.tips, self.goal, self.subgoal_world, acting,
-                                            self.since_decision * (1.0 / self.cfg.subgoal_period), self.obs_dtype)
+        """(B, 6N + 8) the coordinator's observation."""
+        self._coordinator_fields()
+        return self._gather("coordinator")
+
+    def observations(self) -> tuple[Array, Array]:
+        """Both of the above from one gather (the single env's step)."""
+        self._coordinator_fields()
+        both = self._gather("both")
+        cut = self.n * self.layout.segment.shape[1]
+        return both[:, :cut].reshape(self.b, self.n, -1), both[:, cut:]
 
     def states(self) -> Array:
-        progress = self.steps / self.cfg.max_cycles
-        return task.global_state(self.xp, self.q, self.tips, self.goal, self.subgoal_world, progress)
+        """(B, 12N + 4) the centralised state: a view of the record (copy it to keep it)."""
+        self.record[:, self.layout.state_size - 1] = self.steps * (1.0 / self.cfg.max_cycles)
+        return self.record[:, : self.layout.state_size]

@@ -29,7 +29,7 @@ class NumpyArm:
         self.fk = PinocchioFK(cfg.arm)
         self.np_random = np.random.default_rng()
         backend = MujocoBackend(cfg.arm, cfg.frame_skip) if cfg.backend == "mujoco" else None
-        self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.chain_frames, self.fk.segment_frames,
+        self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.frames_and_local, self.fk.segment_frames,
                                 self.uniform, backend, subgoals=subgoals)
         self.renderer = None
 
@@ -201,8 +201,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
 
     def _observations(self) -> dict:
         e = self._engine
-        obs = dict(zip(self.segment_agents, e.segment_observations()[0], strict=True))
-        obs[COORDINATOR] = e.coordinator_observations()[0]
+        segments, coordinator = e.observations()
+        obs = dict(zip(self.segment_agents, segments[0], strict=True))
+        obs[COORDINATOR] = coordinator[0]
         return obs
 
     def _infos(self, out) -> dict:

@@ -2,12 +2,14 @@
 
 Every function takes batched arrays (leading dimension B arms, then N segments) and uses only operators,
 indexing and the array-API namespace ``xp`` (numpy >= 2 itself, or ``array_api_compat.torch``), so the same
-code serves both libraries. Frames are homogeneous ``(..., 4, 4)`` matrices. Outputs are written into fresh
-buffers by slice assignment: on numpy that is much cheaper than concatenating broadcast pieces.
+code serves both libraries. Frames are homogeneous ``(..., 4, 4)`` matrices. The engine keeps every per-arm
+quantity in one flat record (:class:`Record`): the state is a slice of it and each observation one gather, which on
+numpy costs one call instead of a dozen small ones.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -53,14 +55,16 @@ def to_local(frames: Array, points: Array) -> Array:
     rel = points - frames[..., :3, 3]
     if isinstance(rel, np.ndarray):  # one small matmul is cheapest on numpy ...
         return (rel[..., None, :] @ frames[..., :3, :3])[..., 0, :]
-    return (rel[..., :, None] * frames[..., :3, :3]).sum(-2)  # ... batches of 3x3 matmuls are slow in torch
+    # ... in torch, three broadcast products of rows (the batched FK's frames are strided: no batched matmuls)
+    return frames[..., 0, :3] * rel[..., 0:1] + frames[..., 1, :3] * rel[..., 1:2] + frames[..., 2, :3] * rel[..., 2:3]
 
 
 def to_world(frames: Array, points: Array) -> Array:
     """Points (..., 3) in ``frames`` (..., 4, 4) -> world coordinates: ``R p + t``."""
     if isinstance(points, np.ndarray):
         return (frames[..., :3, :3] @ points[..., :, None])[..., 0] + frames[..., :3, 3]
-    return (frames[..., :3, :3] * points[..., None, :]).sum(-1) + frames[..., :3, 3]
+    return (frames[..., :3, 3] + frames[..., :3, 0] * points[..., 0:1] + frames[..., :3, 1] * points[..., 1:2]
+            + frames[..., :3, 2] * points[..., 2:3])
 
 
 def distance(a: Array, b: Array) -> Array:
@@ -104,56 +108,81 @@ def neighbour_tables(num_segments: int, depth: int) -> tuple[list[int], list[flo
     return index, present
 
 
-def segment_observations(xp, q: Array, tip_local: Array, sub_local: Array, slots: tuple[Array, Array],
-                         dtype) -> Array:
-    """(B, N, D) observation of every segment; every vector is in the segment's own base frame.
+class Record:
+    """Where every per-arm quantity sits in the engine's flat record (B, K), and the views as index tables into it.
 
-    Layout: joint angles (6), error = sub-goal - tip (3), tip (3), sub-goal (3), then ``S`` neighbour slots
-    ``[present, the neighbour's joint angles (6), the neighbour's error in its own base frame (3)]``, zeros when
-    absent. (The neighbour's frame relative to this one is a function of the angles in the observation, so
-    nothing is lost by leaving its error in its own frame.) ``slots`` = (neighbour index (N*S,), presence
-    (N*S, 1)) from :func:`neighbour_tables`.
+    The record starts with the centralised state (DESIGN.md: q (6N), tips (3N), goal (3), then the world-frame
+    sub-goals (3N) and episode progress (1)), so ``state()`` is a slice of it; then every segment's tip, sub-goal
+    and error = sub-goal - tip in its own base frame (3N each), the end effector's error to the goal (3, right
+    after the segments' errors: one norm gives every distance), the coordinator's acting flag and window progress,
+    and the constants 0 and 1. A segment's observation (:attr:`segment`, (N, D)) and the coordinator's
+    (:attr:`coordinator`) are each one gather from the record:
+
+    - segment: joint angles (6), error (3), tip (3), sub-goal (3), then ``2 * depth`` neighbour slots (kinematic
+      order i-depth .. i-1, i+1 .. i+depth) ``[present, the neighbour's joint angles (6), the neighbour's error in
+      its own base frame (3)]``, zeros when absent. (The neighbour's frame relative to this one is a function of
+      the angles in the observation, so nothing is lost by leaving its error in its own frame.)
+    - coordinator: tips (3N), end effector (3), goal (3), current sub-goals (3N), acting flag (1), window (1).
     """
-    b, n = q.shape[0], q.shape[1]
-    index, present = slots
-    s = index.shape[0] // n
-    out = xp.empty((b, n, SEGMENT_CORE + s * SLOT_SIZE), dtype=dtype, device=device_of(q))
-    out[..., 0:6] = q
-    out[..., 6:9] = sub_local - tip_local
-    out[..., 9:12] = tip_local
-    out[..., 12:15] = sub_local
-    if s:
-        slot = out[..., SEGMENT_CORE:].reshape(b, n, s, SLOT_SIZE)  # a view (splits the last axis only)
-        flags = present.reshape(n, s, 1)
-        slot[..., 0:1] = flags
-        slot[..., 1:] = xp.take(out[..., 0:9], index, axis=1).reshape(b, n, s, 9) * flags
-    return out
+
+    def __init__(self, num_segments: int, depth: int):
+        n = self.n = num_segments
+        sizes = {"q": 6 * n, "tips": 3 * n, "goal": 3, "subgoal_world": 3 * n, "progress": 1, "tip_local": 3 * n,
+                 "subgoal_local": 3 * n, "error": 3 * n, "goal_error": 3, "acting": 1, "window": 1, "zero": 1,
+                 "one": 1}
+        self.slices, start = {}, 0
+        for name, size in sizes.items():
+            self.slices[name] = slice(start, start + size)
+            start += size
+        self.size, self.state_size = start, self.slices["progress"].stop
+        self.distances = slice(self.slices["error"].start, self.slices["goal_error"].stop)  # (N + 1) x 3
+        zero, one = start - 2, start - 1
+        index, present = neighbour_tables(n, depth)
+        s = 2 * depth
+        rows = []
+        for i in range(n):
+            row = [*self._at("q", 6 * i, 6), *self._at("error", 3 * i, 3), *self._at("tip_local", 3 * i, 3),
+                   *self._at("subgoal_local", 3 * i, 3)]
+            for j, ok in zip(index[i * s : (i + 1) * s], present[i * s : (i + 1) * s], strict=True):
+                row += [one, *self._at("q", 6 * j, 6), *self._at("error", 3 * j, 3)] if ok else [zero] * SLOT_SIZE
+            rows.append(row)
+        self.segment = np.array(rows, dtype=np.int64).reshape(n, segment_obs_size(depth))
+        self.coordinator = np.array([*self._at("tips", 0, 3 * n), *self._at("tips", 3 * n - 3, 3),
+                                     *self._at("goal", 0, 3), *self._at("subgoal_world", 0, 3 * n),
+                                     *self._at("acting", 0, 1), *self._at("window", 0, 1)], dtype=np.int64)
+        assert self.coordinator.shape[0] == coordinator_obs_size(n) and self.state_size == state_size(n)
+
+    def _at(self, name: str, offset: int, size: int) -> range:
+        start = self.slices[name].start + offset
+        return range(start, start + size)
+
+    def empty(self, xp, batch: int, dtype, device) -> Array:
+        """A zeroed record for ``batch`` arms, its constants set."""
+        out = xp.zeros((batch, self.size), dtype=dtype, device=device)
+        out[:, -1] = 1.0
+        return out
+
+    def view(self, record: Array, name: str, *shape: int) -> Array:
+        """The field ``name`` of ``record`` as a (B, *shape) view sharing its memory."""
+        return record[:, self.slices[name]].reshape(record.shape[0], *shape)
 
 
-def coordinator_observation(xp, tips_world: Array, goal: Array, subgoal_world: Array, acting: Array,
-                            window: Array, dtype) -> Array:
-    """(B, 6N + 8) sparsified global observation of the coordinator."""
-    b, n = tips_world.shape[0], tips_world.shape[1]
-    out = xp.empty((b, 6 * n + 8), dtype=dtype, device=device_of(tips_world))
-    out[:, : 3 * n] = tips_world.reshape(b, 3 * n)
-    out[:, 3 * n : 3 * n + 3] = tips_world[:, -1]
-    out[:, 3 * n + 3 : 3 * n + 6] = goal
-    out[:, 3 * n + 6 : 6 * n + 6] = subgoal_world.reshape(b, 3 * n)
-    out[:, -2] = acting
-    out[:, -1] = window
-    return out
+@functools.cache
+def record_layout(num_segments: int, depth: int) -> Record:
+    """The (shared, read-only) :class:`Record` of N segments and a neighbour depth."""
+    return Record(num_segments, depth)
 
 
-def global_state(xp, q: Array, tips_world: Array, goal: Array, subgoal_world: Array, progress: Array) -> Array:
-    """(B, 12N + 4) centralised state: q, tips, goal first (DESIGN.md), then sub-goals and progress."""
-    b, n = q.shape[0], q.shape[1]
-    out = xp.empty((b, 12 * n + 4), dtype=q.dtype, device=device_of(q))
-    out[:, : 6 * n] = q.reshape(b, 6 * n)
-    out[:, 6 * n : 9 * n] = tips_world.reshape(b, 3 * n)
-    out[:, 9 * n : 9 * n + 3] = goal
-    out[:, 9 * n + 3 : 12 * n + 3] = subgoal_world.reshape(b, 3 * n)
-    out[:, -1] = progress
-    return out
+def segment_observations(q: Array, tip_local: Array, sub_local: Array, depth: int) -> Array:
+    """(N, D) float32 observations of one arm's segments from their joint angles (N, 6), tips and sub-goals (N, 3)
+    in their own base frames (the layout of :class:`Record`; for code that rewrites observations outside an env)."""
+    n = q.shape[0]
+    rec = record_layout(n, depth)
+    row = rec.empty(np, 1, np.float64, "cpu")
+    for name, value in (("q", q), ("tip_local", tip_local), ("subgoal_local", sub_local),
+                        ("error", sub_local - tip_local)):
+        rec.view(row, name, n, value.shape[-1])[0] = value
+    return row[0].take(rec.segment).astype(np.float32)
 
 
 DIRECTIONS = [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]

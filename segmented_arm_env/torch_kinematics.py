@@ -60,8 +60,13 @@ class TorchSegmentFK:
 
     def rotation_translation(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(M, 6) -> tip rotation (M, 3, 3) and position (M, 3) in the segment's base frame."""
-        m = q.shape[0]
-        sin, cos = torch.sin(q).T.contiguous(), torch.cos(q).T.contiguous()
+        cols, pos = self.columns(q.T.contiguous())
+        return _matrix(cols), pos.T
+
+    def columns(self, q: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Component-major (6, M) joint angles -> the tip rotation's three columns and its position, each (3, M)."""
+        m = q.shape[1]
+        sin, cos = torch.sin(q), torch.cos(q)
         cols = [self.eye[:, j, None].expand(3, m) for j in range(3)]
         pos = torch.zeros(3, m, dtype=q.dtype, device=q.device)
         for k in range(NUM_JOINTS):
@@ -71,29 +76,33 @@ class TorchSegmentFK:
             s, c = sin[k], cos[k]
             axis = self.axes[k]
             if axis == "x":
-                cols = [cols[0], c * cols[1] + s * cols[2], c * cols[2] - s * cols[1]]
+                cols = [cols[0], _rotate(c, s, cols[1], cols[2]), _rotate(c, -s, cols[2], cols[1])]
             elif axis == "y":
-                cols = [c * cols[0] - s * cols[2], cols[1], s * cols[0] + c * cols[2]]
+                cols = [_rotate(c, -s, cols[0], cols[2]), cols[1], _rotate(c, s, cols[2], cols[0])]
             elif axis == "z":
-                cols = [c * cols[0] + s * cols[1], c * cols[1] - s * cols[0], cols[2]]
+                cols = [_rotate(c, s, cols[0], cols[1]), _rotate(c, -s, cols[1], cols[0]), cols[2]]
             else:
                 rot = _matrix(cols)
                 cols = _columns(rot + s[:, None, None] * (rot @ self.k1[k])
                                 + (1.0 - c[:, None, None]) * (rot @ self.k2[k]))
         pos = _translate(pos, cols, self.tip_offset)
-        rot = _matrix(cols)
         if self.tip_rotation is not None:
-            rot = rot @ self.tip_rotation
-        return rot, pos.T
+            cols = _columns(_matrix(cols) @ self.tip_rotation)
+        return cols, pos
 
     def __call__(self, q: torch.Tensor) -> torch.Tensor:
         rot, pos = self.rotation_translation(q)
         return _homogeneous(rot, pos)
 
 
+def _rotate(c: torch.Tensor, s: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``c * a + s * b`` in two kernels."""
+    return torch.addcmul(c * a, s, b)
+
+
 def _translate(pos: torch.Tensor, cols: list[torch.Tensor], offset: list[tuple[int, float]]) -> torch.Tensor:
     for m, v in offset:
-        pos = pos + v * cols[m]
+        pos = torch.add(pos, cols[m], alpha=v)
     return pos
 
 
@@ -119,20 +128,27 @@ class TorchArmFK:
         return self.segment(q)
 
     def chain_frames(self, q: torch.Tensor) -> torch.Tensor:
+        return self.frames_and_local(q)[0]
+
+    def frames_and_local(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 6N) -> the chain (B, N + 1, 4, 4) and every tip in its segment's base frame (B, N, 3), a by-product."""
         b, n = q.shape[0], self.n
-        rot, pos = self.segment.rotation_translation(q.reshape(b * n, NUM_JOINTS))
-        # component-major local frames, contiguous per segment: r[m, j, i] (B,) and p[m, i] (B,)
-        r = rot.reshape(b, n, 3, 3).permute(2, 3, 1, 0).contiguous()
-        p = pos.reshape(b, n, 3).permute(2, 1, 0).contiguous()
-        acc = torch.zeros(n + 1, 4, 4, b, dtype=q.dtype, device=q.device)  # world frames, component-major
-        acc[:, 3, 3] = 1.0
-        acc[0, :3, :3] = self.segment.eye[:, :, None]
-        for i in range(n):  # world = world @ local, column by column
-            w = acc[i]
-            acc[i + 1, :3, 3] = w[:3, 3] + w[:3, 0] * p[0, i] + w[:3, 1] * p[1, i] + w[:3, 2] * p[2, i]
-            for j in range(3):
-                acc[i + 1, :3, j] = w[:3, 0] * r[0, j, i] + w[:3, 1] * r[1, j, i] + w[:3, 2] * r[2, j, i]
-        return acc.permute(3, 0, 1, 2)
+        # every segment of every arm at once, component-major and segment-major: column i * B + b
+        cols, pos = self.segment.columns(q.reshape(b, n, NUM_JOINTS).permute(2, 1, 0).reshape(NUM_JOINTS, n * b))
+        # world frames and local frames, component-major: acc[i, row, col] and local[row, col, i] are (B,) vectors
+        acc = torch.empty(n + 1, 4, 4, b, dtype=q.dtype, device=q.device)
+        acc[0] = torch.eye(4, dtype=q.dtype, device=q.device)[:, :, None]
+        acc[1:, 3] = acc[0, 3]
+        local = acc.new_zeros(4, 4, n, b)
+        for j, col in enumerate((*cols, pos)):
+            local[:3, j] = col.reshape(3, n, b)
+        local[3, 3] = 1.0
+        for i in range(n):  # world_{i+1} = world_i @ local_i: the top three rows, all four columns at once
+            w, m = acc[i], local[..., i, :]
+            top = torch.addcmul(torch.addcmul(w[:3, 0:1] * m[0:1], w[:3, 1:2], m[1:2]), w[:3, 2:3], m[2:3])
+            top[:, 3] += w[:3, 3]
+            acc[i + 1, :3] = top
+        return acc.permute(3, 0, 1, 2), pos.reshape(3, n, b).permute(2, 1, 0)
 
     def tip_positions(self, q: torch.Tensor) -> torch.Tensor:
         """(B, 6N) -> (B, N, 3) world tip positions."""

@@ -32,7 +32,7 @@ class TorchArm:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         like = torch.zeros(1, dtype=dtype, device=self.device)
-        self.engine = ArmEngine(cfg, num_arms, array_namespace(like), like, self.fk.chain_frames,
+        self.engine = ArmEngine(cfg, num_arms, array_namespace(like), like, self.fk.frames_and_local,
                                 self.fk.segment_frames, self.uniform, None, subgoals=subgoals)
         self.engine.reset()
 
@@ -45,7 +45,7 @@ def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:
         raise TypeError(f"actions: expected a torch.Tensor of shape {shape}, got {type(actions).__name__}")
     if tuple(actions.shape) != shape:
         raise ValueError(f"actions: expected shape {shape} (rows x actions) in [-1, 1], got {tuple(actions.shape)}")
-    if not torch.isfinite(actions).all():
+    if not torch.isfinite(actions.sum()) and not torch.isfinite(actions).all():  # (one reduction when all is well)
         raise ValueError(f"actions: must be finite (shape {shape}, in [-1, 1]); got NaN or inf")
     return actions
 

@@ -26,11 +26,10 @@ def test_torch_fk_equals_pinocchio(spec, dtype, tol):
 
 def _copy_state(src, dst):
     """Put the numpy engine's episode state into the torch engine (so RNG draws do not matter)."""
-    for name in ("q", "q_cmd", "targets", "subgoal_local", "steps", "since_decision", "decision", "coord_acc",
-                 "subgoal_age", "prev_dist"):
+    for name in ("record", "q_cmd", "steps", "since_decision", "decision", "coord_acc", "subgoal_age", "prev_dist"):
         value = torch.as_tensor(np.asarray(getattr(src, name)))
         getattr(dst, name)[...] = value.to(getattr(dst, name).dtype)
-    dst._refresh()
+    dst.refresh()
 
 
 @pytest.mark.parametrize("cfg", [{}, {"coordinator_action": "discrete"}, {"action_mode": "absolute"},

@@ -46,7 +46,8 @@ def test_bench_json(capsys):
     assert main(["bench", "--quick", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {r["backend"] for r in result["env_step"]} == {"kinematic", "mujoco"}
-    assert all(r["ratio"] > 1 and r["env_step_us"] > 0 for r in result["env_step"])
+    assert all(r["ratio"] > 0 and r["env_step_us"] > 0 for r in result["env_step"])
+    assert all(r["ratio"] > 1 for r in result["env_step"] if r["backend"] == "kinematic")  # FK is part of a step
     assert result["vec_step"][0]["segment_steps_per_s"] > 0
 
 

@@ -326,7 +326,7 @@ def test_random_subgoal_is_redrawn_after_being_held():
     obs, _ = env.reset(seed=0, options={"q": np.zeros(6)})
     e = env._engine
     e.subgoal_local[...] = e.tip_local  # put the sub-goal exactly at the tip: reached at once
-    e._refresh()
+    e.refresh()
     zero = {COORDINATOR: np.zeros((1, 3), np.float32), "segment_0": np.zeros(6, np.float32)}
     goals = []
     for _ in range(5):
