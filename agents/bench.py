@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import mujoco
@@ -12,15 +13,17 @@ import segmented_arm_env as sae
 from segmented_arm_env.models import build_mujoco
 
 
-def _median_us(fn, steps: int, rounds: int) -> float:
-    """Median over ``rounds`` of the mean time per call over ``steps`` calls, in microseconds."""
-    per = []
+def _paired_medians_us(ours, bare, steps: int, rounds: int) -> tuple[float, float]:
+    """Medians over ``rounds`` of the mean time per call over ``steps`` calls (microseconds), of two callables timed
+    in alternating rounds, so that a drift in machine speed affects both alike."""
+    per: tuple[list, list] = ([], [])
     for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            fn()
-        per.append((time.perf_counter() - t0) / steps)
-    return float(np.median(per) * 1e6)
+        for fn, out in ((ours, per[0]), (bare, per[1])):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                fn()
+            out.append((time.perf_counter() - t0) / steps)
+    return float(np.median(per[0]) * 1e6), float(np.median(per[1]) * 1e6)
 
 
 def bench_env_step(num_segments: int, backend: str, steps: int = 300, rounds: int = 15, seed: int = 0) -> dict:
@@ -30,12 +33,13 @@ def bench_env_step(num_segments: int, backend: str, steps: int = 300, rounds: in
     rng = np.random.default_rng(seed)
     actions = {a: rng.uniform(-0.2, 0.2, env.action_space(a).shape).astype(np.float32) for a in env.agents}
     actions[sae.COORDINATOR] = env.tip_positions.astype(np.float32)
-    def env_step():
-        for a in env.segment_agents:  # flip the sign so the arm oscillates instead of resting at a joint limit
-            actions[a] *= -1.0
-        env.step(actions)
+    # two action dicts of opposite signs, alternated, so the arm oscillates instead of resting at a joint limit
+    flipped = {a: -v if a != sae.COORDINATOR else v for a, v in actions.items()}
+    turns = itertools.cycle((actions, flipped))
 
-    ours = _median_us(env_step, steps, rounds)
+    def env_step():
+        env.step(next(turns))
+
     if backend == "kinematic":
         kin = env._arm.fk.arm
         q = rng.uniform(-0.5, 0.5, 6 * num_segments)
@@ -45,18 +49,22 @@ def bench_env_step(num_segments: int, backend: str, steps: int = 300, rounds: in
             pin.updateFramePlacements(kin.model, kin.data)
 
         name = "pinocchio forwardKinematics + updateFramePlacements"
-    else:
-        m = build_mujoco(env.cfg.arm)
-        d = mujoco.MjData(m)  # the same physical state as the env's (same pose, commands and contacts)
-        ours_data = env._arm.engine.backend.data
-        d.qpos[:], d.qvel[:], d.ctrl[:] = ours_data.qpos, ours_data.qvel, ours_data.ctrl
-        frame_skip = env.cfg.frame_skip
+    else:  # the same physical state as the env's, and the same two alternating commands
+        m, ours_data = build_mujoco(env.cfg.arm), env._arm.engine.backend.data
+        d = mujoco.MjData(m)
+        env_step()
+        commands = [ours_data.ctrl.copy()]
+        env_step()
+        commands.append(ours_data.ctrl.copy())
+        d.qpos[:], d.qvel[:] = ours_data.qpos, ours_data.qvel
+        controls, frame_skip = itertools.cycle(commands), env.cfg.frame_skip
 
         def bare():
+            d.ctrl[:] = next(controls)
             mujoco.mj_step(m, d, frame_skip)
 
         name = f"mujoco.mj_step(m, d, {frame_skip})"
-    raw = _median_us(bare, steps, rounds)
+    ours, raw = _paired_medians_us(env_step, bare, steps, rounds)
     return {"backend": backend, "num_segments": num_segments, "env_step_us": round(ours, 2),
             "bare_us": round(raw, 3), "bare_call": name, "ratio": round(ours / raw, 2)}
 

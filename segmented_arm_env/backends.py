@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -39,8 +41,9 @@ class PinocchioFK:
 class MujocoBackend:
     """Position actuators track the commanded angles under gravity for ``frame_skip`` substeps per env step.
 
-    A step that produces NaN or a MuJoCo bad-acceleration warning is undone (the arm is put back, at rest, at
-    the last finite pose) and reported as unstable, so no NaN ever reaches an observation.
+    A step that produces NaN or a MuJoCo bad position/velocity/acceleration warning (MuJoCo then resets the state
+    itself) is undone (the arm is put back, at rest, at the last finite pose) and reported as unstable, so no NaN
+    and no silent reset ever reaches an observation.
     """
 
     def __init__(self, spec: ArmSpec, frame_skip: int):
@@ -49,6 +52,10 @@ class MujocoBackend:
         self.data = mujoco.MjData(self.model)
         self._last = self.data.qpos.copy()
         self._n = spec.num_segments
+        # MuJoCo resets the state itself on a NaN/huge position, velocity or acceleration, and counts a warning
+        self._warnings = [self.data.warning[w] for w in (mujoco.mjtWarning.mjWARN_BADQPOS,
+                                                          mujoco.mjtWarning.mjWARN_BADQVEL,
+                                                          mujoco.mjtWarning.mjWARN_BADQACC)]
 
     def __getstate__(self):
         size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
@@ -72,10 +79,10 @@ class MujocoBackend:
     def step(self, q_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = self.data
         d.ctrl[:] = q_cmd.reshape(-1)
-        warnings = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        warnings = sum(w.number for w in self._warnings)
         mujoco.mj_step(self.model, d, self.frame_skip)
-        unstable = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number != warnings or not (
-            np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        # (one sum for both finiteness checks: a NaN, an inf or an overflow of huge values all count as unstable)
+        unstable = sum(w.number for w in self._warnings) != warnings or not math.isfinite(d.qpos.sum() + d.qvel.sum())
         if unstable:
             mujoco.mj_resetData(self.model, d)
             d.qpos[:] = self._last

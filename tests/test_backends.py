@@ -72,6 +72,18 @@ def test_instability_truncates_with_flag_and_warning():
     assert np.isfinite(env.joint_angles).all()
 
 
+def test_mujoco_own_reset_on_a_bad_velocity_is_caught():
+    """MuJoCo resets a bad state to qpos0 by itself: the env must report it, not teleport the arm silently."""
+    env = sae.parallel_env(num_segments=2, backend="mujoco")
+    env.reset(seed=0, options={"q": np.full(12, 0.3)})
+    before = env.joint_angles
+    env._arm.engine.backend.data.qvel[:] = 1e12
+    with pytest.warns(RuntimeWarning, match="unstable"):
+        *_, trunc, infos = env.step(zero_actions(env))
+    assert all(trunc.values()) and infos["segment_0"]["physics_unstable"]
+    np.testing.assert_allclose(env.joint_angles, before, atol=1e-12)  # put back at the last good pose, not qpos0
+
+
 def test_obstacles_and_floor_collide():
     arm = ArmSpec(num_segments=1, floor=True, obstacles=((0.0, 0.5, 0.9, 0.2),))
     env = sae.parallel_env(arm=arm, backend="mujoco", max_cycles=100)
