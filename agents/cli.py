@@ -231,10 +231,13 @@ def _bench(args) -> int:
     torch.set_num_threads(1)
     env_rows = bench.run_all(steps=60, rounds=3) if args.quick else bench.run_all()
     vec_rows = vecbench.run_all(arms=(256,), segments=(4,)) if args.quick else vecbench.run_all()
+    training = vecbench.bench_training(iterations=1 if args.quick else 10)
     if args.json:
-        print(json.dumps({"env_step": env_rows, "vec_step": vec_rows}))
+        print(json.dumps({"env_step": env_rows, "vec_step": vec_rows, "training": training}))
     else:
         print(bench.markdown(env_rows), vecbench.markdown(vec_rows), sep="\n\n")
+        print(f"\nPPO training (segarm train local, {training['rows']} rows, {training['iterations']} iterations): "
+              f"{training['segment_samples_per_s'] / 1e3:.1f}k segment-samples/s")
     return 0
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import time
 
 import numpy as np
@@ -41,6 +43,18 @@ def bench_vec_step(num_arms: int, num_segments: int, device: str = "cpu", rounds
 def run_all(device: str = "cpu", arms=(256, 4096, 16384), segments=(4, 16, 64), max_rows: int = 2**20) -> list[dict]:
     return [bench_vec_step(b, n, device, rounds=9 if b * n <= 2**16 else 3)
             for b in arms for n in segments if b * n <= max_rows]
+
+
+def bench_training(iterations: int = 10, num_envs: int = 256, num_segments: int = 4, seed: int = 0) -> dict:
+    """Segment-samples/s of PPO in ``segarm train local``'s configuration (rsl-rl collection + update, no logs)."""
+    from .local import TRAIN_CFG, train
+
+    with contextlib.redirect_stdout(io.StringIO()):  # (rsl-rl prints its models)
+        out = train(num_envs, num_segments, iterations, seed, log_dir=None, progress=False)
+    return {"num_arms": num_envs, "num_segments": num_segments, "iterations": iterations,
+            "rows": num_envs * num_segments, "steps_per_iteration": TRAIN_CFG["num_steps_per_env"],
+            "wall_time_s": round(out["wall_time_s"], 2),
+            "segment_samples_per_s": round(out["segment_samples_per_s"])}
 
 
 def markdown(rows: list[dict]) -> str:

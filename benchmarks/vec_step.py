@@ -1,8 +1,10 @@
 """Segment-steps/s of ``LocalSegmentsVecEnv.step`` (FK + obs + reward + resets) vs the batched FK alone.
 
     python benchmarks/vec_step.py [--device cuda] [--json] [--arms 256 4096 16384] [--segments 4 16 64]
+                                  [--train-iterations 10]
 
-One CPU thread (``torch.set_num_threads(1)``), medians over rounds. Record results in RESULTS.md.
+One CPU thread (``torch.set_num_threads(1)``), medians over rounds; then the PPO training throughput of
+``segarm train local`` (segment-samples/s, CPU). Record results in RESULTS.md.
 """
 
 import argparse
@@ -10,7 +12,7 @@ import json
 
 import torch
 
-from agents.vecbench import markdown, run_all
+from agents.vecbench import bench_training, markdown, run_all
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -18,7 +20,16 @@ if __name__ == "__main__":
     p.add_argument("--arms", type=int, nargs="+", default=[256, 4096, 16384])
     p.add_argument("--segments", type=int, nargs="+", default=[4, 16, 64])
     p.add_argument("--json", action="store_true")
+    p.add_argument("--train-iterations", type=int, default=10, help="0: skip the training throughput")
     args = p.parse_args()
     torch.set_num_threads(1)
     rows = run_all(args.device, args.arms, args.segments)
-    print(json.dumps(rows, indent=1) if args.json else markdown(rows))
+    training = bench_training(args.train_iterations) if args.train_iterations else None
+    if args.json:
+        print(json.dumps({"vec_step": rows, "training": training}, indent=1))
+    else:
+        print(markdown(rows))
+        if training:
+            print(f"\nPPO training ({training['rows']} rows x {training['steps_per_iteration']} steps, "
+                  f"{training['iterations']} iterations, {training['wall_time_s']} s): "
+                  f"{training['segment_samples_per_s']:,} segment-samples/s")

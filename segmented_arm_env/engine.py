@@ -93,7 +93,7 @@ class ArmEngine:
         self.decision = xp.ones((b,), dtype=xp.bool, device=self.device)
         self.coord_acc = zeros(b)
         self.prev_dist = zeros(b, n + 1)
-        self._stable = zeros(b, dtype=xp.bool)
+        self._false = zeros(b, dtype=xp.bool)  # shared, never written: "no arm"
         self.refresh()
 
     def _views(self) -> None:
@@ -133,7 +133,7 @@ class ArmEngine:
         if self._fk_local:
             self.tip_local[...] = local
         elif self.local_subgoals:  # (world-frame sub-goals: transformed with them, in _frame_subgoals)
-            self.tip_local[...] = task.to_local(self.bases, self.tips)
+            task.to_local(self.bases, self.tips, out=self.tip_local)
 
     def refresh(self) -> None:
         """Recompute everything derived from the angles and sub-goals after editing them in place."""
@@ -153,10 +153,10 @@ class ArmEngine:
             self.subgoal_local[...] = task.to_local(self.bases, self.subgoal_world)
         else:
             world = self.xp.take(self.record, self._tables["world"], axis=1).reshape(self.b, 2, self.n, 3)
-            self._both_local[...] = task.to_local(self.bases[:, None], world)
+            task.to_local(self.bases[:, None], world, out=self._both_local)
         if self.subgoals:
-            self.error[...] = self.subgoal_local - self.tip_local
-        self.goal_error[...] = self.goal - self.tips[:, -1]
+            task.subtract(self.subgoal_local, self.tip_local, out=self.error)
+        task.subtract(self.goal, self.tips[:, -1], out=self.goal_error)
 
     def _sample_q(self, k: int, dof: int) -> Array:
         lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
@@ -220,7 +220,7 @@ class ArmEngine:
     def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
         """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
         xp, cfg, n = self.xp, self.cfg, self.n
-        decided = self._stable
+        decided = self._false
         # (on numpy, skip the sub-goal update between decisions; a device array is never synchronised for that)
         if self.coordinated and coordinator_action is not None and (xp is not np or self.decision.any()):
             decided = self.decision
@@ -234,7 +234,7 @@ class ArmEngine:
         action = task.clip(xp, segment_actions, -1.0, 1.0)
         self.q_cmd = task.joint_targets(xp, self.q_cmd, action, self.lower, self.upper, cfg.max_joint_step,
                                         cfg.action_mode)
-        q, unstable = (self.q_cmd, self._stable) if self.backend is None else self.backend.step(self.q_cmd)
+        q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
         self.q[...] = q
         self._kinematics(q)
         self._frame_subgoals()
@@ -242,13 +242,15 @@ class ArmEngine:
         dists = self.target_distances()
         reached = dists < cfg.goal_tolerance
         rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
-                                    cfg.progress_scale)
+                                    cfg.progress_scale, reached)
         if self.progress:
             self.prev_dist = dists
         dist, success, g_reward = dists[:, -1], reached[:, -1], rewards[:, -1]
         self.steps = self.steps + 1
-        terminated = success & cfg.terminate_on_success
-        truncated = (self.steps >= cfg.max_cycles) | unstable
+        terminated = success if cfg.terminate_on_success else self._false
+        truncated = self.steps >= cfg.max_cycles
+        if self.backend is not None:
+            truncated = truncated | unstable
         sub_dist = sub_reached = s_reward = None
         if self.subgoals:
             sub_dist, sub_reached, s_reward = dists[:, :n], reached[:, :n], rewards[:, :n]
@@ -303,7 +305,7 @@ class ArmEngine:
 
     def _coordinator_fields(self) -> None:
         rec, sl = self.record, self.layout.slices
-        rec[:, sl["acting"].start] = self.decision if self.coordinated else self._stable
+        rec[:, sl["acting"].start] = self.decision if self.coordinated else self._false
         rec[:, sl["window"].start] = self.since_decision * (1.0 / self.cfg.subgoal_period)
 
     def segment_observations(self) -> Array:

@@ -50,13 +50,29 @@ def clip(xp, x: Array, lo, hi) -> Array:
     return xp.minimum(xp.maximum(x, lo), hi) if xp is np else xp.clip(x, lo, hi)
 
 
-def to_local(frames: Array, points: Array) -> Array:
-    """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4): ``R^T (p - t)``."""
+def to_local(frames: Array, points: Array, out: Array | None = None) -> Array:
+    """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4): ``R^T (p - t)``, written into
+    ``out`` when given."""
     rel = points - frames[..., :3, 3]
     if isinstance(rel, np.ndarray):  # one small matmul is cheapest on numpy ...
-        return (rel[..., None, :] @ frames[..., :3, :3])[..., 0, :]
+        if out is None:
+            return (rel[..., None, :] @ frames[..., :3, :3])[..., 0, :]
+        np.matmul(rel[..., None, :], frames[..., :3, :3], out=out[..., None, :])
+        return out
     # ... in torch, three broadcast products of rows (the batched FK's frames are strided: no batched matmuls)
-    return frames[..., 0, :3] * rel[..., 0:1] + frames[..., 1, :3] * rel[..., 1:2] + frames[..., 2, :3] * rel[..., 2:3]
+    local = frames[..., 0, :3] * rel[..., 0:1] + frames[..., 1, :3] * rel[..., 1:2] + frames[..., 2, :3] * rel[..., 2:3]
+    if out is None:
+        return local
+    out[...] = local
+    return out
+
+
+def subtract(a: Array, b: Array, out: Array) -> Array:
+    """``out[...] = a - b`` without a temporary on numpy."""
+    if isinstance(out, np.ndarray):
+        return np.subtract(a, b, out=out)
+    out[...] = a - b
+    return out
 
 
 def to_world(frames: Array, points: Array) -> Array:
@@ -73,15 +89,15 @@ def distance(a: Array, b: Array) -> Array:
 
 
 def reach_reward(dist: Array, tolerance: float, mode: str, bonus: float, prev_dist: Array | None = None,
-                 scale: float = 1.0) -> Array:
+                 scale: float = 1.0, reached: Array | None = None) -> Array:
     """Reward for being ``dist`` from a target, ``bonus`` extra within tolerance.
 
     dense: ``-distance``; sparse: ``0`` within tolerance, else ``-1``; progress: ``scale * (psi(prev) - psi(d))``
     with ``psi(d) = d + 4 tol log(1 + d / tol)``: the distance gained this step, weighted up to 5x within a few
     tolerances of the target so that precision pays. Potential-based, so a far new target after a reached one
-    costs nothing: the mode for targets that are redrawn when reached.
+    costs nothing: the mode for targets that are redrawn when reached. ``reached``: ``dist < tolerance``, if known.
     """
-    reached = dist < tolerance
+    reached = dist < tolerance if reached is None else reached
     if mode == "sparse":
         return reached * 1.0 - 1.0
     if mode == "progress":

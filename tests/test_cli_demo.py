@@ -49,6 +49,7 @@ def test_bench_json(capsys):
     assert all(r["ratio"] > 0 and r["env_step_us"] > 0 for r in result["env_step"])
     assert all(r["ratio"] > 1 for r in result["env_step"] if r["backend"] == "kinematic")  # FK is part of a step
     assert result["vec_step"][0]["segment_steps_per_s"] > 0
+    assert result["training"]["segment_samples_per_s"] > 0 and result["training"]["rows"] == 1024
 
 
 def test_help(capsys):
