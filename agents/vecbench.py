@@ -12,16 +12,20 @@ import torch
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 
-def _median_s(fn, rounds: int, sync) -> float:
-    fn()
-    sync()
-    times = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
+def _paired_medians_s(fns, rounds: int, sync) -> list[float]:
+    """Median time of each callable over ``rounds``, timed in alternating rounds (a drift in machine speed affects
+    all alike), after one warm-up call each."""
+    times: list[list[float]] = [[] for _ in fns]
+    for fn in fns:
         fn()
-        sync()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    sync()
+    for _ in range(rounds):
+        for fn, out in zip(fns, times, strict=True):
+            t0 = time.perf_counter()
+            fn()
+            sync()
+            out.append(time.perf_counter() - t0)
+    return [float(np.median(t)) for t in times]
 
 
 def bench_vec_step(num_arms: int, num_segments: int, device: str = "cpu", rounds: int = 9) -> dict:
@@ -29,10 +33,9 @@ def bench_vec_step(num_arms: int, num_segments: int, device: str = "cpu", rounds
     sync = torch.cuda.synchronize if env.device.type == "cuda" else (lambda: None)
     gen = torch.Generator(device=env.device).manual_seed(0)
     actions = torch.rand(env.num_envs, 6, generator=gen, device=env.device) * 2 - 1
+    q = env.engine.q.reshape(num_arms, -1).clone()
     with torch.inference_mode():
-        step = _median_s(lambda: env.step(actions), rounds, sync)
-        q = env.engine.q.reshape(num_arms, -1)
-        fk = _median_s(lambda: env._arm.fk.chain_frames(q), rounds, sync)
+        step, fk = _paired_medians_s([lambda: env.step(actions), lambda: env._arm.fk.chain_frames(q)], rounds, sync)
     rows = num_arms * num_segments
     return {"device": str(env.device), "num_arms": num_arms, "num_segments": num_segments,
             "step_ms": round(step * 1e3, 3), "fk_ms": round(fk * 1e3, 3),

@@ -152,7 +152,7 @@ class ArmEngine:
         elif self._fk_local:
             self.subgoal_local[...] = task.to_local(self.bases, self.subgoal_world)
         else:
-            world = self.xp.take(self.record, self._tables["world"], axis=1).reshape(self.b, 2, self.n, 3)
+            world = self._take("world").reshape(self.b, 2, self.n, 3)
             task.to_local(self.bases[:, None], world, out=self._both_local)
         if self.subgoals:
             task.subtract(self.subgoal_local, self.tip_local, out=self.error)
@@ -297,8 +297,14 @@ class ArmEngine:
                 self._measure_targets()
 
     # ------------------------------------------------------------------ views
+    def _take(self, table: str) -> Array:
+        """Columns ``table`` of the record (numpy's method: its function wrapper costs as much as the gather)."""
+        if self.xp is np:
+            return self.record.take(self._tables[table], axis=1)
+        return self.xp.take(self.record, self._tables[table], axis=1)
+
     def _gather(self, table: str) -> Array:
-        out = self.xp.take(self.record, self._tables[table], axis=1)
+        out = self._take(table)
         if out.dtype != self.obs_dtype:
             out = out.astype(self.obs_dtype) if self.xp is np else self.xp.astype(out, self.obs_dtype)
         return out
