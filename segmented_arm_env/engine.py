@@ -145,16 +145,14 @@ class ArmEngine:
 
         World-frame sub-goals go to the segments' base frames with the tips, in one transform (the two are
         adjacent in the record)."""
-        if not self.subgoals:
-            pass
-        elif self.local_subgoals:
-            self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
-        elif self._fk_local:
-            self.subgoal_local[...] = task.to_local(self.bases, self.subgoal_world)
-        else:
-            world = self._take("world").reshape(self.b, 2, self.n, 3)
-            task.to_local(self.bases[:, None], world, out=self._both_local)
         if self.subgoals:
+            if self.local_subgoals:
+                self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
+            elif self._fk_local:
+                task.to_local(self.bases, self.subgoal_world, out=self.subgoal_local)
+            else:
+                world = self._take("world").reshape(self.b, 2, self.n, 3)
+                task.to_local(self.bases[:, None], world, out=self._both_local)
             task.subtract(self.subgoal_local, self.tip_local, out=self.error)
         task.subtract(self.goal, self.tips[:, -1], out=self.goal_error)
 
@@ -288,13 +286,18 @@ class ArmEngine:
         self.subgoal_misses = self.subgoal_misses + (renew & ~self.subgoal_met)
         rows = xp.nonzero(renew.reshape(-1))[0]
         if rows.shape[0]:
-            self.subgoal_local[rows // self.n, rows % self.n] = self._sample_local_subgoals(rows.shape[0])
+            arm, seg = rows // self.n, rows % self.n
+            new = self._sample_local_subgoals(rows.shape[0])
+            self.subgoal_local[arm, seg] = new
             self.subgoal_age = xp.where(renew, 0, self.subgoal_age)
             self.subgoal_streak = xp.where(renew, 0, self.subgoal_streak)
             self.subgoal_met = self.subgoal_met & ~renew
-            self._frame_subgoals()
+            # only the redrawn sub-goals moved: their world points, errors and progress baselines
+            self.subgoal_world[arm, seg] = task.to_world(self.bases[arm, seg], new)
+            error = new - self.tip_local[arm, seg]
+            self.error[arm, seg] = error
             if self.progress:
-                self._measure_targets()
+                self.prev_dist[arm, seg] = (error * error).sum(-1) ** 0.5
 
     # ------------------------------------------------------------------ views
     def _take(self, table: str) -> Array:

@@ -36,7 +36,9 @@ def _copy_state(src, dst):
                                  {"reward_mode": "sparse", "neighbor_depth": 2},
                                  {"reward_mode": "progress", "action_penalty": 0.3},
                                  {"subgoal_frame": "base", "hold_penalty": 0.5},
-                                 {"subgoal_frame": "base", "coordinator_action": "discrete"}])
+                                 {"subgoal_frame": "base", "coordinator_action": "discrete"},
+                                 {"subgoal_source": "random", "reward_mode": "progress", "subgoal_timeout": 3},
+                                 {"subgoal_source": "random", "subgoal_hold": 0, "goal_tolerance": 0.5}])
 def test_torch_engine_equals_single_env_step_by_step(cfg):
     """One engine, two array libraries: the same state and actions give the same observations and rewards."""
     n = 3
@@ -44,6 +46,13 @@ def test_torch_engine_equals_single_env_step_by_step(cfg):
     env.reset(seed=5)
     batch = TorchArm(env.cfg, 1, dtype=torch.float64).engine
     _copy_state(env._engine, batch)
+    draws = []
+
+    def same_draws(seed):  # both engines draw (random sub-goals) from copies of one stream
+        env._arm.np_random, draws[:] = np.random.default_rng(seed), [np.random.default_rng(seed)]
+
+    same_draws(7)
+    batch.uniform = lambda shape: torch.as_tensor(draws[0].random(shape))
     rng = np.random.default_rng(0)
     for _ in range(60):
         seg = rng.uniform(-1.2, 1.2, (1, n, 6))
@@ -61,9 +70,16 @@ def test_torch_engine_equals_single_env_step_by_step(cfg):
         np.testing.assert_allclose(env._engine.coordinator_observations(),
                                    batch.coordinator_observations().numpy(), atol=1e-5)
         np.testing.assert_allclose(env._engine.states(), batch.states().numpy(), atol=1e-9)
+        for engine in (env._engine, batch):  # what a step updated in place equals a recomputation from scratch
+            record, prev = engine.record.copy() if engine is env._engine else engine.record.clone(), engine.prev_dist
+            engine.refresh()
+            np.testing.assert_allclose(np.asarray(engine.record), np.asarray(record), atol=1e-9)
+            if engine.progress:
+                np.testing.assert_allclose(np.asarray(engine.target_distances()), np.asarray(prev), atol=1e-9)
         if bool(a.terminated[0] | a.truncated[0]):
             env.reset(seed=int(rng.integers(1000)))
             _copy_state(env._engine, batch)
+            same_draws(int(rng.integers(1000)))
 
 
 def test_local_vec_env_rows_share_done_and_time_outs():
