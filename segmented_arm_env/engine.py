@@ -64,7 +64,8 @@ class ArmEngine:
         self.lower = self.asarray(arm.segment.lower)
         self.upper = self.asarray(arm.segment.upper)
         self.layout = task.record_layout(self.n, config.neighbor_depth)
-        self._tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
+        # the observations as gathers from the record: "segment" (N * D,), "coordinator", "both", "world" tips + sub-goals
+        self.tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
             ("segment", self.layout.segment.reshape(-1)), ("coordinator", self.layout.coordinator),
             ("both", np.concatenate([self.layout.segment.reshape(-1), self.layout.coordinator])),
             ("world", np.r_[self.layout.slices["tips"], self.layout.slices["subgoal_world"]]))}
@@ -303,8 +304,8 @@ class ArmEngine:
     def _take(self, table: str) -> Array:
         """Columns ``table`` of the record (numpy's method: its function wrapper costs as much as the gather)."""
         if self.xp is np:
-            return self.record.take(self._tables[table], axis=1)
-        return self.xp.take(self.record, self._tables[table], axis=1)
+            return self.record.take(self.tables[table], axis=1)
+        return self.xp.take(self.record, self.tables[table], axis=1)
 
     def _gather(self, table: str) -> Array:
         out = self._take(table)

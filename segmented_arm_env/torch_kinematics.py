@@ -139,10 +139,10 @@ class TorchArmFK:
         acc = torch.empty(n + 1, 4, 4, b, dtype=q.dtype, device=q.device)
         acc[0] = torch.eye(4, dtype=q.dtype, device=q.device)[:, :, None]
         acc[1:, 3] = acc[0, 3]
-        local = acc.new_zeros(4, 4, n, b)
+        local = torch.empty_like(acc[1:]).permute(1, 2, 0, 3)  # (4, 4, N, B)
         for j, col in enumerate((*cols, pos)):
             local[:3, j] = col.reshape(3, n, b)
-        local[3, 3] = 1.0
+        local[3] = acc[0, 3, :, None]
         for i in range(n):  # world_{i+1} = world_i @ local_i: the top three rows, all four columns at once
             w, m = acc[i], local[..., i, :]
             top = torch.addcmul(torch.addcmul(w[:3, 0:1] * m[0:1], w[:3, 1:2], m[1:2]), w[:3, 2:3], m[2:3])

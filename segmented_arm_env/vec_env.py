@@ -40,6 +40,42 @@ class TorchArm:
         return torch.rand(shape, generator=self.generator, dtype=self.dtype, device=self.device)
 
 
+class Buffers:
+    """Output tensors reused once nothing outside holds them any more (CPU only).
+
+    A fresh tensor above glibc's mmap threshold is page-faulted in on every step (at 4096 arms x 64 segments the
+    critic observation is 0.9 GB: the faults cost more than writing it). A buffer is handed out again only when
+    its storage has no other user: any tensor, view or TensorDict a caller keeps pins it, so kept observations
+    never change. At most ``size`` buffers per name; past that, or without PyTorch's storage use count, fresh ones.
+    """
+
+    def __init__(self, device: torch.device, size: int = 3):
+        self.device, self.size, self.pool = device, size, {}
+        self.enabled = self.device.type == "cpu" and hasattr(torch._C, "_storage_Use_Count")
+
+    @staticmethod
+    def users(t: torch.Tensor) -> int:
+        return torch._C._storage_Use_Count(t.untyped_storage()._cdata)
+
+    def empty(self, name: str, shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+        if not self.enabled:
+            return torch.empty(shape, dtype=dtype, device=self.device)
+        pool = self.pool.setdefault(name, [])
+        inference = torch.is_inference_mode_enabled()  # (an inference tensor takes in-place writes in that mode only)
+        free = [i for i, (t, alone) in enumerate(pool) if self.users(t) <= alone]
+        for i in free:
+            t = pool[i][0]
+            if t.shape == shape and t.dtype == dtype and (inference or not t.is_inference()):
+                return t
+        t = torch.empty(shape, dtype=dtype, device=self.device)
+        entry = (t, self.users(t))
+        if free:  # a free buffer that does not fit (shape, mode) makes room
+            pool[free[0]] = entry
+        elif len(pool) < self.size:
+            pool.append(entry)
+        return t
+
+
 def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:
     if not isinstance(actions, torch.Tensor):
         raise TypeError(f"actions: expected a torch.Tensor of shape {shape}, got {type(actions).__name__}")
@@ -108,6 +144,7 @@ class LocalSegmentsVecEnv(ArmVecEnv):
         cfg.setdefault("subgoal_source", "random")
         self.coordinator = coordinator
         super().__init__(num_envs, num_segments, device, seed, subgoals=True, **cfg)
+        self._buffers = Buffers(self.device)
         self.num_envs = num_envs * self.num_segments
         self.num_actions = 6
 
@@ -121,10 +158,14 @@ class LocalSegmentsVecEnv(ArmVecEnv):
 
     def get_observations(self) -> TensorDict:
         e, rows, n = self.engine, self.num_envs, self.num_segments
-        local = e.segment_observations()  # (B, N, D)
+        if e.dtype == e.obs_dtype:  # the segments' observations gathered straight into a recycled buffer
+            local = self._buffers.empty("policy", (self.num_arms, e.tables["segment"].shape[0]), e.dtype)
+            local = torch.index_select(e.record, 1, e.tables["segment"], out=local).view(self.num_arms, n, -1)
+        else:
+            local = e.segment_observations()  # (B, N, D)
         state = e.states()  # (B, S): written once per segment row below, without an intermediate copy
         d = local.shape[-1]
-        critic = torch.empty(self.num_arms, n, d + state.shape[-1], dtype=local.dtype, device=local.device)
+        critic = self._buffers.empty("critic", (self.num_arms, n, d + state.shape[-1]), local.dtype)
         critic[..., :d] = local
         critic[..., d:] = state[:, None, :]
         return TensorDict({"policy": local.reshape(rows, d), "critic": critic.reshape(rows, -1)}, batch_size=[rows],
@@ -171,4 +212,4 @@ class FlatArmVecEnv(ArmVecEnv):
         return self.get_observations(), out.global_reward, done, {"time_outs": time_outs, "log": log}
 
 
-__all__ = ["ArmVecEnv", "FlatArmVecEnv", "LocalSegmentsVecEnv", "TorchArm"]
+__all__ = ["ArmVecEnv", "Buffers", "FlatArmVecEnv", "LocalSegmentsVecEnv", "TorchArm"]

@@ -137,3 +137,22 @@ def test_vec_env_rejects_mujoco_and_bad_sizes():
         LocalSegmentsVecEnv(0)
     with pytest.raises(ValueError, match="num_segments"):
         LocalSegmentsVecEnv(4, num_segments=0)
+
+
+def test_recycled_observation_buffers_never_change_what_a_caller_keeps():
+    env = LocalSegmentsVecEnv(8, num_segments=3, seed=0)
+    act = torch.zeros(24, 6)
+    for mode in (torch.inference_mode, torch.no_grad, torch.inference_mode):  # both kinds of tensor, in turn
+        with mode():
+            obs = env.step(act)[0]
+            kept = {k: obs[k].clone() for k in ("policy", "critic")}
+            part = obs["critic"][:, :5]  # a view kept on its own
+            part_before = part.clone()
+            for _ in range(4):
+                env.step(act + 0.3)
+            assert all(torch.equal(obs[k], kept[k]) for k in kept) and torch.equal(part, part_before)
+            del obs, part
+            seen = set()
+            for _ in range(6):  # released buffers are handed out again: a few addresses, not one per step
+                seen.add(env.step(act)[0]["critic"].data_ptr())
+            assert len(seen) <= env._buffers.size
