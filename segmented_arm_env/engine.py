@@ -64,7 +64,7 @@ class ArmEngine:
         self.lower = self.asarray(arm.segment.lower)
         self.upper = self.asarray(arm.segment.upper)
         self.layout = task.record_layout(self.n, config.neighbor_depth)
-        # the observations as gathers from the record: "segment" (N * D,), "coordinator", "both", "world" tips + sub-goals
+        # every observation as a gather from the record ("world": tips and world sub-goals, for one transform)
         self.tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
             ("segment", self.layout.segment.reshape(-1)), ("coordinator", self.layout.coordinator),
             ("both", np.concatenate([self.layout.segment.reshape(-1), self.layout.coordinator])),
