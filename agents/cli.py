@@ -62,7 +62,8 @@ def _train_hierarchical(args) -> int:
     result["eval_2a"] = evaluate_batched(coordinator, 256, args.seed + 10_000, args.num_segments)
     rounds = args.demonstrations if args.demonstrations or args.iterations else 6  # neither given: DAgger, 6
     phase_b = finetune_local(coordinator, args.iterations or 0, args.num_envs or 64, args.seed, log_dir,
-                             num_segments=args.num_segments, local_checkpoint=None if args.local == "default"
+                             num_segments=args.finetune_segments or args.num_segments,
+                             local_checkpoint=None if args.local == "default"
                              else args.local, demonstrations=rounds)
     result["phase_2b"] = phase_b
     result["eval_2b"] = evaluate_batched(phase_b["hierarchical_checkpoint"], 256, args.seed + 10_000,
@@ -280,6 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--demonstrations", type=int, default=0,
                    help="DAgger rounds from the IK expert (agents/demonstrations.py); local: before PPO; "
                         "hierarchical: phase 2b, on the states the hierarchy visits (default 6)")
+    t.add_argument("--finetune-segments", type=int, nargs="+", default=None,
+                   help="hierarchical with an N-agnostic coordinator: phase 2b on arms of these sizes at once "
+                        "(default: --num-segments)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--log-dir", default=None, help="default: runs/local, runs/coordinator_n{N}")
     t.add_argument("--resume", default=None, help="checkpoint to continue from")

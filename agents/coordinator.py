@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -299,8 +300,9 @@ class HierarchicalController:
 
 
 def finetune_local(checkpoint: str | Path, iterations: int = 0, num_envs: int = 64, seed: int = 0,
-                   log_dir: str = "runs/hierarchical", explore: float = 0.0, num_segments: int | None = None,
-                   local_checkpoint: str | None = None, demonstrations: int = 6) -> dict:
+                   log_dir: str = "runs/hierarchical", explore: float = 0.0,
+                   num_segments: int | Sequence[int] | None = None, local_checkpoint: str | None = None,
+                   demonstrations: int = 6) -> dict:
     """Phase 2b: the local policy trained on under this coordinator's sub-goal plans (coordinator frozen).
 
     ``demonstrations`` DAgger rounds: the hierarchy drives, the IK expert labels every segment state it visits
@@ -308,30 +310,43 @@ def finetune_local(checkpoint: str | Path, iterations: int = 0, num_envs: int = 
     local policy the coordinator was trained over (``local_checkpoint``, or the source recorded in
     ``checkpoint``); ``explore`` is the chance that a deciding arm takes a random plan, so the local policy also
     meets the plans the coordinator might try (0.1 measured worse than 0 for DAgger: 94.5% vs 97.7% at 16
-    segments). An N-agnostic coordinator is fine-tuned on ``num_segments``.
+    segments). An N-agnostic coordinator is fine-tuned on ``num_segments``: one N, or several (DAgger on all of
+    them at once, as many segment rows each; ``num_envs`` arms of the first).
     Returns the new local checkpoint and a hierarchical checkpoint pairing it with the coordinator.
     """
     from . import local
 
-    data = load_checkpoint(checkpoint, "coordinator", num_segments or 4)
+    sizes = [num_segments] if num_segments is None or isinstance(num_segments, int) else list(num_segments)
+    data = load_checkpoint(checkpoint, "coordinator", sizes[0] or 4)
     agnostic = bool(data.get("agnostic", False))
-    n = num_segments if agnostic and num_segments else int(data["num_segments"])
-    coord = DQNCoordinator(checkpoint, n)
-    arm = make_config(num_segments=n).arm
-    plans, reach = PlanActions(arm), float(arm.reach)
+    if not agnostic:
+        if len(sizes) > 1:
+            raise ValueError(f"num_segments: a coordinator trained for N={data['num_segments']} fine-tunes on that N "
+                             f"only, got {sizes}; train one with --agnostic for several")
+        sizes = [int(data["num_segments"])]
     gen = torch.Generator().manual_seed(seed)
     log = Path(log_dir)
     start = resolve(local_checkpoint or data.get("local_source", "default"))  # full rsl-rl checkpoint
 
-    def coordinator(engine) -> torch.Tensor:
-        a = coord.act(engine.tips, engine.goal, reach)
-        rand = torch.randint(len(STEPS), a.shape, generator=gen)
-        return plans(engine, torch.where(torch.rand(a.shape, generator=gen) < explore, rand, a))
+    def coordinator_for(n: int):
+        coord = DQNCoordinator(checkpoint, n)
+        arm = make_config(num_segments=n).arm
+        plans, reach = PlanActions(arm), float(arm.reach)
 
+        def coordinator(engine) -> torch.Tensor:
+            a = coord.act(engine.tips, engine.goal, reach)
+            rand = torch.randint(len(STEPS), a.shape, generator=gen)
+            return plans(engine, torch.where(torch.rand(a.shape, generator=gen) < explore, rand, a))
+
+        return coord, coordinator
+
+    n = sizes[0]
+    coord, coordinator = coordinator_for(n)
     result = local.train(num_envs=num_envs, num_segments=n, iterations=iterations, seed=seed,
                          log_dir=str(log / "local"), resume=str(start), coordinator=coordinator,
                          demonstrations=demonstrations, terminate_on_success=True,
-                         subgoal_frame=data["env_cfg"].get("subgoal_frame", "world"))
+                         subgoal_frame=data["env_cfg"].get("subgoal_frame", "world"),
+                         also={m: coordinator_for(m)[1] for m in sizes[1:]})
     path = log / f"hierarchical_n{n}.pt"
     qnet = coord.qnet
     optim = torch.optim.Adam(qnet.parameters())

@@ -90,7 +90,8 @@ class SegmentIKExpert:
 def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 48, epochs: int = 4,
            batch_size: int = 4096, learning_rate: float = 1e-3, small: float = 0.03, writer=None,
            progress: bool = True) -> list[float]:
-    """Clone ``expert`` into ``actor`` (an rsl-rl ``MLPModel``) on ``env`` (``LocalSegmentsVecEnv``) by DAgger.
+    """Clone ``expert`` into ``actor`` (an rsl-rl ``MLPModel``) on ``env`` (``LocalSegmentsVecEnv``, or a list of
+    them: arms of several sizes, stepped in turn) by DAgger.
 
     Round 0 is driven by the expert, later rounds by the student; every visited observation is labelled by the
     expert and kept. After each round the actor's observation normaliser is updated on the new data and its mean
@@ -101,19 +102,25 @@ def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 4
     obs_buf, act_buf, losses = [], [], []
     optim = torch.optim.Adam(actor.mlp.parameters(), lr=learning_rate)
     gen = torch.Generator().manual_seed(0)
-    obs = env.get_observations()
-    engine = env.engine
+    envs = list(env) if isinstance(env, (list, tuple)) else [env]
+    obs = [e.get_observations() for e in envs]
+
+    def counts() -> tuple[int, int]:
+        return (sum(int(e.engine.subgoal_hits.sum()) for e in envs),
+                sum(int(e.engine.subgoal_misses.sum()) for e in envs))
+
     for r in tqdm(range(rounds), disable=not progress, desc="DAgger rounds"):
         new = []
-        hits, misses = int(engine.subgoal_hits.sum()), int(engine.subgoal_misses.sum())
+        hits, misses = counts()
         for _ in range(steps):
-            local = obs["policy"]
-            label = expert.act_on_observations(local.clone().double()).float()
-            new.append(local.clone())
-            act_buf.append(label)
-            with torch.no_grad():
-                action = label if r == 0 else actor(obs).clamp(-1.0, 1.0)
-            obs, *_ = env.step(action)
+            for k, e in enumerate(envs):
+                local = obs[k]["policy"]
+                label = expert.act_on_observations(local.clone().double()).float()
+                new.append(local.clone())
+                act_buf.append(label)
+                with torch.no_grad():
+                    action = label if r == 0 else actor(obs[k]).clamp(-1.0, 1.0)
+                obs[k], *_ = e.step(action)
         batch = torch.cat(new)
         actor.train()
         actor.update_normalization({"policy": batch})
@@ -136,7 +143,8 @@ def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 4
         actor.eval()
         losses.append(total / x.shape[0])
         if writer is not None:
-            hits, misses = int(engine.subgoal_hits.sum()) - hits, int(engine.subgoal_misses.sum()) - misses
+            now = counts()
+            hits, misses = now[0] - hits, now[1] - misses
             writer.add_scalar("dagger/loss", losses[-1], r)
             writer.add_scalar("dagger/subgoal_success", hits / max(1, hits + misses), r)  # round 0: the expert's
             writer.add_scalar("dagger/dataset", x.shape[0], r)

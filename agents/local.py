@@ -70,14 +70,15 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
 
 def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
-          demonstrations: int = 0, progress: bool = True, **env_cfg) -> dict:
+          demonstrations: int = 0, progress: bool = True, also: dict | None = None, **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
     ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
     DAgger rounds (:mod:`agents.demonstrations`), then run ``iterations`` of PPO (0: the cloned policy as it is).
     Training uses a tighter tolerance (``TRAIN_TOLERANCE``) than the 0.05 the policy is evaluated at: the reward
     pays for being inside the ball, so the policy settles just inside its edge; training on a smaller ball puts
-    that edge well inside the evaluation one.
+    that edge well inside the evaluation one. ``also`` (N -> coordinator callable): DAgger on arms of these sizes
+    too, under their coordinators, with as many segment rows each as the main env.
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
@@ -99,7 +100,10 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
             from torch.utils.tensorboard import SummaryWriter
 
             writer = SummaryWriter(log_dir)
-        result["dagger_losses"] = dagger(runner.alg.actor, env, expert, demonstrations, DEMO_STEPS,
+        envs = [env, *[LocalSegmentsVecEnv(max(1, num_envs * num_segments // n), num_segments=n, device=device,
+                                           seed=seed + 1 + k, coordinator=c, **env_cfg)
+                       for k, (n, c) in enumerate((also or {}).items())]]
+        result["dagger_losses"] = dagger(runner.alg.actor, envs, expert, demonstrations, DEMO_STEPS,
                                          writer=writer, progress=progress)
         if writer is not None:
             writer.close()
@@ -107,7 +111,8 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
             runner.alg.actor.distribution.std_param.fill_(DEMO_STD)
         result["dagger_wall_time_s"] = time.time() - start
         runner.meta = {**runner.meta, "demonstrations": demonstrations, "ppo_iterations": iterations,
-                       "demonstration_arm_steps": demonstrations * DEMO_STEPS * num_envs}
+                       "demonstration_arm_steps": demonstrations * DEMO_STEPS * sum(e.num_arms for e in envs),
+                       "demonstration_segments": [e.num_segments for e in envs]}
     if iterations:
         runner.learn(iterations)
     wall = time.time() - start

@@ -144,10 +144,9 @@ class TorchArmFK:
             local[:3, j] = col.reshape(3, n, b)
         local[3] = acc[0, 3, :, None]
         for i in range(n):  # world_{i+1} = world_i @ local_i: the top three rows, all four columns at once
-            w, m = acc[i], local[..., i, :]
-            top = torch.addcmul(torch.addcmul(w[:3, 0:1] * m[0:1], w[:3, 1:2], m[1:2]), w[:3, 2:3], m[2:3])
+            w, m, top = acc[i], local[..., i, :], acc[i + 1, :3]
+            torch.addcmul(torch.addcmul(w[:3, 0:1] * m[0:1], w[:3, 1:2], m[1:2]), w[:3, 2:3], m[2:3], out=top)
             top[:, 3] += w[:3, 3]
-            acc[i + 1, :3] = top
         return acc.permute(3, 0, 1, 2), pos.reshape(3, n, b).permute(2, 1, 0)
 
     def tip_positions(self, q: torch.Tensor) -> torch.Tensor:

@@ -42,6 +42,17 @@ def test_phase_2b_finetunes_the_local_policy(tmp_path):
         assert torch.equal(both["local"]["actor_state_dict"][key], value)
 
 
+def test_phase_2b_on_several_arm_sizes_at_once(tmp_path):
+    coord = train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path / "a"), progress=False, agnostic=True)
+    result = finetune_local(coord["checkpoint"], num_envs=4, log_dir=str(tmp_path / "b"), num_segments=[2, 3],
+                            demonstrations=1)
+    infos = load_checkpoint(result["checkpoint"])["infos"]
+    assert infos["demonstration_segments"] == [2, 3] and infos["demonstration_arm_steps"] == 48 * (4 + 8 // 3)
+    with pytest.raises(ValueError, match="num_segments"):  # a per-N coordinator fine-tunes on its own N only
+        finetune_local(train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path / "c"),
+                             progress=False)["checkpoint"], num_envs=4, num_segments=[2, 3])
+
+
 def test_continuous_coordinator_smoke(tmp_path):
     from agents import coordinator_ppo
 
