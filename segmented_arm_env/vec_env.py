@@ -197,11 +197,15 @@ class FlatArmVecEnv(ArmVecEnv):
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
         super().__init__(num_envs, num_segments, device, seed, subgoals=False, **cfg)
         self.num_actions = 6 * self.num_segments
+        sl = self.engine.layout.slices  # the record starts with q, tips, goal; then the goal's error, further on
+        self._table = torch.cat([torch.arange(sl["goal"].stop), torch.arange(sl["goal_error"].start,
+                                                                             sl["goal_error"].stop)]).to(self.device)
+        self._buffers = Buffers(self.device)
 
     def get_observations(self) -> TensorDict:
         e, b = self.engine, self.num_arms
-        obs = torch.cat([e.q.reshape(b, -1), e.tips.reshape(b, -1), e.goal, e.goal - e.tips[:, -1]], dim=-1)
-        obs = obs.to(e.obs_dtype)
+        obs = self._buffers.empty("policy", (b, self._table.shape[0]), e.dtype)
+        obs = torch.index_select(e.record, 1, self._table, out=obs).to(e.obs_dtype)
         return TensorDict({"policy": obs, "critic": obs}, batch_size=[b], device=self.device)
 
     def step(self, actions: torch.Tensor):

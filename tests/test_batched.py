@@ -115,7 +115,10 @@ def test_flat_vec_env():
     obs = env.get_observations()
     assert obs["policy"].shape == (6, 12 + 6 + 3 + 3)
     for _ in range(5):
-        obs, rew, dones, extras = env.step(torch.zeros(6, 12))
+        obs, rew, dones, extras = env.step(torch.full((6, 12), 0.5))
+        e = env.engine  # the documented layout: q, tips, goal, goal - end effector (of the arms as they are now)
+        expected = torch.cat([e.q.reshape(6, -1), e.tips.reshape(6, -1), e.goal, e.goal - e.tips[:, -1]], -1)
+        torch.testing.assert_close(obs["policy"], expected)
     assert dones.all() and extras["time_outs"].all()
 
 
