@@ -14,7 +14,6 @@ import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
-from segmented_arm_env import task
 from segmented_arm_env.multiagent import segment_agent
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
@@ -174,13 +173,17 @@ def evaluate_random_subgoals(checkpoint: str | Path, num_segments: int = 4, num_
     env_cfg = {**meta.get("env_cfg", {}), "goal_tolerance": tolerance}
     env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed, **env_cfg)
     obs = env.get_observations()
+    ended, errors = 0, 0.0  # a sub-goal's final error: its distance in the step it was redrawn (or its episode ended)
     with torch.inference_mode():
         for _ in range(steps):
             obs, *_ = env.step(policy(obs).clamp(-1.0, 1.0))
+            renewed = env.engine.subgoal_age == 0
+            ended += int(renewed.sum())
+            errors += float(env.last_subgoal_distance[renewed].sum())
     hits = env.engine.subgoal_hits.sum(0).double()
     misses = env.engine.subgoal_misses.sum(0).double()
     per_segment = (hits / (hits + misses).clamp(min=1)).tolist()
     total = float(hits.sum() / (hits + misses).sum().clamp(min=1))
     return {"task": "local", "num_segments": num_segments, "success_rate": total, "per_segment": per_segment,
             "subgoals": int((hits + misses).sum()), "seed": seed,
-            "mean_final_error": float(task.distance(env.engine.tips, env.engine.subgoal_world).mean())}
+            "mean_final_error": errors / max(1, ended)}

@@ -297,7 +297,8 @@ class ArmEngine:
             self.subgoal_world[arm, seg] = task.to_world(self.bases[arm, seg], new)
             error = new - self.tip_local[arm, seg]
             self.error[arm, seg] = error
-            if self.progress:
+            if self.progress:  # (a copy: prev_dist is this step's distances, which the step returns)
+                self.prev_dist = xp.asarray(self.prev_dist, copy=True)
                 self.prev_dist[arm, seg] = (error * error).sum(-1) ** 0.5
 
     # ------------------------------------------------------------------ views

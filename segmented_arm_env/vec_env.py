@@ -177,6 +177,7 @@ class LocalSegmentsVecEnv(ArmVecEnv):
         hits, misses = e.subgoal_hits.sum(), e.subgoal_misses.sum()
         coord = self.coordinator(e) if self.coordinator is not None and bool(e.decision.any()) else None
         out = e.step(actions.reshape(self.num_arms, self.num_segments, 6).to(e.dtype), coord)
+        self.last_subgoal_distance = out.subgoal_distance  # (B, N): to the sub-goals in force before any redraw
         done, time_outs, log = self._finish(out)
         new_hits, new_misses = e.subgoal_hits.sum() - hits, e.subgoal_misses.sum() - misses
         log["/subgoal_distance"] = out.subgoal_distance.mean()

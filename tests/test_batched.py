@@ -38,7 +38,9 @@ def _copy_state(src, dst):
                                  {"subgoal_frame": "base", "hold_penalty": 0.5},
                                  {"subgoal_frame": "base", "coordinator_action": "discrete"},
                                  {"subgoal_source": "random", "reward_mode": "progress", "subgoal_timeout": 3},
-                                 {"subgoal_source": "random", "subgoal_hold": 0, "goal_tolerance": 0.5}])
+                                 {"subgoal_source": "random", "subgoal_hold": 0, "goal_tolerance": 0.5},
+                                 {"subgoal_source": "random", "reward_mode": "progress", "subgoal_hold": 0,
+                                  "goal_tolerance": 0.5}])
 def test_torch_engine_equals_single_env_step_by_step(cfg):
     """One engine, two array libraries: the same state and actions give the same observations and rewards."""
     n = 3
@@ -61,8 +63,11 @@ def test_torch_engine_equals_single_env_step_by_step(cfg):
                  + rng.normal(0, 0.3, (1, n, 3)))
         a = env._engine.step(seg, coord)
         b = batch.step(torch.as_tensor(seg), torch.as_tensor(coord))
+        # what a step reports is about the targets it was judged on (not about sub-goals redrawn after it)
+        np.testing.assert_array_equal(a.subgoal_distance < env.cfg.goal_tolerance, a.subgoal_reached)
+        np.testing.assert_array_equal(a.distance < env.cfg.goal_tolerance, a.success)
         for field in ("global_reward", "segment_reward", "coordinator_reward", "distance", "success",
-                      "terminated", "truncated", "decided", "subgoal_reached"):
+                      "terminated", "truncated", "decided", "subgoal_reached", "subgoal_distance"):
             np.testing.assert_allclose(np.asarray(getattr(a, field), dtype=float),
                                        getattr(b, field).double().numpy(), atol=1e-9, err_msg=field)
         np.testing.assert_allclose(env._engine.segment_observations(), batch.segment_observations().numpy(),
