@@ -145,6 +145,12 @@ class LocalSegmentsVecEnv(ArmVecEnv):
         self.coordinator = coordinator
         super().__init__(num_envs, num_segments, device, seed, subgoals=True, **cfg)
         self._buffers = Buffers(self.device)
+        # a row's critic input: its segment's observation, then its arm's state (as columns of the record); the
+        # actor's observation is a view of its first columns
+        e, n = self.engine, self.num_segments
+        self._obs_dim = e.layout.segment.shape[1]
+        state = torch.arange(e.layout.state_size, device=self.device).expand(n, -1)
+        self._critic_table = torch.cat([e.tables["segment"].view(n, -1), state], dim=1).reshape(-1)
         self.num_envs = num_envs * self.num_segments
         self.num_actions = 6
 
@@ -158,17 +164,15 @@ class LocalSegmentsVecEnv(ArmVecEnv):
 
     def get_observations(self) -> TensorDict:
         e, rows, n = self.engine, self.num_envs, self.num_segments
-        if e.dtype == e.obs_dtype:  # the segments' observations gathered straight into a recycled buffer
-            local = self._buffers.empty("policy", (self.num_arms, e.tables["segment"].shape[0]), e.dtype)
-            local = torch.index_select(e.record, 1, e.tables["segment"], out=local).view(self.num_arms, n, -1)
-        else:
-            local = e.segment_observations()  # (B, N, D)
-        state = e.states()  # (B, S): written once per segment row below, without an intermediate copy
-        d = local.shape[-1]
-        critic = self._buffers.empty("critic", (self.num_arms, n, d + state.shape[-1]), local.dtype)
-        critic[..., :d] = local
-        critic[..., d:] = state[:, None, :]
-        return TensorDict({"policy": local.reshape(rows, d), "critic": critic.reshape(rows, -1)}, batch_size=[rows],
+        state = e.states()  # (B, S), a view of the record
+        if e.dtype == e.obs_dtype:  # every row's critic input in one gather, into a recycled buffer
+            critic = self._buffers.empty("critic", (self.num_arms, self._critic_table.shape[0]), e.dtype)
+            critic = torch.index_select(e.record, 1, self._critic_table, out=critic).view(rows, -1)
+            return TensorDict({"policy": critic[:, : self._obs_dim], "critic": critic}, batch_size=[rows],
+                              device=self.device)
+        local = e.segment_observations()  # (B, N, D)
+        critic = torch.cat([local, state[:, None, :].expand(-1, n, -1).to(local.dtype)], dim=-1)
+        return TensorDict({"policy": local.reshape(rows, -1), "critic": critic.reshape(rows, -1)}, batch_size=[rows],
                           device=self.device)
 
     def step(self, actions: torch.Tensor):

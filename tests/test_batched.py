@@ -95,7 +95,10 @@ def test_local_vec_env_rows_share_done_and_time_outs():
     d = sae.parallel_env(num_segments=3).observation_space("segment_0").shape[0]
     assert obs["policy"].shape == (15, d) and obs["critic"].shape == (15, d + 12 * 3 + 4)
     for _ in range(7):
-        obs, rew, dones, extras = env.step(torch.zeros(15, 6))
+        obs, rew, dones, extras = env.step(torch.full((15, 6), 0.3))
+        e = env.engine  # policy: each segment's observation; critic: that, then its arm's state (both as documented)
+        torch.testing.assert_close(obs["policy"], e.segment_observations().reshape(15, d))
+        torch.testing.assert_close(obs["critic"], torch.cat([obs["policy"], e.states().repeat_interleave(3, 0)], -1))
         assert rew.shape == (15,) and dones.shape == (15,) and "time_outs" in extras and "log" in extras
         per_arm = dones.reshape(5, 3)
         assert (per_arm == per_arm[:, :1]).all(), "all rows of an arm share its done"
