@@ -127,7 +127,9 @@ class LocalSegmentsVecEnv(ArmVecEnv):
 
     ``num_envs`` arms are simulated; ``self.num_envs`` is the number of rows, ``num_envs * num_segments``, as
     rsl-rl expects. Observation groups: ``policy`` = a segment's local observation; ``critic`` = that plus its
-    arm's global state (a centralised critic). All rows of an arm share its done and time-out. Sub-goals are
+    arm's global state (a centralised critic); ``policy`` is a view of ``critic``'s first columns (strided: reshape
+    or clone it, not ``.view()``), both in a buffer recycled once nothing holds them. All rows of an arm share its
+    done and time-out. Sub-goals are
     random, drawn and held in each segment's own base frame, redrawn when reached or after
     ``subgoal_timeout`` steps. With ``coordinator`` (a callable ``engine -> (B, N, 3)`` world-frame tip targets)
     the sub-goals come from it instead, at every decision of the engine (phase 2b: the local policy trains under
