@@ -123,6 +123,6 @@ class IKPlanner:
         configuration (so that every segment can reach its own independently of the others): one FK."""
         from segmented_arm_env.task import to_local
 
-        frames = self.kin.tip_frames(q)
-        bases = np.concatenate([np.eye(4)[None], frames[:-1]])
-        return frames[:, :3, 3], to_local(bases, frames[:, :3, 3])
+        self.kin.update(np.asarray(q, dtype=float))
+        chain = self.kin.current_chain_frames()  # the base, then every tip: segment i's base frame is entry i
+        return chain[1:, :3, 3], to_local(chain[:-1], chain[1:, :3, 3])

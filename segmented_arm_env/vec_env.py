@@ -165,16 +165,12 @@ class LocalSegmentsVecEnv(ArmVecEnv):
         self.engine.steps[:] = value.reshape(self.num_arms, self.num_segments)[:, 0].to(self.engine.steps)
 
     def get_observations(self) -> TensorDict:
-        e, rows, n = self.engine, self.num_envs, self.num_segments
-        state = e.states()  # (B, S), a view of the record
-        if e.dtype == e.obs_dtype:  # every row's critic input in one gather, into a recycled buffer
-            critic = self._buffers.empty("critic", (self.num_arms, self._critic_table.shape[0]), e.dtype)
-            critic = torch.index_select(e.record, 1, self._critic_table, out=critic).view(rows, -1)
-            return TensorDict({"policy": critic[:, : self._obs_dim], "critic": critic}, batch_size=[rows],
-                              device=self.device)
-        local = e.segment_observations()  # (B, N, D)
-        critic = torch.cat([local, state[:, None, :].expand(-1, n, -1).to(local.dtype)], dim=-1)
-        return TensorDict({"policy": local.reshape(rows, -1), "critic": critic.reshape(rows, -1)}, batch_size=[rows],
+        e, rows = self.engine, self.num_envs
+        e.states()  # (brings the state's episode progress in the record up to date)
+        # every row's critic input in one gather of record columns (float32, as observations are), recycled
+        critic = self._buffers.empty("critic", (self.num_arms, self._critic_table.shape[0]), e.dtype)
+        critic = torch.index_select(e.record, 1, self._critic_table, out=critic).view(rows, -1)
+        return TensorDict({"policy": critic[:, : self._obs_dim], "critic": critic}, batch_size=[rows],
                           device=self.device)
 
     def step(self, actions: torch.Tensor):
@@ -212,7 +208,7 @@ class FlatArmVecEnv(ArmVecEnv):
     def get_observations(self) -> TensorDict:
         e, b = self.engine, self.num_arms
         obs = self._buffers.empty("policy", (b, self._table.shape[0]), e.dtype)
-        obs = torch.index_select(e.record, 1, self._table, out=obs).to(e.obs_dtype)
+        obs = torch.index_select(e.record, 1, self._table, out=obs)
         return TensorDict({"policy": obs, "critic": obs}, batch_size=[b], device=self.device)
 
     def step(self, actions: torch.Tensor):
