@@ -41,7 +41,7 @@ def bench_env_step(num_segments: int, backend: str, steps: int = 300, rounds: in
         env.step(next(turns))
 
     if backend == "kinematic":
-        kin = env._arm.fk.arm
+        kin = sae.ArmKinematics(env.cfg.arm)  # the env's model (its own data: the env's FK reads Pinocchio's)
         q = rng.uniform(-0.5, 0.5, 6 * num_segments)
 
         def bare():

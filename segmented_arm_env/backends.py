@@ -18,10 +18,17 @@ class PinocchioFK:
     def __init__(self, spec: ArmSpec):
         self.arm = ArmKinematics(spec)
         self.segment = ArmKinematics(spec.with_segments(1))
+        self._live = _live_chain(self.arm)
+
+    def __getstate__(self):
+        return {"spec": self.arm.spec}
+
+    def __setstate__(self, state):
+        self.__init__(state["spec"])
 
     def chain_frames(self, q: np.ndarray) -> np.ndarray:
         """(K, 6N) -> (K, N + 1, 4, 4): the base (identity), then every tip."""
-        if q.shape[0] == 1:  # the single env's hot path
+        if q.shape[0] == 1:
             self.arm.update(q[0])
             return self.arm.current_chain_frames()[None]
         out = np.empty((q.shape[0], self.arm.num_segments + 1, 4, 4))
@@ -30,12 +37,39 @@ class PinocchioFK:
         return out
 
     def frames_and_local(self, q: np.ndarray) -> tuple[np.ndarray, None]:
-        """The engine's kinematics: the chain, and no local tips (the engine computes them with the sub-goals)."""
+        """The engine's kinematics: the chain, and no local tips (the engine computes them with the sub-goals).
+
+        One arm (the single env's hot path): the chain's top rows ``[R | t]`` (1, N + 1, 3, 4), a read-only view of
+        Pinocchio's own frame placements, valid until the next call (nothing is copied)."""
+        if q.shape[0] == 1 and self._live is not None:
+            self.arm.update(q[0])
+            return self._live, None
         return self.chain_frames(q), None
 
     def segment_frames(self, q: np.ndarray) -> np.ndarray:
         """(M, 6) -> (M, 4, 4) tip frames of a lone segment."""
         return self.segment.batch_tip_frames(q)[:, 0]
+
+
+def _live_chain(kin: ArmKinematics) -> np.ndarray | None:
+    """(1, N + 1, 3, 4) ``[R | t]`` of the base and every tip as a strided view of Pinocchio's ``data.oMf``, or None.
+
+    Pinocchio stores each placement as its rotation (column-major) followed by its translation, which is exactly
+    the column-major 3 x 4 matrix ``[R | t]``; the frames sit in one vector. The view is used only where the
+    layout is verified here (evenly spaced frames, this offset and these strides, the same values as Pinocchio's
+    own accessors)."""
+    frames = [kin.data.oMf[i] for i in (0, *kin.tip_ids)]
+    rot, first = frames[0].rotation, frames[0].rotation.__array_interface__["data"][0]
+    addresses = [f.rotation.__array_interface__["data"][0] - first for f in frames]
+    step = addresses[1] if len(addresses) > 1 else 96
+    if (rot.dtype != np.float64 or rot.strides != (8, 24) or addresses != [step * i for i in range(len(frames))]
+            or any(f.translation.__array_interface__["data"][0] - a - first != 72
+                   for f, a in zip(frames, addresses, strict=True))):
+        return None
+    live = np.lib.stride_tricks.as_strided(rot, (1, len(frames), 3, 4), (0, step, 8, 24), writeable=False)
+    kin.update(np.linspace(-1.0, 1.0, kin.model.nq))
+    expected = np.array([f.homogeneous[:3] for f in frames])[None]
+    return live if np.array_equal(live, expected) and np.array_equal(live[0, 0], np.eye(4)[:3]) else None
 
 
 class MujocoBackend:

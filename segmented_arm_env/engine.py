@@ -39,7 +39,8 @@ class ArmEngine:
     """B arms of one :class:`EnvConfig`, stepped together.
 
     ``chain_frames(q)`` maps (K, 6N) joint angles to the chain (K, N + 1, 4, 4): the arm base (identity), then
-    every segment tip, so segment i's base frame is entry i and its tip entry i + 1; and every tip in its own
+    every segment tip, so segment i's base frame is entry i and its tip entry i + 1 (only the top rows ``[R | t]``
+    are read: a (K, N + 1, 3, 4) view will do, even one the next call overwrites); and every tip in its own
     segment's base frame (K, N, 3), or None when the engine is to compute them; ``segment_frames(q)`` maps (M, 6) to
     (M, 4, 4) tips of a lone segment; ``uniform(shape)`` draws U[0, 1); ``backend`` (None: kinematic, the angles
     follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q, unstable)``. ``subgoals=False`` skips the
@@ -95,6 +96,7 @@ class ArmEngine:
         self.coord_acc = zeros(b)
         self.prev_dist = zeros(b, n + 1)
         self._false = zeros(b, dtype=xp.bool)  # shared, never written: "no arm"
+        self._chain = None
         self.refresh()
 
     def _views(self) -> None:
@@ -108,6 +110,9 @@ class ArmEngine:
         self._both_local = rec[:, sl["tip_local"].start : sl["subgoal_local"].stop].reshape(self.b, 2, n, 3)
         self._errors = rec[:, self.layout.distances].reshape(self.b, n + 1, 3) if self.subgoals \
             else self.goal_error[:, None]
+        if self.xp is np:  # scratch for the world -> base frame transform (rows: (B, 2, N, 1, 3) views)
+            rel = np.empty((self.b, 2, n, 3))
+            self._numpy_buffers = (np.empty((self.b, 6 * n)), rel, rel[..., None, :], self._both_local[..., None, :])
 
     def asarray(self, x, dtype=None) -> Array:
         return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
@@ -116,11 +121,13 @@ class ArmEngine:
         return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names)}
 
     _view_names = ("q", "tips", "goal", "subgoal_world", "subgoal_local", "tip_local", "error", "goal_error",
-                   "_errors", "_both_local", "frames", "bases")
+                   "_errors", "_both_local", "frames", "bases", "_chain", "_chain_tips", "_base_rt",
+                   "_numpy_buffers")
 
     def __setstate__(self, state):
         self.__dict__.update(state)
         self.xp = task.namespace(self.record)
+        self._chain = None
         self._views()
         self._kinematics(self.q)
 
@@ -128,8 +135,11 @@ class ArmEngine:
     def _kinematics(self, q: Array) -> None:
         """FK of the angles ``q`` (B, N, 6), just written into the record: every segment's frames and tip."""
         chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
-        self.frames, self.bases = chain[:, 1:], chain[:, :-1]
-        self.tips[...] = chain[:, 1:, :3, 3]
+        if chain is not self._chain:  # (the single env's FK returns the same live view every time)
+            self._chain, self.frames, self.bases = chain, chain[:, 1:], chain[:, :-1]
+            self._chain_tips = chain[:, 1:, :3, 3]
+            self._base_rt = self.bases[:, None, :, :3, :3], self.bases[:, None, :, :3, 3]
+        self.tips[...] = self._chain_tips
         self._fk_local = local is not None
         if self._fk_local:
             self.tip_local[...] = local
@@ -151,6 +161,11 @@ class ArmEngine:
                 self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
             elif self._fk_local:
                 task.to_local(self.bases, self.subgoal_world, out=self.subgoal_local)
+            elif self.xp is np:  # (the Pinocchio FK) R^T (p - t) of tips and sub-goals, into preallocated buffers
+                (world, rel, rel_rows, local_rows), (rot, trans) = self._numpy_buffers, self._base_rt
+                self.record.take(self.tables["world"], axis=1, out=world)
+                np.subtract(world.reshape(rel.shape), trans, out=rel)
+                np.matmul(rel_rows, rot, out=local_rows)
             else:
                 world = self._take("world").reshape(self.b, 2, self.n, 3)
                 task.to_local(self.bases[:, None], world, out=self._both_local)
@@ -270,8 +285,7 @@ class ArmEngine:
 
     def target_distances(self) -> Array:
         """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
-        errors = self._errors
-        return (errors * errors).sum(-1) ** 0.5
+        return task.norm(self._errors)
 
     def _measure_targets(self) -> None:
         """The baseline of the next progress reward: distances to the targets as they are now."""
@@ -299,7 +313,7 @@ class ArmEngine:
             self.error[arm, seg] = error
             if self.progress:  # (a copy: prev_dist is this step's distances, which the step returns)
                 self.prev_dist = xp.asarray(self.prev_dist, copy=True)
-                self.prev_dist[arm, seg] = (error * error).sum(-1) ** 0.5
+                self.prev_dist[arm, seg] = task.norm(error)
 
     # ------------------------------------------------------------------ views
     def _take(self, table: str) -> Array:

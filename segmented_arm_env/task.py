@@ -83,9 +83,17 @@ def to_world(frames: Array, points: Array) -> Array:
             + frames[..., :3, 2] * points[..., 2:3])
 
 
+def norm(x: Array) -> Array:
+    """Euclidean norm over the last axis, the fastest way measured on each library."""
+    if isinstance(x, np.ndarray):
+        return np.sqrt(np.vecdot(x, x))
+    import torch
+
+    return torch.linalg.vector_norm(x, dim=-1)
+
+
 def distance(a: Array, b: Array) -> Array:
-    diff = a - b
-    return (diff * diff).sum(-1) ** 0.5
+    return norm(a - b)
 
 
 def reach_reward(dist: Array, tolerance: float, mode: str, bonus: float, prev_dist: Array | None = None,

@@ -143,3 +143,19 @@ def test_from_urdf_reproduces_the_default_segment(tmp_path):
         ArmSpec.from_urdf(path, tip_frame="nope")
     with pytest.raises(ValueError, match="no URDF"):
         ArmSpec.from_urdf(tmp_path / "missing.urdf", tip_frame="tip_link")
+
+
+@pytest.mark.parametrize("n", [1, 4, 7])
+def test_single_arm_fk_reads_pinocchio_in_place(n):
+    """The single env's FK is a view of Pinocchio's frame placements: it must be in use and equal to a copy."""
+    from segmented_arm_env.backends import PinocchioFK
+
+    spec = ArmSpec(num_segments=n)
+    fk, reference = PinocchioFK(spec), ArmKinematics(spec)
+    for fk_ in (fk, pickle.loads(pickle.dumps(fk))):
+        assert fk_._live is not None, "the zero-copy layout check failed: the fast path is off"
+        for q in np.random.default_rng(n).uniform(spec.lower, spec.upper, (5, 6 * n)):
+            chain, local = fk_.frames_and_local(q[None])
+            assert local is None and chain.shape == (1, n + 1, 3, 4) and not chain.flags.writeable
+            np.testing.assert_array_equal(chain[0, 0], np.eye(4)[:3])
+            np.testing.assert_array_equal(chain[0, 1:], reference.tip_frames(q)[:, :3])
