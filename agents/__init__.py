@@ -14,6 +14,8 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     ``kind="local"``: the shared local policy; it returns actions for every ``segment_*`` agent and leaves
     ``coordinator_0`` to the caller (world-frame tip targets). ``kind="hierarchical"``: the DQN coordinator
     and the local policy it was trained over, playing every agent; ``"default"`` is shipped for several N.
+    ``kind="flat"``: a flat PPO or DQN checkpoint (one network for all 6N joints, trained for one N; ``"default"``:
+    the shipped flat PPO policy of 4 segments) playing every agent (:class:`agents.flat.FlatController`).
     ``options`` go to the hierarchical controller: the ``subgoal_frame`` (default ``"world"``),
     ``subgoal_period`` and ``goal_tolerance`` of the env it plays, if not the defaults.
     """
@@ -28,7 +30,9 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
 
         return HierarchicalController(checkpoint, num_segments, device, **options)
     if kind == "flat":
-        raise ValueError("kind='flat': no flat checkpoint is shipped yet (train one with the flat baselines)")
+        from .flat import FlatController
+
+        return FlatController(checkpoint, num_segments, device)
     raise ValueError(f"kind: expected 'local', 'hierarchical' or 'flat', got {kind!r}")
 
 

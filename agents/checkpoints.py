@@ -48,6 +48,9 @@ def load_checkpoint(checkpoint: str | Path, kind: str = "local", num_segments: i
     if kind in RSL_RL_KINDS:
         if not isinstance(data, dict) or "actor_state_dict" not in data or not isinstance(data.get("infos"), dict):
             raise ValueError(f"checkpoint {path}: not a segarm {kind} checkpoint (expected rsl-rl keys and 'infos')")
+        found = data["infos"].get("kind", kind)
+        if found != kind:
+            raise ValueError(f"checkpoint {path}: a segarm {found} checkpoint, not {kind}")
     else:
         expected = "flat_dqn" if kind == "flat_dqn" else "coordinator"
         if not isinstance(data, dict) or data.get("kind") != expected or "q_state_dict" not in data:
@@ -80,12 +83,18 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
     return model.to(device).eval(), meta
 
 
-def checkpoint_kind(checkpoint: str | Path) -> str:
-    """``"hierarchical"`` for a coordinator checkpoint file, else ``"local"`` (``"default"``: hierarchical)."""
+def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> str:
+    """What a checkpoint file holds: ``"hierarchical"`` (a coordinator), ``"flat"`` (flat PPO), ``"flat_dqn"`` or
+    ``"local"`` (also for an unreadable file: its loader then raises the clear error); ``"default"``: ``default``."""
     if str(checkpoint) == "default":
-        return "hierarchical"
+        return default
     try:
         data = torch.load(Path(checkpoint), map_location="cpu", weights_only=False)
-    except Exception:  # unreadable: let the loader of the assumed kind raise its clear error
+    except Exception:
         return "local"
-    return "hierarchical" if isinstance(data, dict) and data.get("kind") == "coordinator" else "local"
+    if not isinstance(data, dict):
+        return "local"
+    if data.get("kind") in ("coordinator", "flat_dqn"):
+        return "hierarchical" if data["kind"] == "coordinator" else "flat_dqn"
+    infos = data.get("infos")
+    return "flat" if isinstance(infos, dict) and infos.get("kind") == "flat" else "local"

@@ -98,6 +98,8 @@ def _train_flat(args) -> int:
                                 title=f"flat {args.algo}, {args.num_segments} segments, seed {args.seed}")
     result["eval"] = evaluate_batched(result["checkpoint"], 256, args.seed + 10_000)
     result["learning_curve"] = [str(csv_path), str(png_path)]
+    if args.ship and args.algo == "ppo":
+        result["shipped"] = _ship(result["checkpoint"], "flat_default.pt")
     print(json.dumps(result, indent=1))
     return 0
 
@@ -169,39 +171,45 @@ def _train_local(args) -> int:
 
 def _evaluate(args) -> int:
     from . import evaluate as ev
-    from .checkpoints import checkpoint_kind
     from .local import LocalController, evaluate_random_subgoals
 
-    n, progress = args.num_segments, not args.json
+    n, progress, backend = args.num_segments, not args.json, {"backend": args.backend}
     if args.task == "local":
         result = ev.local_subgoals(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
-                                   progress=progress)
+                                   progress=progress, **backend)
         if args.vec_steps:
             result["batched"] = evaluate_random_subgoals(args.checkpoint, n, seed=args.seed, steps=args.vec_steps)
     elif args.task == "hold":
         result = ev.hold_and_move_last(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
-                                       progress=progress)
-    elif args.checkpoint == "scripted":  # the classical reference: IK-oracle coordinator + DLS in every segment
-        from .controllers import ScriptedController
-
-        result = ev.reach(ScriptedController, n, args.episodes, args.seed, progress=progress)
-        result["coordinator"] = "ik-oracle"
-    elif checkpoint_kind(args.checkpoint) == "hierarchical":  # reach: the checkpoint plays every agent
-        from . import load
-
-        result = ev.reach(lambda env: load(args.checkpoint, "hierarchical", n), n, args.episodes, args.seed,
-                          progress=progress)
-        result["coordinator"] = "dqn"
-    else:  # reach with a local checkpoint: the IK-oracle coordinator sets the sub-goals
-        result = ev.reach(lambda env: ev.IKHierarchy(env, LocalController(args.checkpoint, n)), n, args.episodes,
-                          args.seed, progress=progress)
-        result["coordinator"] = "ik-oracle"
-    result["checkpoint"] = str(args.checkpoint)
+                                       progress=progress, **backend)
+    else:  # reach: see evaluate.reach_controller for who plays which agent
+        make, env_cfg, info = ev.reach_controller(args.checkpoint, n)
+        result = {**ev.reach(make, n, args.episodes, args.seed, progress=progress, **env_cfg, **backend), **info}
+    result.update(checkpoint=str(args.checkpoint), backend=args.backend)
     if args.json:
         print(json.dumps(result))
     else:
         for key, value in result.items():
             print(f"{key:>18}: {value}")
+    return 0
+
+
+def _render(args) -> int:
+    import segmented_arm_env as sae
+
+    from .evaluate import reach_controller
+    from .rollout import run_episode, write_video
+
+    make, env_cfg, info = reach_controller(args.checkpoint, args.num_segments)
+    env = sae.parallel_env(num_segments=args.num_segments, backend=args.backend, render_mode="rgb_array",
+                           render_width=args.width, render_height=args.height, **env_cfg)
+    frames: list = []
+    stats = run_episode(env, make(env), args.seed, frames)
+    env.close()
+    path = write_video(frames, args.out, fps=args.fps)
+    print(json.dumps({"out": str(path), "frames": len(frames), "checkpoint": str(args.checkpoint),
+                      "num_segments": args.num_segments, "backend": args.backend, "seed": args.seed,
+                      "success": stats.success, "final_error": stats.final_error, "steps": stats.steps, **info}))
     return 0
 
 
@@ -291,7 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator: for this "
-                        "--num-segments, or for every N with --agnostic; hierarchical: for every N)")
+                        "--num-segments, or for every N with --agnostic; hierarchical: for every N; flat: PPO, "
+                        "for its N)")
     t.set_defaults(fn=_train)
     e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
     # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
@@ -304,9 +313,23 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--num-segments", type=int, default=4)
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--seed", type=int, default=1000)
+    e.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic",
+                   help="the env's physics (the shipped policies were trained on the kinematic backend)")
     e.add_argument("--vec-steps", type=int, default=0, help="also evaluate this many batched steps (local task)")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(fn=_evaluate)
+    r = sub.add_parser("render", help="a GIF/MP4 of one reach episode (goal and sub-goal markers drawn)")
+    r.add_argument("checkpoint", nargs="?", default="default",
+                   help="'default' (the shipped hierarchy), 'scripted' (the classical IK reference), or a "
+                        "hierarchical, flat or local checkpoint file (a local one under the IK-oracle coordinator)")
+    r.add_argument("--num-segments", type=int, default=4)
+    r.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic")
+    r.add_argument("--seed", type=int, default=0, help="the episode's seed (goal and start pose)")
+    r.add_argument("--out", default="rollout.gif", help="output path: .gif, or .mp4 (needs imageio-ffmpeg)")
+    r.add_argument("--fps", type=int, default=25)
+    r.add_argument("--width", type=int, default=480)
+    r.add_argument("--height", type=int, default=480)
+    r.set_defaults(fn=_render)
     x = sub.add_parser("experiment", help="reproduce a claim; writes CSV, PNG and a markdown table")
     x.add_argument("which", choices=["paper", "extend"],
                    help="paper: hierarchy vs flat PPO vs flat DQN on 12/24/48 DOF (Fig. 5, Fig. 6, Table I); "

@@ -10,14 +10,14 @@ from segmented_arm_env.multiagent import COORDINATOR
 
 from .controllers import IKHierarchy
 
-__all__ = ["IKHierarchy", "hold_and_move_last", "local_subgoals", "reach"]
+__all__ = ["IKHierarchy", "hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
 
 
 def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, timeout: int = 40,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, **env_cfg) -> dict:
     """Each episode gives every segment one random sub-goal (held in its own base frame): reached in time?"""
     env = sae.parallel_env(num_segments=num_segments, subgoal_source="random", subgoal_timeout=timeout,
-                           max_cycles=timeout, terminate_on_success=False)
+                           max_cycles=timeout, terminate_on_success=False, **env_cfg)
     reached = np.zeros((episodes, num_segments), dtype=bool)
     final = np.zeros((episodes, num_segments))
     hold = np.zeros((num_segments, 3), np.float32)
@@ -39,13 +39,13 @@ def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, 
 
 
 def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int = 0, steps: int = 60,
-                       progress: bool = True) -> dict:
+                       progress: bool = True, **env_cfg) -> dict:
     """The last segment gets a new random sub-goal; every other segment must hold its tip where it is.
 
     Success: all segments within tolerance of their sub-goals at the end of the episode.
     """
     env = sae.parallel_env(num_segments=num_segments, subgoal_period=steps, max_cycles=steps,
-                           terminate_on_success=False)
+                           terminate_on_success=False, **env_cfg)
     seg_kin = sae.ArmKinematics(env.cfg.arm.with_segments(1))
     arm_kin = sae.ArmKinematics(env.cfg.arm)
     rng = np.random.default_rng(seed)
@@ -70,10 +70,40 @@ def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int =
             "success_rate": float(np.mean(ok)), "mean_final_error": float(np.mean(errors))}
 
 
-def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, progress: bool = True) -> dict:
+def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, progress: bool = True,
+          **env_cfg) -> dict:
     """Global reach task: success = end effector within tolerance of the goal before ``max_cycles``."""
     from .rollout import evaluate, summary
 
-    env = sae.parallel_env(num_segments=num_segments)
+    env = sae.parallel_env(num_segments=num_segments, **env_cfg)
     stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress)
     return {"task": "reach", "seed": seed, **summary(stats, num_segments)}
+
+
+def reach_controller(checkpoint: str, num_segments: int) -> tuple:
+    """How a checkpoint plays the reach task: ``(make_controller(env), env settings, description)``.
+
+    ``"scripted"``: the classical reference (IK-oracle coordinator + DLS in every segment); a hierarchical
+    checkpoint (``"default"`` included) or a flat one plays every agent (a flat one on its training episode
+    length); a local one drives the segments under the IK-oracle coordinator.
+    """
+    from . import load
+    from .checkpoints import checkpoint_kind
+    from .local import LocalController
+
+    n = num_segments
+    if checkpoint == "scripted":
+        from .controllers import ScriptedController
+
+        return ScriptedController, {}, {"coordinator": "ik-oracle", "controller": "scripted"}
+    kind = checkpoint_kind(checkpoint)
+    if kind == "hierarchical":
+        controller = load(checkpoint, "hierarchical", n)
+        return (lambda env: controller), {}, {"coordinator": "dqn"}
+    if kind in ("flat", "flat_dqn"):
+        controller = load(checkpoint, "flat", n)
+        cycles = int(controller.env_cfg.get("max_cycles", 200))
+        return ((lambda env: controller), {"max_cycles": cycles},
+                {"coordinator": None, "controller": f"flat-{controller.algo}", "max_cycles": cycles})
+    local = LocalController(checkpoint, n)
+    return (lambda env: IKHierarchy(env, local)), {}, {"coordinator": "ik-oracle"}

@@ -10,8 +10,11 @@ import copy
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
+from tensordict import TensorDict
 
+from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 from segmented_arm_env.vec_env import FlatArmVecEnv
 
 from .local import TRAIN_CFG, SegarmRunner
@@ -81,3 +84,62 @@ def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0)
     env = FlatArmVecEnv(num_arms, num_segments=n, seed=seed, **meta["env_cfg"])
     result = reach_episodes(env, lambda obs: policy(obs).clamp(-1.0, 1.0))
     return {"task": "reach", "num_segments": n, "seed": seed, "controller": "flat-ppo", **result}
+
+
+class FlatController:
+    """A flat policy (PPO or DQN: one network for all 6N joints) playing a ``parallel_env`` of its N segments.
+
+    Its input, ``FlatArmVecEnv``'s observation (joint angles 6N, tips 3N, goal 3, goal - end effector 3), is
+    rebuilt from the PettingZoo observations (every segment's first six entries are its joint angles; the
+    coordinator's hold the tips, end effector and goal). Every segment gets its six commands; ``coordinator_0``
+    (a continuous coordinator) gets the current tips as sub-goals: the flat policy sets none, and they play no part
+    in the global reward or success.
+    """
+
+    def __init__(self, checkpoint: str | Path = "default", num_segments: int = 4, device: str = "cpu"):
+        from .checkpoints import checkpoint_kind, policy_from_checkpoint
+
+        if checkpoint_kind(checkpoint, "flat") == "flat_dqn":
+            from .flat_dqn import greedy_actor
+
+            self._act, data = greedy_actor(checkpoint, device)
+            trained, self.env_cfg, self.algo = int(data["num_segments"]), data["env_cfg"], "dqn"
+        else:
+            policy, meta = policy_from_checkpoint(checkpoint, device, "flat", num_segments)
+            trained, self.env_cfg, self.algo = int(meta["num_segments_trained"]), meta["env_cfg"], "ppo"
+            self._act = lambda x: policy(TensorDict({"policy": x}, batch_size=[x.shape[0]])).clamp(-1.0, 1.0)
+        if num_segments != trained:
+            raise ValueError(f"num_segments: this flat policy commands {6 * trained} joints ({trained} segments); "
+                             f"got num_segments={num_segments} (a flat policy does not transfer to other N)")
+        self.num_segments, self.device = num_segments, device
+        self.agents = [segment_agent(i) for i in range(num_segments)]
+
+    def reset(self) -> None:
+        pass
+
+    def observation(self, observations: dict) -> np.ndarray:
+        """The flat observation (12N + 6,) from a PettingZoo observation dict."""
+        n = self.num_segments
+        missing = [a for a in (COORDINATOR, *self.agents) if a not in observations]
+        if missing:
+            raise ValueError(f"observations: missing {missing} (this controller plays {COORDINATOR} and "
+                             f"{n} segments)")
+        coord = np.asarray(observations[COORDINATOR], dtype=np.float32)
+        if coord.shape != (6 * n + 8,):
+            raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({6 * n + 8},) for {n} segments, "
+                             f"got {coord.shape}")
+        q = [np.asarray(observations[a], dtype=np.float32)[:6] for a in self.agents]
+        tips, ee, goal = coord[: 3 * n], coord[3 * n : 3 * n + 3], coord[3 * n + 3 : 3 * n + 6]
+        obs = np.concatenate([*q, tips, goal, goal - ee])
+        if not np.isfinite(obs).all():
+            raise ValueError("observations: not finite")
+        return obs
+
+    @torch.no_grad()
+    def act(self, observations: dict) -> dict:
+        obs = self.observation(observations)
+        x = torch.as_tensor(obs, device=self.device)[None]
+        joints = self._act(x)[0].cpu().numpy().reshape(self.num_segments, 6)
+        actions = dict(zip(self.agents, joints, strict=True))
+        actions[COORDINATOR] = obs[6 * self.num_segments : 9 * self.num_segments].reshape(self.num_segments, 3)
+        return actions

@@ -103,14 +103,25 @@ def _save(path: Path, qnet, cfg: DQNConfig, num_segments: int, env_cfg: dict, ob
                 "num_segments": num_segments, "env_cfg": env_cfg, "obs_dim": int(obs_dim)}, path)
 
 
+def greedy_actor(checkpoint: str | Path, device: str = "cpu"):
+    """``act(obs (K, D)) -> (K, 6N)`` greedy joint steps of a flat DQN checkpoint, and its metadata."""
+    data = load_checkpoint(checkpoint, "flat_dqn")
+    n, cfg = int(data["num_segments"]), data["dqn_config"]
+    table = action_table(n).to(device)
+    qnet = q_network(int(data["obs_dim"]), tuple(cfg["hidden"]), len(table))
+    try:
+        qnet.load_state_dict(data["q_state_dict"])
+    except RuntimeError as exc:
+        raise ValueError(f"checkpoint {checkpoint}: Q-network weights do not match ({exc})") from exc
+    qnet = qnet.to(device).eval()
+    return (lambda x: table[qnet(x).argmax(-1)]), data
+
+
 @torch.no_grad()
 def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0) -> dict:
     """Greedy reach success of a flat DQN checkpoint: one episode per arm, on its training env settings."""
-    data = load_checkpoint(checkpoint, "flat_dqn")
-    n, cfg = int(data["num_segments"]), data["dqn_config"]
-    table = action_table(n)
-    qnet = q_network(int(data["obs_dim"]), tuple(cfg["hidden"]), len(table))
-    qnet.load_state_dict(data["q_state_dict"])
+    act, data = greedy_actor(checkpoint)
+    n = int(data["num_segments"])
     env = FlatArmVecEnv(num_arms, num_segments=n, seed=seed, **data["env_cfg"])
-    result = reach_episodes(env, lambda obs: table[qnet(obs["policy"]).argmax(-1)])
+    result = reach_episodes(env, lambda obs: act(obs["policy"]))
     return {"task": "reach", "num_segments": n, "seed": seed, "controller": "flat-dqn", **result}

@@ -50,10 +50,16 @@ def summary(stats: list[EpisodeStats], num_segments: int) -> dict:
 
 
 def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 25) -> Path:
-    """GIF (or MP4 when imageio-ffmpeg is installed) of rgb frames."""
+    """A GIF, or a video (``.mp4`` etc.: needs ``imageio-ffmpeg``), of rgb frames."""
     import imageio.v2 as imageio
 
     path = Path(path)
+    if path.suffix != ".gif":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError as exc:
+            raise ValueError(f"{path}: writing {path.suffix or 'this format'} needs imageio-ffmpeg (pip install "
+                             "'segmented-arm-env[video]'); or write a .gif") from exc
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".gif":
         imageio.mimsave(path, frames, duration=1000 / fps, loop=0)

@@ -246,7 +246,8 @@ class ArmEngine:
                 self._frame_subgoals()
                 self._measure_targets()
         action = task.clip(xp, segment_actions, -1.0, 1.0)
-        self.q_cmd = task.joint_targets(xp, self.q_cmd, action, self.lower, self.upper, cfg.max_joint_step,
+        # relative to the measured angles (on MuJoCo the pose lags the command: no wind-up; kinematic: q = q_cmd)
+        self.q_cmd = task.joint_targets(xp, self.q, action, self.lower, self.upper, cfg.max_joint_step,
                                         cfg.action_mode)
         q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
         self.q[...] = q

@@ -84,12 +84,11 @@ def to_world(frames: Array, points: Array) -> Array:
 
 
 def norm(x: Array) -> Array:
-    """Euclidean norm over the last axis, the fastest way measured on each library."""
+    """Euclidean norm over the last axis, the fastest way measured on each library (on the record's strided views,
+    torch's ``vector_norm`` is slower than this product)."""
     if isinstance(x, np.ndarray):
         return np.sqrt(np.vecdot(x, x))
-    import torch
-
-    return torch.linalg.vector_norm(x, dim=-1)
+    return (x * x).sum(-1) ** 0.5
 
 
 def distance(a: Array, b: Array) -> Array:
@@ -218,12 +217,12 @@ def discrete_subgoals(tips_world: Array, direction: Array, fractions: Array, ste
     return tips_world + step * fractions[None, :, None] * direction[:, None, :]
 
 
-def joint_targets(xp, q_cmd: Array, action: Array, lower: Array, upper: Array, max_step: float,
-                  mode: str) -> Array:
-    """New commanded angles: delta (``q_cmd + max_step * a``) or absolute targets, rate-limited and clipped."""
+def joint_targets(xp, q: Array, action: Array, lower: Array, upper: Array, max_step: float, mode: str) -> Array:
+    """New commanded angles from the angles ``q``: delta (``q + max_step * a``) or absolute targets, rate-limited
+    (at most ``max_step`` from ``q``) and clipped to the joint range."""
     if mode == "delta":
-        target = q_cmd + max_step * action
+        target = q + max_step * action
     else:
         target = lower + (action + 1.0) * 0.5 * (upper - lower)
-        target = q_cmd + clip(xp, target - q_cmd, -max_step, max_step)
+        target = q + clip(xp, target - q, -max_step, max_step)
     return clip(xp, target, lower, upper)

@@ -98,3 +98,18 @@ def test_obstacles_and_floor_collide():
     for _ in range(20):
         env.step(zero_actions(env))
     assert np.linalg.norm(env.tip_positions[0] - [0.0, 0.5, 0.9]) > 0.2, "the obstacle stops the tip"
+
+
+def test_commands_are_relative_to_the_measured_pose():
+    """On MuJoCo the pose lags the command; each command starts from the measured angles, so it never winds up
+    more than one step ahead of the arm, however long the same action is held."""
+    env = sae.parallel_env(num_segments=2, backend="mujoco", max_cycles=10_000)
+    env.reset(seed=0)
+    acts = {a: np.ones(6, np.float32) for a in env.segment_agents}
+    acts[COORDINATOR] = env.tip_positions.astype(np.float32)
+    step = env.cfg.max_joint_step
+    for _ in range(40):
+        q = env.joint_angles
+        env.step(acts)
+        cmd = env._engine.q_cmd.reshape(-1)
+        np.testing.assert_allclose(cmd, np.minimum(q + step, env.cfg.arm.upper), atol=1e-12)

@@ -1,13 +1,18 @@
 """Flat baselines (PPO through rsl-rl, DQN over joint steps), phase 2b and the paper experiment at smoke size."""
 
 import csv
+import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
+import agents
+import segmented_arm_env as sae
 from agents import flat, flat_dqn
 from agents.checkpoints import load_checkpoint
+from agents.cli import main
 from agents.coordinator import DQNConfig, finetune_local, train
 from agents.experiments import paper
 
@@ -20,6 +25,44 @@ def test_flat_ppo_smoke(tmp_path):
     assert data["infos"]["kind"] == "flat" and data["infos"]["num_actions"] == 12
     ev = flat.evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
     assert ev["episodes"] == 8 and 0.0 <= ev["success_rate"] <= 1.0 and math.isfinite(ev["mean_final_error"])
+
+
+def _flat_obs_of(env) -> np.ndarray:
+    """FlatArmVecEnv's observation layout, from the env's own state: q, tips, goal, goal - end effector."""
+    tips = env.tip_positions
+    return np.concatenate([env.joint_angles, tips.reshape(-1), env.goal, env.goal - tips[-1]]).astype(np.float32)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_flat_controller_plays_a_parallel_env(tmp_path, algo, capsys):
+    if algo == "ppo":
+        checkpoint = flat.train(num_envs=16, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path))["checkpoint"]
+    else:
+        checkpoint = flat_dqn.train(2, seed=0, config=TINY, log_dir=str(tmp_path), progress=False)["checkpoint"]
+    controller = agents.load(checkpoint, kind="flat", num_segments=2)
+    assert controller.algo == algo
+    env = sae.parallel_env(num_segments=2, max_cycles=30)
+    obs, _ = env.reset(seed=3)
+    steps = 0
+    while env.agents:
+        np.testing.assert_allclose(controller.observation(obs), _flat_obs_of(env), atol=1e-5)
+        actions = controller.act(obs)
+        assert set(actions) == set(env.possible_agents)
+        assert all(actions[a].shape == (6,) and np.abs(actions[a]).max() <= 1 for a in env.segment_agents)
+        np.testing.assert_allclose(actions[sae.COORDINATOR], env.tip_positions, atol=1e-5)  # holds: no sub-goals
+        obs, *_ = env.step(actions)
+        steps += 1
+    assert steps >= 1
+    with pytest.raises(ValueError, match="num_segments"):
+        agents.load(checkpoint, kind="flat", num_segments=3)
+    with pytest.raises(ValueError, match="missing"):
+        controller.act({"segment_0": obs["segment_0"]})
+    if algo == "ppo":
+        with pytest.raises(ValueError, match="flat checkpoint, not local"):
+            agents.load(checkpoint, kind="local", num_segments=2)
+    assert main(["evaluate", checkpoint, "--task", "reach", "--num-segments", "2", "--episodes", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["controller"] == f"flat-{algo}" and result["episodes"] == 2 and result["max_cycles"] == 400
 
 
 def test_flat_dqn_action_table_and_smoke(tmp_path):
@@ -102,3 +145,13 @@ def test_cli_train_coordinator_and_flat(tmp_path, capsys):
                  "--log-dir", str(tmp_path / "d"), "--threads", "1"]) == 0
     out = capsys.readouterr().out
     assert json.loads(out[out.index("{") :])["eval"]["controller"] == "flat-dqn"
+
+
+def test_shipped_flat_default_plays_its_arm():
+    controller = agents.load("default", kind="flat", num_segments=4)
+    env = sae.parallel_env(num_segments=4, max_cycles=5)
+    obs, _ = env.reset(seed=0)
+    while env.agents:
+        obs, *_ = env.step(controller.act(obs))
+    with pytest.raises(ValueError, match="num_segments"):
+        agents.load("default", kind="flat", num_segments=5)

@@ -42,6 +42,20 @@ def test_demo_writes_gif(tmp_path, capsys, controller):
     assert gif.stat().st_size > 1000
 
 
+@pytest.mark.parametrize(("checkpoint", "backend", "suffix"), [("default", "kinematic", ".gif"),
+                                                               ("scripted", "mujoco", ".mp4")])
+def test_render_writes_a_video(tmp_path, capsys, checkpoint, backend, suffix):
+    import imageio.v3 as iio
+
+    out = tmp_path / f"rollout{suffix}"
+    assert main(["render", checkpoint, "--num-segments", "3", "--backend", backend, "--seed", "2", "--out", str(out),
+                 "--width", "96", "--height", "64"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    frames = iio.imread(out)  # (frames, height, width, 3)
+    assert result["frames"] == result["steps"] + 1 == len(frames) and frames.shape[1:3] == (64, 96)
+    assert result["num_segments"] == 3 and result["backend"] == backend and isinstance(result["success"], bool)
+
+
 def test_bench_json(capsys):
     assert main(["bench", "--quick", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
