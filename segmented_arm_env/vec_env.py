@@ -44,9 +44,11 @@ class Buffers:
     """Output tensors reused once nothing outside holds them any more (CPU only).
 
     A fresh tensor above glibc's mmap threshold is page-faulted in on every step (at 4096 arms x 64 segments the
-    critic observation is 0.9 GB: the faults cost more than writing it). A buffer is handed out again only when
-    its storage has no other user: any tensor, view or TensorDict a caller keeps pins it, so kept observations
-    never change. At most ``size`` buffers per name; past that, or without PyTorch's storage use count, fresh ones.
+    critic observation is 0.9 GB: the faults cost more than writing it). The pool keeps each buffer and hands out
+    a view of it, so that the handed-out tensor itself, any view of it and any TensorDict holding either count as
+    users of its storage; a buffer is handed out again only when its storage has no user left but the pool, so
+    kept observations never change. At most ``size`` buffers per name; past that, or without PyTorch's storage use
+    count, fresh ones.
     """
 
     def __init__(self, device: torch.device, size: int = 3):
@@ -66,14 +68,14 @@ class Buffers:
         for i in free:
             t = pool[i][0]
             if t.shape == shape and t.dtype == dtype and (inference or not t.is_inference()):
-                return t
+                return t.view(shape)
         t = torch.empty(shape, dtype=dtype, device=self.device)
         entry = (t, self.users(t))
         if free:  # a free buffer that does not fit (shape, mode) makes room
             pool[free[0]] = entry
         elif len(pool) < self.size:
             pool.append(entry)
-        return t
+        return t.view(shape)
 
 
 def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:

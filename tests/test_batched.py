@@ -150,19 +150,25 @@ def test_vec_env_rejects_mujoco_and_bad_sizes():
         LocalSegmentsVecEnv(4, num_segments=0)
 
 
-def test_recycled_observation_buffers_never_change_what_a_caller_keeps():
-    env = LocalSegmentsVecEnv(8, num_segments=3, seed=0)
-    act = torch.zeros(24, 6)
+@pytest.mark.parametrize("cls", [LocalSegmentsVecEnv, FlatArmVecEnv])
+def test_recycled_observation_buffers_never_change_what_a_caller_keeps(cls):
+    env = cls(8, num_segments=3, seed=0)
+    act = torch.zeros(env.num_envs, env.num_actions)
     for mode in (torch.inference_mode, torch.no_grad, torch.inference_mode):  # both kinds of tensor, in turn
         with mode():
             obs = env.step(act)[0]
             kept = {k: obs[k].clone() for k in ("policy", "critic")}
             part = obs["critic"][:, :5]  # a view kept on its own
             part_before = part.clone()
+            tensor = env.step(act)[0]["policy"]  # a tensor kept without its TensorDict
+            tensor_before = tensor.clone()
+            held = env.get_observations()  # what rsl-rl does: keep the TensorDict of step t across step t + 1
+            held_before = held["policy"].clone()
             for _ in range(4):
                 env.step(act + 0.3)
             assert all(torch.equal(obs[k], kept[k]) for k in kept) and torch.equal(part, part_before)
-            del obs, part
+            assert torch.equal(tensor, tensor_before) and torch.equal(held["policy"], held_before)
+            del obs, part, tensor, held
             seen = set()
             for _ in range(6):  # released buffers are handed out again: a few addresses, not one per step
                 seen.add(env.step(act)[0]["critic"].data_ptr())
