@@ -94,7 +94,8 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
         return "local"
     if not isinstance(data, dict):
         return "local"
-    if data.get("kind") in ("coordinator", "flat_dqn"):
-        return "hierarchical" if data["kind"] == "coordinator" else "flat_dqn"
+    own = {"coordinator": "hierarchical", "flat_dqn": "flat_dqn"}  # our own formats; the rest is rsl-rl's
+    if data.get("kind") in own:
+        return own[data["kind"]]
     infos = data.get("infos")
     return "flat" if isinstance(infos, dict) and infos.get("kind") == "flat" else "local"

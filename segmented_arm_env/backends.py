@@ -61,7 +61,7 @@ def _live_chain(kin: ArmKinematics) -> np.ndarray | None:
     frames = [kin.data.oMf[i] for i in (0, *kin.tip_ids)]
     rot, first = frames[0].rotation, frames[0].rotation.__array_interface__["data"][0]
     addresses = [f.rotation.__array_interface__["data"][0] - first for f in frames]
-    step = addresses[1] if len(addresses) > 1 else 96
+    step = addresses[1]  # (N >= 1: the base and at least one tip)
     if (rot.dtype != np.float64 or rot.strides != (8, 24) or addresses != [step * i for i in range(len(frames))]
             or any(f.translation.__array_interface__["data"][0] - a - first != 72
                    for f, a in zip(frames, addresses, strict=True))):

@@ -116,7 +116,23 @@ def build_mjspec(arm: ArmSpec) -> mujoco.MjSpec:
         if i == 0 and k == 0 and arm.floor:
             spec.add_exclude(bodyname1="world", bodyname2=body.name)  # the base is mounted on the floor
         parent = body
+    if seg.bandwidth is not None:
+        _bandwidth_gains(spec, seg.bandwidth)
     return spec
+
+
+def _bandwidth_gains(spec: mujoco.MjSpec, bandwidth: float) -> None:
+    """Every actuator's kp = w^2 I and kv = 2 w I, I its joint's diagonal inertia with the arm straight (q = 0)."""
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, full)
+    inertia = np.diag(full)[model.jnt_dofadr[model.actuator_trnid[:, 0]]]
+    for act, i in zip(spec.actuators, inertia, strict=True):
+        kp, kv = bandwidth**2 * i, 2.0 * bandwidth * i
+        act.gainprm[0] = kp
+        act.biasprm[:3] = [0.0, -kp, -kv]
 
 
 def build_mujoco(arm: ArmSpec) -> mujoco.MjModel:

@@ -49,8 +49,12 @@ class SegmentSpec:
     radius: float = 0.03  # capsule radius of a link (m)
     damping: float = 0.5  # joint damping (N m s / rad)
     armature: float = 0.02  # rotor inertia (kg m^2)
-    kp: float = 60.0  # position actuator stiffness (N m / rad)
-    kv: float = 3.0  # position actuator damping (N m s / rad)
+    # position actuators: with ``bandwidth`` (rad/s) every joint tracks at that bandwidth, critically damped, whatever
+    # it carries: kp = bandwidth^2 I, kv = 2 bandwidth I, with I the joint-space inertia it moves with the arm
+    # straight (armature included); with bandwidth=None the fixed kp and kv below serve every joint
+    bandwidth: float | None = 50.0
+    kp: float = 60.0  # position actuator stiffness (N m / rad), when bandwidth is None
+    kv: float = 3.0  # position actuator damping (N m s / rad), when bandwidth is None
     force_limit: float = 0.0  # actuator torque limit (N m); 0 = unlimited
 
     def __post_init__(self) -> None:
@@ -89,6 +93,9 @@ class SegmentSpec:
         for name in ("damping", "armature", "kv", "force_limit"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SegmentSpec.{name}: expected >= 0, got {getattr(self, name)}")
+        if self.bandwidth is not None and not (math.isfinite(self.bandwidth) and self.bandwidth > 0):
+            raise ValueError(f"SegmentSpec.bandwidth: expected None or a finite number > 0 (rad/s), "
+                             f"got {self.bandwidth}")
 
     @property
     def axis_vectors(self) -> np.ndarray:

@@ -53,7 +53,7 @@ def test_gravity_without_compensation_sags_but_stays_finite():
 
 
 def test_instability_truncates_with_flag_and_warning():
-    seg = SegmentSpec(kp=1e9, kv=0.0, damping=0.0, armature=0.0, mass=1e-4)
+    seg = SegmentSpec(bandwidth=None, kp=1e9, kv=0.0, damping=0.0, armature=0.0, mass=1e-4)
     env = sae.parallel_env(arm=ArmSpec(num_segments=2, segment=seg, timestep=0.05, gravity_compensation=False),
                            backend="mujoco", max_cycles=1000)
     env.reset(seed=0)
@@ -113,3 +113,33 @@ def test_commands_are_relative_to_the_measured_pose():
         env.step(acts)
         cmd = env._engine.q_cmd.reshape(-1)
         np.testing.assert_allclose(cmd, np.minimum(q + step, env.cfg.arm.upper), atol=1e-12)
+
+
+@pytest.mark.parametrize("bandwidth", [50.0, 20.0])
+def test_every_joint_tracks_a_step_critically_damped(bandwidth):
+    """With ``bandwidth`` every joint, at the base of the arm or at its end, follows a held target like a critically
+    damped joint of that bandwidth (plus the joint's own damping): overshoot under 5%, within 5% of the target after
+    10 / bandwidth seconds."""
+    from segmented_arm_env.backends import MujocoBackend
+
+    arm = ArmSpec(num_segments=4, segment=SegmentSpec(bandwidth=bandwidth))
+    for joint in (0, 23):  # the base joint carries the whole arm (~300x the inertia of the last one)
+        backend = MujocoBackend(arm, frame_skip=1)
+        backend.reset(np.zeros((1, 4, 6)))
+        target = np.zeros(24)
+        target[joint] = 0.1
+        path = [backend.step(target.reshape(1, 4, 6))[0].reshape(-1)[joint] for _ in range(int(10 / bandwidth / 0.004))]
+        assert max(path) < 0.1 * 1.05, f"joint {joint} overshoots: {max(path):.4f}"
+        assert abs(path[-1] - 0.1) < 0.1 * 0.05, f"joint {joint} at 10 / bandwidth s: {path[-1]:.4f}"
+
+
+def test_one_gain_for_every_joint_underdamps_the_base():
+    """The fixed gains (bandwidth=None) of the default kp, kv: the base joint of 4 segments overshoots (why the
+    default scales the gains with the carried inertia)."""
+    from segmented_arm_env.backends import MujocoBackend
+
+    backend = MujocoBackend(ArmSpec(num_segments=4, segment=SegmentSpec(bandwidth=None)), frame_skip=10)
+    backend.reset(np.zeros((1, 4, 6)))
+    target = np.zeros((1, 4, 6))
+    target[0, 0, 0] = 0.1
+    assert max(backend.step(target)[0][0, 0, 0] for _ in range(100)) > 0.1 * 1.15  # 25% measured

@@ -99,6 +99,8 @@ def test_arm_spec_validation(kwargs, field):
     ({"joint_limits": ((0.5, 0.5),) * 6}, r"joint_limits\[0\]"),
     ({"joint_limits": ((1.0, -1.0),) * 6}, r"joint_limits\[0\]"),
     ({"mass": 0.0}, "mass"),
+    ({"bandwidth": 0.0}, "bandwidth"),
+    ({"bandwidth": float("nan")}, "bandwidth"),
 ])
 def test_segment_spec_validation(kwargs, field):
     with pytest.raises(ValueError, match=field):
