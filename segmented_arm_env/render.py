@@ -63,6 +63,7 @@ class ArmRenderer:
         self.marker_radius = max(0.05, 0.015 * spec.reach)
         self._renderer = None
         self._viewer = None
+        self._no_display = False
 
     def _pose(self, q: np.ndarray) -> None:
         self.data.qpos[:] = np.asarray(q, dtype=float).reshape(-1)
@@ -79,19 +80,31 @@ class ArmRenderer:
         return self._renderer.render()
 
     def _render_human(self, goal, subgoals) -> None:
+        """Draw in MuJoCo's passive viewer; without a display, warn once and draw nothing (so that headless tools
+        such as gymnasium's ``check_env``, which try every render mode, still run)."""
         if self._viewer is None:
+            if self._no_display:
+                return None
             import os
             import sys
+            import warnings
 
             import mujoco.viewer
 
-            headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-            if sys.platform.startswith("linux") and headless:
-                raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); use 'rgb_array'")
-            try:
-                self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
-            except Exception as exc:  # no display, or GLFW missing
-                raise RuntimeError(f"render_mode='human' needs a display ({exc}); use render_mode='rgb_array'") from exc
+            reason = None
+            display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            if sys.platform.startswith("linux") and not display:
+                reason = "DISPLAY is not set"
+            else:
+                try:
+                    self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+                except Exception as exc:  # no display, or GLFW missing
+                    reason = str(exc)
+            if reason is not None:
+                self._no_display = True
+                warnings.warn(f"render_mode='human' needs a display ({reason}): nothing is drawn; use "
+                              "render_mode='rgb_array' for frames", RuntimeWarning, stacklevel=4)
+                return None
         with self._viewer.lock():
             self._viewer.user_scn.ngeom = 0
             add_markers(self._viewer.user_scn, goal, subgoals, self.marker_radius)

@@ -9,6 +9,20 @@ import segmented_arm_env as sae
 from segmented_arm_env.multiagent import COORDINATOR
 
 
+def test_check_env_with_every_render_mode(monkeypatch):
+    """gymnasium's checker makes the env in every render mode of its metadata: 'human' on a machine without a display
+    warns and draws nothing instead of failing."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.warns(RuntimeWarning, match="needs a display"):
+        check_env(gym.make("SegmentedArmReach-v0", num_segments=2).unwrapped)
+    env = sae.parallel_env(num_segments=2, render_mode="human")
+    env.reset(seed=0)
+    with pytest.warns(RuntimeWarning, match="needs a display"):
+        assert env.render() is None
+    assert env.render() is None  # (warned once)
+
+
 @pytest.mark.parametrize("n", [1, 4])
 @pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
 def test_check_env(n, backend):
