@@ -88,6 +88,17 @@ def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:
     return actions
 
 
+def _usable_device(device) -> torch.device:
+    """``torch.device(device)``, checked by allocating on it: a ``ValueError`` says why it cannot be used."""
+    try:
+        out = torch.device(device)
+        torch.empty(0, device=out)
+    except (RuntimeError, AssertionError, TypeError) as exc:  # unknown type, CPU-only build, no such index
+        raise ValueError(f"device: {device!r} cannot be used here ({exc}); "
+                         f"CUDA available: {torch.cuda.is_available()}; use device='cpu'") from exc
+    return out
+
+
 class ArmVecEnv(VecEnv):
     """What the rsl-rl views share: config, engine, episode bookkeeping (one episode length per arm)."""
 
@@ -95,7 +106,7 @@ class ArmVecEnv(VecEnv):
         self.cfg: EnvConfig = make_config(num_segments=num_segments, **cfg)
         self.num_arms, self.num_segments = num_envs, self.cfg.num_segments
         self.num_envs = num_envs  # rows: one per arm (the local view has one per segment)
-        self.device = torch.device(device)
+        self.device = _usable_device(device)
         self._arm = TorchArm(self.cfg, num_envs, self.device, seed=seed, subgoals=subgoals)
         self.engine = self._arm.engine
         self.max_episode_length = self.cfg.max_cycles

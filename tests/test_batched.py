@@ -148,6 +148,9 @@ def test_vec_env_rejects_mujoco_and_bad_sizes():
         LocalSegmentsVecEnv(0)
     with pytest.raises(ValueError, match="num_segments"):
         LocalSegmentsVecEnv(4, num_segments=0)
+    for device in ("tpu", *(() if torch.cuda.is_available() else ("cuda",))):
+        with pytest.raises(ValueError, match="device"):
+            FlatArmVecEnv(4, device=device)
 
 
 @pytest.mark.parametrize("cls", [LocalSegmentsVecEnv, FlatArmVecEnv])
