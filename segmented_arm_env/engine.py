@@ -64,6 +64,11 @@ class ArmEngine:
         self.dtype, self.device = like.dtype, task.device_of(like)
         self.lower = self.asarray(arm.segment.lower)
         self.upper = self.asarray(arm.segment.upper)
+        # the bounds of the per-step clamp: Python floats when every joint has the same range (torch clamps to
+        # scalars ~10x faster than to broadcast bound tensors: 15 vs 142 us at 4096 x 4 x 6, measured)
+        lo, hi = arm.segment.lower, arm.segment.upper
+        uniform = bool(np.all(lo == lo[0]) and np.all(hi == hi[0]))
+        self.limits = (float(lo[0]), float(hi[0])) if uniform else (self.lower, self.upper)
         self.layout = task.record_layout(self.n, config.neighbor_depth)
         # every observation as a gather from the record ("world": tips and world sub-goals, for one transform)
         self.tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
@@ -194,7 +199,7 @@ class ArmEngine:
             return
         if q is None:
             noise = self.cfg.init_noise
-            q = task.clip(xp, (self.uniform((k, n, 6)) * 2.0 - 1.0) * noise, self.lower, self.upper)
+            q = task.clip(xp, (self.uniform((k, n, 6)) * 2.0 - 1.0) * noise, *self.limits)
         self.q_cmd[ids] = q
         self.q[ids] = q
         if self.backend is not None:
@@ -247,8 +252,7 @@ class ArmEngine:
                 self._measure_targets()
         action = task.clip(xp, segment_actions, -1.0, 1.0)
         # relative to the measured angles (on MuJoCo the pose lags the command: no wind-up; kinematic: q = q_cmd)
-        self.q_cmd = task.joint_targets(xp, self.q, action, self.lower, self.upper, cfg.max_joint_step,
-                                        cfg.action_mode)
+        self.q_cmd = task.joint_targets(xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
         q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
         self.q[...] = q
         self._kinematics(q)

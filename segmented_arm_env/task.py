@@ -217,7 +217,8 @@ def discrete_subgoals(tips_world: Array, direction: Array, fractions: Array, ste
     return tips_world + step * fractions[None, :, None] * direction[:, None, :]
 
 
-def joint_targets(xp, q: Array, action: Array, lower: Array, upper: Array, max_step: float, mode: str) -> Array:
+def joint_targets(xp, q: Array, action: Array, lower: Array | float, upper: Array | float, max_step: float,
+                  mode: str) -> Array:
     """New commanded angles from the angles ``q``: delta (``q + max_step * a``) or absolute targets, rate-limited
     (at most ``max_step`` from ``q``) and clipped to the joint range."""
     if mode == "delta":
