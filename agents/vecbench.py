@@ -35,7 +35,8 @@ def bench_vec_step(num_arms: int, num_segments: int, device: str = "cpu", rounds
     actions = torch.rand(env.num_envs, 6, generator=gen, device=env.device) * 2 - 1
     q = env.engine.q.reshape(num_arms, -1).clone()
     with torch.inference_mode():
-        step, fk = _paired_medians_s([lambda: env.step(actions), lambda: env._arm.fk.chain_frames(q)], rounds, sync)
+        fk_call = env._arm.fk.frames_and_local  # the FK the step runs
+        step, fk = _paired_medians_s([lambda: env.step(actions), lambda: fk_call(q)], rounds, sync)
     rows = num_arms * num_segments
     return {"device": str(env.device), "num_arms": num_arms, "num_segments": num_segments,
             "step_ms": round(step * 1e3, 3), "fk_ms": round(fk * 1e3, 3),

@@ -122,33 +122,37 @@ class TorchArmFK:
     def __init__(self, spec: ArmSpec, device="cpu", dtype=torch.float32):
         self.spec, self.n = spec, spec.num_segments
         self.segment = TorchSegmentFK(spec.segment, device, dtype)
+        self._base = torch.eye(4, dtype=dtype, device=self.segment.device)[:3, :, None]  # [I | 0], (3, 4, 1)
 
     def segment_frames(self, q: torch.Tensor) -> torch.Tensor:
         """(M, 6) -> (M, 4, 4) tips of lone segments."""
         return self.segment(q)
 
     def chain_frames(self, q: torch.Tensor) -> torch.Tensor:
-        return self.frames_and_local(q)[0]
+        """(B, 6N) -> (B, N + 1, 4, 4) homogeneous frames."""
+        top = self.frames_and_local(q)[0]
+        bottom = torch.zeros_like(top[:, :, :1])
+        bottom[..., 3] = 1.0
+        return torch.cat([top, bottom], dim=2)
 
     def frames_and_local(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, 6N) -> the chain (B, N + 1, 4, 4) and every tip in its segment's base frame (B, N, 3), a by-product."""
+        """(B, 6N) -> the chain's top rows ``[R | t]`` (B, N + 1, 3, 4) (the bottom row of a frame is constant: it is
+        neither stored nor multiplied) and every tip in its segment's base frame (B, N, 3), a by-product."""
         b, n = q.shape[0], self.n
         # every segment of every arm at once, component-major and segment-major: column i * B + b
         cols, pos = self.segment.columns(q.reshape(b, n, NUM_JOINTS).permute(2, 1, 0).reshape(NUM_JOINTS, n * b))
-        # world frames and local frames, component-major: acc[i, row, col] and local[row, col, i] are (B,) vectors
-        acc = torch.empty(n + 1, 4, 4, b, dtype=q.dtype, device=q.device)
-        acc[0] = torch.eye(4, dtype=q.dtype, device=q.device)[:, :, None]
-        acc[1:, 3] = acc[0, 3]
-        local = torch.empty_like(acc[1:]).permute(1, 2, 0, 3)  # (4, 4, N, B)
+        # world and local frames, component-major: acc[i, row, col] and local[row, col, i] are (B,) vectors
+        acc = torch.empty(n + 1, 3, 4, b, dtype=q.dtype, device=q.device)
+        acc[0] = self._base.to(q.dtype)
+        local = torch.empty(3, 4, n, b, dtype=q.dtype, device=q.device)
         for j, col in enumerate((*cols, pos)):
-            local[:3, j] = col.reshape(3, n, b)
-        local[3] = acc[0, 3, :, None]
-        for i in range(n):  # world_{i+1} = world_i @ local_i: the top three rows, all four columns at once
-            w, m, top = acc[i], local[..., i, :], acc[i + 1, :3]
-            torch.addcmul(torch.addcmul(w[:3, 0:1] * m[0:1], w[:3, 1:2], m[1:2]), w[:3, 2:3], m[2:3], out=top)
-            top[:, 3] += w[:3, 3]
+            local[:, j] = col.reshape(3, n, b)
+        for i in range(n):  # world_{i+1} = world_i @ local_i: all four columns at once, then the translation
+            w, m, top = acc[i], local[..., i, :], acc[i + 1]
+            torch.addcmul(torch.addcmul(w[:, 0:1] * m[0:1], w[:, 1:2], m[1:2]), w[:, 2:3], m[2:3], out=top)
+            top[:, 3] += w[:, 3]
         return acc.permute(3, 0, 1, 2), pos.reshape(3, n, b).permute(2, 1, 0)
 
     def tip_positions(self, q: torch.Tensor) -> torch.Tensor:
         """(B, 6N) -> (B, N, 3) world tip positions."""
-        return self.chain_frames(q)[:, 1:, :3, 3]
+        return self.frames_and_local(q)[0][:, 1:, :, 3]
