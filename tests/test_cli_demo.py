@@ -66,6 +66,15 @@ def test_bench_json(capsys):
     assert result["training"]["segment_samples_per_s"] > 0 and result["training"]["rows"] == 1024
 
 
+def test_bad_input_is_one_line_and_exit_status_2(tmp_path, capsys):
+    missing = tmp_path / "missing.pt"
+    assert main(["evaluate", str(missing), "--task", "local", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("segarm evaluate: error: checkpoint") and str(missing) in err and "Traceback" not in err
+    assert main(["render", "--num-segments", "0", "--out", str(tmp_path / "x.gif")]) == 2
+    assert "num_segments" in capsys.readouterr().err
+
+
 def test_help(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
