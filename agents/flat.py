@@ -118,7 +118,7 @@ class FlatController:
         pass
 
     def observation(self, observations: dict) -> np.ndarray:
-        """The flat observation (12N + 6,) from a PettingZoo observation dict."""
+        """The flat observation (9N + 6,) from a PettingZoo observation dict."""
         n = self.num_segments
         missing = [a for a in (COORDINATOR, *self.agents) if a not in observations]
         if missing:
@@ -128,11 +128,12 @@ class FlatController:
         if coord.shape != (6 * n + 8,):
             raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({6 * n + 8},) for {n} segments, "
                              f"got {coord.shape}")
-        q = [np.asarray(observations[a], dtype=np.float32)[:6] for a in self.agents]
+        q = [np.asarray(observations[a], dtype=np.float32).reshape(-1)[:6] for a in self.agents]
         tips, ee, goal = coord[: 3 * n], coord[3 * n : 3 * n + 3], coord[3 * n + 3 : 3 * n + 6]
         obs = np.concatenate([*q, tips, goal, goal - ee])
-        if not np.isfinite(obs).all():
-            raise ValueError("observations: not finite")
+        if obs.shape != (9 * n + 6,) or not np.isfinite(obs).all():
+            raise ValueError(f"observations: expected finite segment observations starting with 6 joint angles, "
+                             f"got shapes {[np.shape(observations[a]) for a in self.agents]}")
         return obs
 
     @torch.no_grad()

@@ -57,6 +57,8 @@ def test_flat_controller_plays_a_parallel_env(tmp_path, algo, capsys):
         agents.load(checkpoint, kind="flat", num_segments=3)
     with pytest.raises(ValueError, match="missing"):
         controller.act({"segment_0": obs["segment_0"]})
+    with pytest.raises(ValueError, match="joint angles"):
+        controller.act({**obs, "segment_1": obs["segment_1"][:3]})
     if algo == "ppo":
         with pytest.raises(ValueError, match="flat checkpoint, not local"):
             agents.load(checkpoint, kind="local", num_segments=2)
