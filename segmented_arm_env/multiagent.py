@@ -104,8 +104,11 @@ class SegmentedArmParallelEnv(ParallelEnv):
         hi = np.concatenate([jhi, [big] * 9, np.tile(slot_hi, 2 * depth)]).astype(np.float32)
         segment_obs = spaces.Box(lo, hi, dtype=np.float32)
         r = np.float32(reach)
-        c_lo = np.concatenate([np.full(6 * n + 6, -r), [0.0, 0.0]]).astype(np.float32)
-        c_hi = np.concatenate([np.full(6 * n + 6, r), [1.0, 1.0]]).astype(np.float32)
+        # world sub-goals: within the reach box, or, held in the base frames (a box of one segment's reach around
+        # each base), within (N - 1) segment reaches + sqrt(3) of one
+        g = np.float32(reach + (np.sqrt(3.0) - 1.0) * seg.reach if base else reach)
+        c_lo = np.concatenate([np.full(3 * n + 6, -r), np.full(3 * n, -g), [0.0, 0.0]]).astype(np.float32)
+        c_hi = np.concatenate([np.full(3 * n + 6, r), np.full(3 * n, g), [1.0, 1.0]]).astype(np.float32)
         self.observation_spaces = {COORDINATOR: spaces.Box(c_lo, c_hi, dtype=np.float32)}
         segment_action = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self.action_spaces = {
@@ -116,8 +119,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
         for a in self.segment_agents:
             self.observation_spaces[a] = segment_obs
             self.action_spaces[a] = segment_action
-        s_lo = np.concatenate([np.tile(jlo, n), np.full(6 * n + 3, -r), [0.0]]).astype(np.float32)
-        s_hi = np.concatenate([np.tile(jhi, n), np.full(6 * n + 3, r), [1.0]]).astype(np.float32)
+        s_lo = np.concatenate([np.tile(jlo, n), np.full(3 * n + 3, -r), np.full(3 * n, -g), [0.0]]).astype(np.float32)
+        s_hi = np.concatenate([np.tile(jhi, n), np.full(3 * n + 3, r), np.full(3 * n, g), [1.0]]).astype(np.float32)
         self.state_space = spaces.Box(s_lo, s_hi, dtype=np.float32)
         assert segment_obs.shape[0] == task.segment_obs_size(depth)
         assert self.state_space.shape[0] == task.state_size(n)

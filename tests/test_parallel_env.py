@@ -308,6 +308,23 @@ def test_discrete_subgoals_stay_in_the_spaces():
     assert env.state_space.contains(env.state())
 
 
+@pytest.mark.parametrize("cfg", [{}, {"subgoal_frame": "base"}, {"coordinator_action": "discrete"},
+                                 {"coordinator_action": "discrete", "subgoal_frame": "base"},
+                                 {"subgoal_source": "random"}])
+def test_random_play_stays_in_the_spaces(cfg):
+    """Whatever the coordinator asks for (sampled from its own action space), every observation and the state stay
+    inside their spaces (base-frame targets reach further than the arm: each is a box around its base)."""
+    env = sae.parallel_env(num_segments=3, max_cycles=150, subgoal_period=1, **cfg)
+    for seed in range(2):
+        obs, _ = env.reset(seed=seed)
+        for space in env.action_spaces.values():
+            space.seed(seed)
+        while env.agents:
+            assert all(env.observation_space(a).contains(o) for a, o in obs.items())
+            assert env.state_space.contains(env.state())
+            obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+
+
 def test_no_neighbour_slots():
     env = sae.parallel_env(num_segments=3, neighbor_depth=0)
     obs, _ = env.reset(seed=0)
