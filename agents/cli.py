@@ -11,21 +11,16 @@ from pathlib import Path
 def _demo(args) -> int:
     import segmented_arm_env as sae
 
+    from .evaluate import reach_controller
     from .rollout import evaluate, run_episode, summary, table, write_video
 
     env = sae.parallel_env(num_segments=args.num_segments, backend=args.backend, render_mode="rgb_array")
     n = args.num_segments
-    if args.controller == "scripted":
-        from .controllers import ScriptedController
-
-        controller = ScriptedController(env)
-        what = "scripted reference: Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning)"
-    else:
-        from . import load
-
-        controller = load("default", "hierarchical", n)
-        what = ("shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK, each in its segment's "
-                "base frame) + the shared local policy in every segment")
+    scripted = args.controller == "scripted"
+    controller = reach_controller("scripted" if scripted else "default", n)[0](env)
+    what = ("scripted reference: Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning)"
+            if scripted else "shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK, each in its "
+            "segment's base frame) + the shared local policy in every segment")
     print(f"{what}; {6 * n}-DOF arm ({n} segments, {args.backend} backend)")
     stats = evaluate(env, controller, args.episodes, seed=args.seed)
     print(table(stats))

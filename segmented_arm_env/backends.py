@@ -28,9 +28,6 @@ class PinocchioFK:
 
     def chain_frames(self, q: np.ndarray) -> np.ndarray:
         """(K, 6N) -> (K, N + 1, 4, 4): the base (identity), then every tip."""
-        if q.shape[0] == 1:
-            self.arm.update(q[0])
-            return self.arm.current_chain_frames()[None]
         out = np.empty((q.shape[0], self.arm.num_segments + 1, 4, 4))
         out[:, 0] = np.eye(4)
         out[:, 1:] = self.arm.batch_tip_frames(q)

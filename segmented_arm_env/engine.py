@@ -41,10 +41,10 @@ class ArmEngine:
     ``chain_frames(q)`` maps (K, 6N) joint angles to the chain (K, N + 1, 4, 4): the arm base (identity), then
     every segment tip, so segment i's base frame is entry i and its tip entry i + 1 (only the top rows ``[R | t]``
     are read: a (K, N + 1, 3, 4) view will do, even one the next call overwrites); and every tip in its own
-    segment's base frame (K, N, 3), or None when the engine is to compute them; ``segment_frames(q)`` maps (M, 6) to
-    (M, 4, 4) tips of a lone segment; ``uniform(shape)`` draws U[0, 1); ``backend`` (None: kinematic, the angles
-    follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q, unstable)``. ``subgoals=False`` skips the
-    sub-goal maths (the flat task).
+    segment's base frame (K, N, 3), or None (numpy only) when the engine is to compute them;
+    ``segment_frames(q)`` maps (M, 6) to (M, 4, 4) tips of a lone segment; ``uniform(shape)`` draws U[0, 1);
+    ``backend`` (None: kinematic, the angles follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q,
+    unstable)``. ``subgoals=False`` skips the sub-goal maths (the flat task).
     """
 
     def __init__(self, config: EnvConfig, batch_size: int, xp, like: Array, chain_frames: Callable,
@@ -143,7 +143,8 @@ class ArmEngine:
         if chain is not self._chain:  # (the single env's FK returns the same live view every time)
             self._chain, self.frames, self.bases = chain, chain[:, 1:], chain[:, :-1]
             self._chain_tips = chain[:, 1:, :3, 3]
-            self._base_rt = self.bases[:, None, :, :3, :3], self.bases[:, None, :, :3, 3]
+            if local is None:  # (Pinocchio: the base frames' R and t for the world -> base transform below)
+                self._base_rt = self.bases[:, None, :, :3, :3], self.bases[:, None, :, :3, 3]
         self.tips[...] = self._chain_tips
         self._fk_local = local is not None
         if self._fk_local:
@@ -166,14 +167,11 @@ class ArmEngine:
                 self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
             elif self._fk_local:
                 task.to_local(self.bases, self.subgoal_world, out=self.subgoal_local)
-            elif self.xp is np:  # (the Pinocchio FK) R^T (p - t) of tips and sub-goals, into preallocated buffers
+            else:  # no local tips from the FK (Pinocchio, numpy): R^T (p - t) of tips and sub-goals, in place
                 (world, rel, rel_rows, local_rows), (rot, trans) = self._numpy_buffers, self._base_rt
                 self.record.take(self.tables["world"], axis=1, out=world)
                 np.subtract(world.reshape(rel.shape), trans, out=rel)
                 np.matmul(rel_rows, rot, out=local_rows)
-            else:
-                world = self._take("world").reshape(self.b, 2, self.n, 3)
-                task.to_local(self.bases[:, None], world, out=self._both_local)
             task.subtract(self.subgoal_local, self.tip_local, out=self.error)
         task.subtract(self.goal, self.tips[:, -1], out=self.goal_error)
 
