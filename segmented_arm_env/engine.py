@@ -137,8 +137,15 @@ class ArmEngine:
         self._kinematics(self.q)
 
     # ------------------------------------------------------------------ state
-    def _kinematics(self, q: Array) -> None:
-        """FK of the angles ``q`` (B, N, 6), just written into the record: every segment's frames and tip."""
+    def _kinematics(self, q: Array, ids: Array | None = None) -> None:
+        """FK of the angles ``q`` (B, N, 6), just written into the record: every segment's frames and tip; with
+        ``ids``, of those arms only (a reset of some arms: the others did not move)."""
+        if ids is not None:
+            chain, local = self.chain_frames_fn(q[ids].reshape(ids.shape[0], 6 * self.n))
+            self._chain[ids] = chain
+            self.tips[ids] = chain[:, 1:, :3, 3]
+            self.tip_local[ids] = task.to_local(self.bases[ids], self.tips[ids]) if local is None else local
+            return
         chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
         if chain is not self._chain:  # (the single env's FK returns the same live view every time)
             self._chain, self.frames, self.bases = chain, chain[:, 1:], chain[:, :-1]
@@ -157,11 +164,21 @@ class ArmEngine:
         self._kinematics(self.q)
         self._frame_subgoals()
 
-    def _frame_subgoals(self) -> None:
-        """Tips and sub-goals into the frames they are not held in; the errors (sub-goal - tip, goal - end effector).
+    def _frame_subgoals(self, ids: Array | None = None) -> None:
+        """Tips and sub-goals into the frames they are not held in; the errors (sub-goal - tip, goal - end effector);
+        with ``ids``, of those arms only (their local tips already known).
 
         World-frame sub-goals go to the segments' base frames with the tips, in one transform (the two are
         adjacent in the record)."""
+        if ids is not None:
+            if self.subgoals:
+                if self.local_subgoals:
+                    self.subgoal_world[ids] = task.to_world(self.bases[ids], self.subgoal_local[ids])
+                else:
+                    self.subgoal_local[ids] = task.to_local(self.bases[ids], self.subgoal_world[ids])
+                self.error[ids] = self.subgoal_local[ids] - self.tip_local[ids]
+            self.goal_error[ids] = self.goal[ids] - self.tips[ids, -1]
+            return
         if self.subgoals:
             if self.local_subgoals:
                 self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
@@ -212,15 +229,16 @@ class ArmEngine:
         self.subgoal_met[ids] = False
         if self.random_subgoals:
             self.subgoal_local[ids] = self._sample_local_subgoals(k * n).reshape(k, n, 3)
-        self._kinematics(self.q)
+        rows = ids if k < self.b else None  # (some arms: the FK and frames of those only)
+        self._kinematics(self.q, rows)
         if not self.random_subgoals:  # hold the pose until the coordinator speaks
             if self.local_subgoals:
                 self.subgoal_local[ids] = task.to_local(self.bases[ids], self.tips[ids])
             else:
                 self.subgoal_world[ids] = self.tips[ids]
-        self._frame_subgoals()
+        self._frame_subgoals(rows)
         if self.progress:
-            self._measure_targets()
+            self._measure_targets(rows)
 
     # ------------------------------------------------------------------ step
     def coordinator_subgoals(self, action: Array) -> Array:
@@ -244,7 +262,7 @@ class ArmEngine:
             new = self.coordinator_subgoals(coordinator_action)
             held = self.subgoal_local if self.local_subgoals else self.subgoal_world
             held[...] = xp.where(decided[:, None, None], new, held)
-            self.since_decision = xp.where(decided, 0, self.since_decision)
+            self.since_decision = self.since_decision * ~decided
             if self.progress:
                 self._frame_subgoals()
                 self._measure_targets()
@@ -290,14 +308,19 @@ class ArmEngine:
         """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
         return task.norm(self._errors)
 
-    def _measure_targets(self) -> None:
-        """The baseline of the next progress reward: distances to the targets as they are now."""
-        self.prev_dist = self.target_distances()
+    def _measure_targets(self, ids: Array | None = None) -> None:
+        """The baseline of the next progress reward: distances to the targets as they are now (of arms ``ids``)."""
+        if ids is None:
+            self.prev_dist = self.target_distances()
+        else:  # (a copy: prev_dist may be the distances the last step returned)
+            self.prev_dist = self.xp.asarray(self.prev_dist, copy=True)
+            self.prev_dist[ids] = task.norm(self._errors[ids])
 
     def _resample_random(self, reached: Array) -> None:
         xp = self.xp
         self.subgoal_age = self.subgoal_age + 1
-        self.subgoal_streak = xp.where(reached, self.subgoal_streak + 1, 0)
+        # (counters are zeroed by a product with a mask: torch's where with a scalar costs ~5x as much)
+        self.subgoal_streak = (self.subgoal_streak + 1) * reached
         self.subgoal_hits = self.subgoal_hits + (reached & ~self.subgoal_met)
         self.subgoal_met = self.subgoal_met | reached
         renew = (self.subgoal_streak > self.cfg.subgoal_hold) | (self.subgoal_age >= self.cfg.subgoal_timeout)
@@ -307,9 +330,10 @@ class ArmEngine:
             arm, seg = rows // self.n, rows % self.n
             new = self._sample_local_subgoals(rows.shape[0])
             self.subgoal_local[arm, seg] = new
-            self.subgoal_age = xp.where(renew, 0, self.subgoal_age)
-            self.subgoal_streak = xp.where(renew, 0, self.subgoal_streak)
-            self.subgoal_met = self.subgoal_met & ~renew
+            keep = ~renew
+            self.subgoal_age = self.subgoal_age * keep
+            self.subgoal_streak = self.subgoal_streak * keep
+            self.subgoal_met = self.subgoal_met & keep
             # only the redrawn sub-goals moved: their world points, errors and progress baselines
             self.subgoal_world[arm, seg] = task.to_world(self.bases[arm, seg], new)
             error = new - self.tip_local[arm, seg]

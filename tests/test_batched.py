@@ -87,6 +87,34 @@ def test_torch_engine_equals_single_env_step_by_step(cfg):
             same_draws(int(rng.integers(1000)))
 
 
+@pytest.mark.parametrize("cfg", [{"subgoal_source": "random", "reward_mode": "progress"}, {},
+                                 {"subgoal_frame": "base", "reward_mode": "progress"}, {"subgoals": False}])
+def test_reset_of_some_arms_equals_a_recomputation_and_leaves_the_others(cfg):
+    """A reset of a few arms computes their FK and frames only: the same record as a recomputation from scratch,
+    the other arms untouched, and what the last step returned unchanged."""
+    cfg = dict(cfg)
+    subgoals = cfg.pop("subgoals", True)
+    arm = TorchArm(sae.make_config(num_segments=3, **cfg), 6, dtype=torch.float64, seed=3, subgoals=subgoals)
+    e, gen = arm.engine, torch.Generator().manual_seed(0)
+    coord = None
+    for _ in range(5):
+        if e.coordinated:
+            coord = e.tip_local + 0.2 if e.cfg.subgoal_frame == "base" else e.tips + 0.2
+        out = e.step(torch.rand(6, 3, 6, generator=gen, dtype=torch.float64) * 2 - 1, coord)
+    returned, record = out.distance.clone(), e.record.clone()
+    ids = torch.tensor([1, 4])
+    e.reset(ids)
+    keep = torch.tensor([0, 2, 3, 5])
+    torch.testing.assert_close(e.record[keep], record[keep], rtol=0, atol=0)
+    assert not torch.equal(e.record[ids], record[ids])
+    torch.testing.assert_close(out.distance, returned, rtol=0, atol=0)
+    after, prev = e.record.clone(), e.prev_dist.clone()
+    e.refresh()
+    torch.testing.assert_close(e.record, after, rtol=0, atol=1e-12)
+    if e.progress:
+        torch.testing.assert_close(e.target_distances(), prev, rtol=0, atol=1e-12)
+
+
 def test_local_vec_env_rows_share_done_and_time_outs():
     env = LocalSegmentsVecEnv(5, num_segments=3, max_cycles=7, seed=1)
     assert env.num_envs == 15 and env.num_actions == 6 and env.cfg.subgoal_source == "random"
