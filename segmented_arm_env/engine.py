@@ -137,11 +137,16 @@ class ArmEngine:
         self._kinematics(self.q)
 
     # ------------------------------------------------------------------ state
-    def _kinematics(self, q: Array, ids: Array | None = None) -> None:
+    def _kinematics(self, q: Array, ids: Array | None = None, goal_q: Array | None = None) -> None:
         """FK of the angles ``q`` (B, N, 6), just written into the record: every segment's frames and tip; with
-        ``ids``, of those arms only (a reset of some arms: the others did not move)."""
+        ``ids``, of those arms only (a reset of some arms: the others did not move), and with ``goal_q`` (k, 6N)
+        their new goals too, the end effectors of those angles (in the same FK call)."""
         if ids is not None:
-            chain, local = self.chain_frames_fn(q[ids].reshape(ids.shape[0], 6 * self.n))
+            k, q = ids.shape[0], q[ids].reshape(ids.shape[0], 6 * self.n)
+            chain, local = self.chain_frames_fn(q if goal_q is None else self.xp.concat([q, goal_q]))
+            if goal_q is not None:
+                self.goal[ids] = chain[k:, -1, :3, 3]
+                chain, local = chain[:k], None if local is None else local[:k]
             self._chain[ids] = chain
             self.tips[ids] = chain[:, 1:, :3, 3]
             self.tip_local[ids] = task.to_local(self.bases[ids], self.tips[ids]) if local is None else local
@@ -196,9 +201,9 @@ class ArmEngine:
         lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
         return lo + self.uniform((k, dof)) * (hi - lo)
 
-    def sample_goals(self, k: int) -> Array:
-        """(k, 3) end-effector positions of random valid configurations (always reachable)."""
-        return self.chain_frames_fn(self._sample_q(k, 6 * self.n))[0][:, -1, :3, 3]
+    def sample_goals(self, q: Array) -> Array:
+        """(k, 3) end-effector positions of the random valid configurations ``q`` (k, 6N): always reachable."""
+        return self.chain_frames_fn(q)[0][:, -1, :3, 3]
 
     def _sample_local_subgoals(self, k: int) -> Array:
         """(k, 3) tips of random configurations of one segment, in its own base frame."""
@@ -219,7 +224,12 @@ class ArmEngine:
         self.q[ids] = q
         if self.backend is not None:
             self.backend.reset(q)
-        self.goal[ids] = self.sample_goals(k) if goal is None else goal
+        goal_q = self._sample_q(k, 6 * n) if goal is None else None
+        rows = ids if k < self.b else None  # (some arms: the FK and frames of those only, their goals in one call)
+        if goal is not None:
+            self.goal[ids] = goal
+        elif rows is None:
+            self.goal[ids] = self.sample_goals(goal_q)
         self.steps[ids] = 0
         self.since_decision[ids] = 0
         self.decision[ids] = True
@@ -229,8 +239,7 @@ class ArmEngine:
         self.subgoal_met[ids] = False
         if self.random_subgoals:
             self.subgoal_local[ids] = self._sample_local_subgoals(k * n).reshape(k, n, 3)
-        rows = ids if k < self.b else None  # (some arms: the FK and frames of those only)
-        self._kinematics(self.q, rows)
+        self._kinematics(self.q, rows, None if rows is None else goal_q)
         if not self.random_subgoals:  # hold the pose until the coordinator speaks
             if self.local_subgoals:
                 self.subgoal_local[ids] = task.to_local(self.bases[ids], self.tips[ids])
