@@ -19,6 +19,8 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     ``options`` go to the hierarchical controller: the ``subgoal_frame`` (default ``"world"``),
     ``subgoal_period`` and ``goal_tolerance`` of the env it plays, if not the defaults.
     """
+    if isinstance(num_segments, bool) or not isinstance(num_segments, int) or num_segments < 1:
+        raise ValueError(f"num_segments: expected an integer >= 1, got {num_segments!r}")
     if kind != "hierarchical" and options:
         raise TypeError(f"load(kind={kind!r}): unexpected options {sorted(options)}")
     if kind == "local":

@@ -14,28 +14,13 @@ import numpy as np
 
 from segmented_arm_env import ArmKinematics, ArmSpec
 from segmented_arm_env.config import EnvConfig
+from segmented_arm_env.kinematics import dls_step
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
 
-def dls_step(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least squares: ``J^T (J J^T + damping^2 I)^-1 err``."""
-    jjt = jac @ jac.T
-    return jac.T @ np.linalg.solve(jjt + damping**2 * np.eye(len(jjt)), err)
-
-
-def solve_ik(kin: ArmKinematics, goal: np.ndarray, q0: np.ndarray, iters: int = 100, damping: float = 0.05,
-             tol: float = 1e-3, max_step: float = 0.3) -> np.ndarray:
-    """Whole-chain DLS IK for the end effector, within the joint limits, warm-started at ``q0``."""
-    lo, hi = kin.spec.lower, kin.spec.upper
-    q = np.clip(np.asarray(q0, dtype=float).copy(), lo, hi)
-    for _ in range(iters):
-        err = goal - kin.tip_positions(q)[-1]
-        if np.linalg.norm(err) < tol:
-            break
-        dq = dls_step(kin.jacobian(q), err, damping)
-        scale = max(1.0, np.abs(dq).max() / max_step)
-        q = np.clip(q + dq / scale, lo, hi)
-    return q
+def solve_ik(kin: ArmKinematics, goal: np.ndarray, q0: np.ndarray, **kwargs) -> np.ndarray:
+    """Whole-chain DLS IK within the joint limits (:meth:`ArmKinematics.solve_ik`)."""
+    return kin.solve_ik(goal, q0, **kwargs)
 
 
 class IKCoordinator:

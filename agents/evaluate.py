@@ -13,9 +13,15 @@ from .controllers import IKHierarchy
 __all__ = ["IKHierarchy", "hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
 
 
+def _check_episodes(episodes) -> None:
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes: expected an integer >= 1, got {episodes!r}")
+
+
 def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, timeout: int = 40,
                    progress: bool = True, **env_cfg) -> dict:
     """Each episode gives every segment one random sub-goal (held in its own base frame): reached in time?"""
+    _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, subgoal_source="random", subgoal_timeout=timeout,
                            max_cycles=timeout, terminate_on_success=False, **env_cfg)
     reached = np.zeros((episodes, num_segments), dtype=bool)
@@ -44,6 +50,7 @@ def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int =
 
     Success: all segments within tolerance of their sub-goals at the end of the episode.
     """
+    _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, subgoal_period=steps, max_cycles=steps,
                            terminate_on_success=False, **env_cfg)
     seg_kin = sae.ArmKinematics(env.cfg.arm.with_segments(1))
@@ -75,6 +82,7 @@ def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, prog
     """Global reach task: success = end effector within tolerance of the goal before ``max_cycles``."""
     from .rollout import evaluate, summary
 
+    _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, **env_cfg)
     stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress)
     return {"task": "reach", "seed": seed, **summary(stats, num_segments)}

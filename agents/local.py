@@ -156,10 +156,19 @@ class LocalController:
         if missing:
             raise ValueError(f"observations: missing {missing} (this controller drives {self.num_segments} "
                              f"segments: {self.agents[0]} .. {self.agents[-1]})")
-        obs = np.stack([np.asarray(observations[a], dtype=np.float32) for a in self.agents])
-        if obs.shape[1] != int(self.meta["obs_dim"]) or not np.isfinite(obs).all():
-            raise ValueError(f"observations: expected finite segment observations of size {self.meta['obs_dim']}, "
-                             f"got shape {obs.shape[1:]}")
+        dim = int(self.meta["obs_dim"])
+        try:
+            obs = np.array([observations[a] for a in self.agents], dtype=np.float32)
+            ok = obs.shape == (self.num_segments, dim) and np.isfinite(obs).all()
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:  # (say which agent's observation is wrong, and how)
+            for a in self.agents:
+                x = np.asarray(observations[a])
+                numeric = x.shape == (dim,) and np.issubdtype(x.dtype, np.number)
+                if not numeric or not np.isfinite(x).all():
+                    got = "NaN or inf" if numeric else f"{x.dtype} of shape {x.shape}"
+                    raise ValueError(f"observations[{a!r}]: expected a finite float array of shape ({dim},), got {got}")
         return obs
 
     def act(self, observations: dict) -> dict:

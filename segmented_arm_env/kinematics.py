@@ -11,6 +11,12 @@ from .spec import ArmSpec
 _EYE = np.eye(4)
 
 
+def dls_step(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares: ``J^T (J J^T + damping^2 I)^-1 err``."""
+    jjt = jac @ jac.T
+    return jac.T @ np.linalg.solve(jjt + damping**2 * np.eye(len(jjt)), err)
+
+
 class ArmKinematics:
     """Pinocchio FK of an :class:`ArmSpec`. Picklable (rebuilds its model from the spec)."""
 
@@ -67,6 +73,32 @@ class ArmKinematics:
         pin.updateFramePlacements(self.model, self.data)
         jac = pin.getFrameJacobian(self.model, self.data, self.ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         return jac[:3].copy()
+
+    def solve_ik(self, goal: np.ndarray, q0: np.ndarray, iters: int = 100, damping: float = 0.05, tol: float = 1e-3,
+                 max_step: float = 0.3) -> np.ndarray:
+        """Whole-chain DLS IK for the end effector, within the joint limits, warm-started at ``q0``."""
+        lo, hi = self.spec.lower, self.spec.upper
+        q = np.clip(np.asarray(q0, dtype=float).copy(), lo, hi)
+        for _ in range(iters):
+            err = goal - self.tip_positions(q)[-1]
+            if np.linalg.norm(err) < tol:
+                break
+            dq = dls_step(self.jacobian(q), err, damping)
+            q = np.clip(q + dq / max(1.0, np.abs(dq).max() / max_step), lo, hi)
+        return q
+
+    def reach_distance(self, goal: np.ndarray, tolerance: float, starts: int = 16, seed: int = 0) -> float:
+        """How close the end effector gets to ``goal`` within the joint limits: the best of DLS IK from the straight
+        pose and ``starts - 1`` random poses (its own seeded generator), stopping at the first within ``tolerance``."""
+        rng = np.random.default_rng(seed)
+        best = np.inf
+        for k in range(starts):
+            q0 = np.zeros(self.model.nq) if k == 0 else rng.uniform(self.spec.lower, self.spec.upper)
+            q = self.solve_ik(goal, q0, tol=0.5 * tolerance)
+            best = min(best, float(np.linalg.norm(goal - self.tip_positions(q)[-1])))
+            if best < tolerance:
+                break
+        return best
 
     def batch_tip_frames(self, qs: np.ndarray) -> np.ndarray:
         """(B, N, 4, 4) tip frames for a batch of configurations (B, 6N)."""

@@ -41,7 +41,14 @@ class NumpyArm:
         options = options or {}
         goal = q = None
         if options.get("goal") is not None:
-            goal = as_point(options["goal"], "reset options['goal']", self.cfg.arm.reach)[None]
+            goal = as_point(options["goal"], "reset options['goal']", self.cfg.arm.reach)
+            tol = self.cfg.goal_tolerance
+            closest = self.fk.arm.reach_distance(goal, tol)
+            if closest >= tol:
+                raise ValueError(f"reset options['goal']: {goal.tolist()} is outside the workspace: no pose within the "
+                                 f"joint limits reaches it (closest end effector found by IK from 16 poses: "
+                                 f"{closest:.3f} away; goal_tolerance {tol:g})")
+            goal = goal[None]
         if options.get("q") is not None:
             n = self.cfg.num_segments
             q = as_action(options["q"], (6 * n,), "reset options['q']", bounds="the joint range").reshape(1, n, 6)

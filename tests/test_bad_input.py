@@ -123,6 +123,23 @@ def test_goal_outside_workspace_and_bad_reset_options():
     assert snapshot(env) == before
 
 
+@pytest.mark.parametrize("n", [1, 3])
+def test_goal_inside_the_reach_but_beyond_the_joint_limits_is_refused(n):
+    """Below the base, almost an arm's length away: inside the reach sphere, but no pose within the joint limits
+    (+-pi/2) gets there; every goal the env draws itself (the tip of a random valid pose) is accepted."""
+    env = sae.parallel_env(num_segments=n)
+    env.reset(seed=0)
+    before = snapshot(env)
+    with pytest.raises(ValueError, match=r"goal.*outside the workspace.*joint limits"):
+        env.reset(seed=1, options={"goal": [0.0, 0.0, -(n - 0.1)]})
+    assert snapshot(env) == before
+    for seed in range(20):
+        env.reset(seed=seed)
+        goal = env.goal
+        env.reset(seed=seed, options={"goal": goal})
+        np.testing.assert_array_equal(env.goal, goal)
+
+
 def test_flat_env_bad_action():
     import gymnasium as gym
 

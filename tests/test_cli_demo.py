@@ -5,9 +5,11 @@ import json
 import numpy as np
 import pytest
 
+import agents
 import segmented_arm_env as sae
 from agents.cli import main
 from agents.controllers import ScriptedController, solve_ik
+from agents.evaluate import reach
 from agents.rollout import evaluate, summary
 
 
@@ -71,8 +73,18 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, capsys):
     assert main(["evaluate", str(missing), "--task", "local", "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("segarm evaluate: error: checkpoint") and str(missing) in err and "Traceback" not in err
-    assert main(["render", "--num-segments", "0", "--out", str(tmp_path / "x.gif")]) == 2
-    assert "num_segments" in capsys.readouterr().err
+    for args, option in ((["render", "--num-segments", "0"], "--num-segments"),
+                         (["evaluate", "default", "--episodes", "0"], "--episodes"),
+                         (["evaluate", "default", "--episodes", "-3"], "--episodes"),
+                         (["evaluate", "default", "--seed", "-5"], "--seed")):
+        with pytest.raises(SystemExit) as exc:  # (argparse: usage, then the option and what it expects)
+            main(args)
+        assert exc.value.code == 2
+        assert f"argument {option}: expected an integer >=" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="episodes"):
+        reach(lambda env: None, 2, episodes=0)
+    with pytest.raises(ValueError, match="num_segments"):
+        agents.load("default", kind="local", num_segments=0)
 
 
 def test_help(capsys):

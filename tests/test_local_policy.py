@@ -89,3 +89,15 @@ def test_evaluate_default_json(task, capsys):
         assert key in result
     assert result["episodes"] == 3 and result["num_segments"] == 4
     assert 0.0 <= result["success_rate"] <= 1.0 and math.isfinite(result["mean_final_error"])
+
+
+def test_local_controller_names_the_agent_with_a_bad_observation():
+    env = sae.parallel_env(num_segments=3)
+    obs, _ = env.reset(seed=0)
+    controller = agents.load("default", kind="local", num_segments=3)
+    assert set(controller.act(obs)) == {"segment_0", "segment_1", "segment_2"}
+    for bad, what in ((np.zeros(5), r"shape \(5,\)"), (np.full(35, np.nan), "NaN or inf")):
+        with pytest.raises(ValueError, match=rf"observations\['segment_1'\].*shape \(35,\).*{what}"):
+            controller.act({**obs, "segment_1": bad})
+    with pytest.raises(ValueError, match="missing"):
+        controller.act({k: v for k, v in obs.items() if k != "segment_2"})
