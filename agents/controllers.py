@@ -16,6 +16,7 @@ from segmented_arm_env import ArmKinematics, ArmSpec
 from segmented_arm_env.config import EnvConfig
 from segmented_arm_env.kinematics import dls_step
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
+from segmented_arm_env.task import SEGMENT_FIELDS
 
 
 def solve_ik(kin: ArmKinematics, goal: np.ndarray, q0: np.ndarray, **kwargs) -> np.ndarray:
@@ -74,7 +75,7 @@ class DLSSegmentController:
         return {a: self.act_one(observations[a]) for a in self.agents}
 
     def act_one(self, obs: np.ndarray) -> np.ndarray:
-        q, err = obs[:6].astype(float), obs[6:9].astype(float)
+        q, err = obs[SEGMENT_FIELDS["q"]].astype(float), obs[SEGMENT_FIELDS["error"]].astype(float)
         dq = self.gain * dls_step(self.kin.jacobian(q), err, self.damping)
         if self.cfg.action_mode == "absolute":
             lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper

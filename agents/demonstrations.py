@@ -15,6 +15,7 @@ from __future__ import annotations
 import torch
 from tqdm import tqdm
 
+from segmented_arm_env import task
 from segmented_arm_env.spec import SegmentSpec
 from segmented_arm_env.torch_kinematics import TorchSegmentFK
 
@@ -83,8 +84,9 @@ class SegmentIKExpert:
         return (delta / scale / self.max_joint_step).to(q.dtype)
 
     def act_on_observations(self, obs: torch.Tensor) -> torch.Tensor:
-        """Actions from segment observations (K, D): joint angles are entries 0-5, the sub-goal 12-14."""
-        return self.act(obs[:, :6], obs[:, 12:15])
+        """Actions from segment observations (K, D) (their joint angles and sub-goals: ``task.SEGMENT_FIELDS``)."""
+        f = task.SEGMENT_FIELDS
+        return self.act(obs[:, f["q"]], obs[:, f["subgoal"]])
 
 
 def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 48, epochs: int = 4,

@@ -32,7 +32,8 @@ def with_subgoals(obs: np.ndarray, sub_local: np.ndarray) -> np.ndarray:
     """One arm's segment observations (N, D) with every sub-goal replaced by ``sub_local`` (N, 3), each in its
     segment's base frame: the error, the sub-goal and the neighbour slots are recomputed, the rest is kept."""
     depth = (obs.shape[1] - task.SEGMENT_CORE) // (2 * task.SLOT_SIZE)
-    return task.segment_observations(obs[:, :6], obs[:, 9:12], sub_local, depth)
+    f = task.SEGMENT_FIELDS
+    return task.segment_observations(obs[:, f["q"]], obs[:, f["tip"]], sub_local, depth)
 
 
 class Relay:
@@ -57,9 +58,9 @@ class Relay:
     def step(self, segments: np.ndarray) -> tuple[np.ndarray, bool]:
         """The env's (N, D) segment observations relabelled with the targets in force, and whether a plan is due."""
         if self.targets is None:
-            self.targets = segments[:, 9:12].copy()  # hold the pose until the coordinator speaks
+            self.targets = segments[:, task.SEGMENT_FIELDS["tip"]].copy()  # hold the pose until the coordinator speaks
         relabelled = with_subgoals(segments, self.targets)
-        reached = bool((np.linalg.norm(relabelled[:, 6:9], axis=-1) < self.tolerance).all())
+        reached = bool((np.linalg.norm(relabelled[:, task.SEGMENT_FIELDS["error"]], axis=-1) < self.tolerance).all())
         self.age += 1
         return relabelled, reached or self.age >= self.period
 

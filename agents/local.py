@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
+from segmented_arm_env import task
 from segmented_arm_env.multiagent import segment_agent
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
@@ -63,7 +64,8 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
     cfg["seed"] = seed
     meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
             "subgoals": "random" if coordinator is None else "coordinator",
-            "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1])}
+            "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
+            "segment_obs": task.SEGMENT_LAYOUT}
     return SegarmRunner(env, cfg, log_dir, device, meta), env
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -33,6 +33,32 @@ class StepResult:
     truncated: Array
     unstable: Array
     decided: Array  # the coordinator's action was applied this step
+
+    def first(self, engine: ArmEngine) -> OneStep:
+        """Arm 0's outcome in Python values (what the single envs report)."""
+        sub_d, sub_r, s_reward = ([], [], []) if self.subgoal_distance is None else (
+            self.subgoal_distance[0].tolist(), self.subgoal_reached[0].tolist(), self.segment_reward[0].tolist())
+        return OneStep(s_reward, float(self.coordinator_reward[0]), float(self.global_reward[0]),
+                       float(self.distance[0]), bool(self.success[0]), sub_d, sub_r, bool(self.terminated[0]),
+                       bool(self.truncated[0]), bool(self.unstable[0]), bool(self.decided[0]),
+                       engine.coordinated and bool(engine.decision[0]))
+
+
+class OneStep(NamedTuple):
+    """One arm's step in Python values: per-segment lists, per-arm floats and flags."""
+
+    segment_reward: list
+    coordinator_reward: float
+    global_reward: float
+    distance: float
+    success: bool
+    subgoal_distance: list
+    subgoal_reached: list
+    terminated: bool
+    truncated: bool
+    unstable: bool
+    decided: bool  # the coordinator's action was applied this step
+    acting: bool  # ... and its next one will be
 
 
 class ArmEngine:
@@ -313,6 +339,54 @@ class ArmEngine:
         return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
                           unstable, decided)
 
+    @property
+    def one_step_ok(self) -> bool:
+        """Whether :meth:`step_one` serves this engine: one arm on numpy, coordinator sub-goals, no action costs."""
+        return (self.xp is np and self.b == 1 and self.coordinated and not self.cfg.action_penalty
+                and not self.cfg.hold_penalty)
+
+    def step_one(self, segment_actions: Array, coordinator_action: Array | None = None) -> OneStep:
+        """:meth:`step` of one arm on numpy (the single env's hot path, where ~20 small array operations on (1,)
+        counters and their bookkeeping cost a third of a step): the same task maths, the per-arm counters in Python
+        scalars, written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
+        cfg, n = self.cfg, self.n
+        since, decided = int(self.since_decision[0]), False
+        if coordinator_action is not None and self.decision[0]:
+            decided, since = True, 0
+            (self.subgoal_local if self.local_subgoals else self.subgoal_world)[...] = \
+                self.coordinator_subgoals(coordinator_action)
+            if self.progress:
+                self._frame_subgoals()
+                self._measure_targets()
+        action = task.clip(np, segment_actions, -1.0, 1.0)
+        self.q_cmd = task.joint_targets(np, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
+        q, unstable = self.q_cmd, False
+        if self.backend is not None:
+            q, flags = self.backend.step(self.q_cmd)
+            unstable = bool(flags[0])
+        self.q[...] = q
+        self._kinematics(q)
+        self._frame_subgoals()
+        dists = self.target_distances()
+        reached = dists < cfg.goal_tolerance
+        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
+                                    cfg.progress_scale, reached)
+        if self.progress:
+            self.prev_dist = dists
+        d, r, hit = dists[0].tolist(), rewards[0].tolist(), reached[0].tolist()
+        steps = int(self.steps[0]) + 1
+        success = hit[n]
+        terminated = success and cfg.terminate_on_success
+        truncated = steps >= cfg.max_cycles or unstable
+        since += 1
+        decision = since >= cfg.subgoal_period or all(hit[:n])
+        acc = float(self.coord_acc[0]) + r[n]
+        c_reward = acc if decision or terminated or truncated else 0.0
+        self.steps[0], self.since_decision[0], self.decision[0] = steps, since, decision
+        self.coord_acc[0] = acc - c_reward
+        return OneStep(r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated, unstable, decided,
+                       decision)
+
     def target_distances(self) -> Array:
         """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
         return task.norm(self._errors)
@@ -366,6 +440,10 @@ class ArmEngine:
 
     def _coordinator_fields(self) -> None:
         rec, sl = self.record, self.layout.slices
+        if self.xp is np and self.b == 1:  # (one arm: two item writes)
+            rec[0, sl["acting"].start] = self.coordinated and self.decision.item(0)
+            rec[0, sl["window"].start] = self.since_decision.item(0) * (1.0 / self.cfg.subgoal_period)
+            return
         rec[:, sl["acting"].start] = self.decision if self.coordinated else self._false
         rec[:, sl["window"].start] = self.since_decision * (1.0 / self.cfg.subgoal_period)
 

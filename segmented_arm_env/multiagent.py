@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -11,7 +12,7 @@ from pettingzoo import ParallelEnv
 from . import task
 from .backends import MujocoBackend, PinocchioFK
 from .config import EnvConfig, make_config
-from .engine import ArmEngine
+from .engine import ArmEngine, OneStep
 from .validation import as_action, as_discrete, as_point
 
 COORDINATOR = "coordinator_0"
@@ -157,16 +158,16 @@ class SegmentedArmParallelEnv(ParallelEnv):
 
     def step(self, actions: dict):
         seg, coord = self._parse(actions)
-        out = self._engine.step(seg, coord)
+        e = self._engine
+        out = e.step_one(seg, coord) if e.one_step_ok else e.step(seg, coord).first(e)
         obs = self._observations()
-        r_seg = out.segment_reward[0].tolist()
-        rewards = {COORDINATOR: float(out.coordinator_reward[0])}
-        rewards.update(zip(self.segment_agents, r_seg, strict=True))
-        term, trunc = bool(out.terminated[0]), bool(out.truncated[0])
+        rewards = {COORDINATOR: out.coordinator_reward}
+        rewards.update(zip(self.segment_agents, out.segment_reward, strict=True))
+        term, trunc = out.terminated, out.truncated
         terminations = dict.fromkeys(self.agents, term)
         truncations = dict.fromkeys(self.agents, trunc)
         infos = self._infos(out)
-        if out.unstable[0]:
+        if out.unstable:
             warnings.warn("MuJoCo became unstable; the episode is truncated (infos['physics_unstable'])",
                           RuntimeWarning, stacklevel=2)
         if term or trunc:
@@ -179,8 +180,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
             if isinstance(actions, dict) and len(actions) == len(self.agents) == len(self.possible_agents):
                 seg = np.array([actions[a] for a in self.segment_agents], dtype=np.float64)
                 coord = np.asarray(actions[COORDINATOR], dtype=np.float64)
-                if seg.shape == self._seg_shape and coord.shape == self._coord_shape and np.isfinite(seg).all() \
-                        and np.isfinite(coord).all() and self._coord_ok(coord):
+                # (one sum for the finiteness of both: a NaN, an inf or an overflow of huge values takes the slow path)
+                if seg.shape == self._seg_shape and coord.shape == self._coord_shape \
+                        and math.isfinite(seg.sum() + coord.sum()) and self._coord_ok(coord):
                     return seg[None], (coord.astype(np.int64) if self._discrete else coord)[None]
         except (KeyError, TypeError, ValueError):
             pass
@@ -216,7 +218,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         obs[COORDINATOR] = coordinator[0]
         return obs
 
-    def _infos(self, out) -> dict:
+    def _infos(self, out: OneStep | None) -> dict:
         e = self._engine
         if out is None:  # after reset
             dists = e.target_distances()[0]
@@ -224,12 +226,12 @@ class SegmentedArmParallelEnv(ParallelEnv):
             success = dist < self.cfg.goal_tolerance
             sub_d = dists[:-1].tolist()
             sub_r = [d < self.cfg.goal_tolerance for d in sub_d]
+            acting = e.coordinated and bool(e.decision[0])
         else:
-            dist, success = float(out.distance[0]), bool(out.success[0])
-            unstable, decided = bool(out.unstable[0]), bool(out.decided[0])
-            sub_d, sub_r = out.subgoal_distance[0].tolist(), out.subgoal_reached[0].tolist()
+            dist, success, unstable, decided, acting = out.distance, out.success, out.unstable, out.decided, out.acting
+            sub_d, sub_r = out.subgoal_distance, out.subgoal_reached
         infos = {COORDINATOR: {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
-                               "acting": bool(e.decision[0]) and not e.random_subgoals, "decided": decided}}
+                               "acting": acting, "decided": decided}}
         for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=True):
             infos[a] = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
                         "subgoal_distance": d, "subgoal_reached": r}

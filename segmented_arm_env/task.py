@@ -14,8 +14,17 @@ from typing import Any
 
 import numpy as np
 
+try:  # numpy's clip ufunc itself: half the cost of minimum(maximum()) on small arrays, a third of np.clip's wrapper
+    from numpy._core.umath import clip as _np_clip
+except ImportError:  # pragma: no cover (numpy < 2)
+    def _np_clip(x, lo, hi):
+        return np.minimum(np.maximum(x, lo), hi)
+
 SLOT_SIZE = 10  # neighbour slot: presence flag, the neighbour's 6 joint angles, its sub-goal error (3)
-SEGMENT_CORE = 15  # own joint angles (6), error (3), tip (3), sub-goal (3), all in the segment's base frame
+SEGMENT_CORE = 15  # own joint angles (6), tip (3), sub-goal (3), error (3), all in the segment's base frame
+SEGMENT_FIELDS = {"q": slice(0, 6), "tip": slice(6, 9), "subgoal": slice(9, 12), "error": slice(12, 15)}
+"""Where a segment's own fields sit in its observation (DESIGN.md's order); the neighbour slots follow."""
+SEGMENT_LAYOUT = ",".join(SEGMENT_FIELDS)  # recorded in local-policy checkpoints: what their inputs mean
 Array = Any
 
 
@@ -47,7 +56,7 @@ def device_of(x: Array):
 
 
 def clip(xp, x: Array, lo, hi) -> Array:
-    return xp.minimum(xp.maximum(x, lo), hi) if xp is np else xp.clip(x, lo, hi)
+    return _np_clip(x, lo, hi) if xp is np else xp.clip(x, lo, hi)
 
 
 def to_local(frames: Array, points: Array, out: Array | None = None) -> Array:
@@ -141,10 +150,11 @@ class Record:
     and the constants 0 and 1. A segment's observation (:attr:`segment`, (N, D)) and the coordinator's
     (:attr:`coordinator`) are each one gather from the record:
 
-    - segment: joint angles (6), error (3), tip (3), sub-goal (3), then ``2 * depth`` neighbour slots (kinematic
-      order i-depth .. i-1, i+1 .. i+depth) ``[present, the neighbour's joint angles (6), the neighbour's error in
-      its own base frame (3)]``, zeros when absent. (The neighbour's frame relative to this one is a function of
-      the angles in the observation, so nothing is lost by leaving its error in its own frame.)
+    - segment: joint angles (6), tip (3), sub-goal (3), error = sub-goal - tip (3) (:data:`SEGMENT_FIELDS`), then
+      ``2 * depth`` neighbour slots (kinematic order i-depth .. i-1, i+1 .. i+depth) ``[present, the neighbour's
+      joint angles (6), the neighbour's error in its own base frame (3)]``, zeros when absent. (The neighbour's
+      frame relative to this one is a function of the angles in the observation, so nothing is lost by leaving
+      its error in its own frame.)
     - coordinator: tips (3N), end effector (3), goal (3), current sub-goals (3N), acting flag (1), window (1).
     """
 
@@ -164,8 +174,8 @@ class Record:
         s = 2 * depth
         rows = []
         for i in range(n):
-            row = [*self._at("q", 6 * i, 6), *self._at("error", 3 * i, 3), *self._at("tip_local", 3 * i, 3),
-                   *self._at("subgoal_local", 3 * i, 3)]
+            row = [*self._at("q", 6 * i, 6), *self._at("tip_local", 3 * i, 3), *self._at("subgoal_local", 3 * i, 3),
+                   *self._at("error", 3 * i, 3)]
             for j, ok in zip(index[i * s : (i + 1) * s], present[i * s : (i + 1) * s], strict=True):
                 row += [one, *self._at("q", 6 * j, 6), *self._at("error", 3 * j, 3)] if ok else [zero] * SLOT_SIZE
             rows.append(row)

@@ -115,6 +115,42 @@ def test_reset_of_some_arms_equals_a_recomputation_and_leaves_the_others(cfg):
         torch.testing.assert_close(e.target_distances(), prev, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("cfg", [{}, {"coordinator_action": "discrete"}, {"action_mode": "absolute"},
+                                 {"reward_mode": "sparse", "neighbor_depth": 2}, {"reward_mode": "progress"},
+                                 {"subgoal_frame": "base"}, {"subgoal_frame": "base", "coordinator_action": "discrete",
+                                                             "terminate_on_success": False, "goal_tolerance": 0.5},
+                                 {"backend": "mujoco", "frame_skip": 2}])
+def test_one_arm_fast_step_equals_the_batched_step(cfg):
+    """``step_one`` (the single env's scalar bookkeeping) gives exactly what ``step`` gives, state included."""
+    n = 3
+    envs = [sae.parallel_env(num_segments=n, max_cycles=25, subgoal_period=4, **cfg) for _ in range(2)]
+    for env in envs:
+        env.reset(seed=3)
+    fast, ref = (env._engine for env in envs)
+    assert fast.one_step_ok
+    rng = np.random.default_rng(0)
+    for _ in range(80):
+        seg = rng.uniform(-1.2, 1.2, (1, n, 6))
+        held = fast.tip_local if fast.cfg.subgoal_frame == "base" else fast.tips
+        coord = (rng.integers(0, 7, (1,)) if fast.cfg.coordinator_action == "discrete"
+                 else held + rng.normal(0, 0.3, (1, n, 3)))
+        one, expected = fast.step_one(seg, coord), ref.step(seg, coord).first(ref)
+        assert one == expected
+        for name in ("record", "q_cmd", "steps", "since_decision", "decision", "coord_acc", "prev_dist"):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
+        if one.terminated or one.truncated:
+            seed = int(rng.integers(1000))
+            for env in envs:
+                env.reset(seed=seed)
+
+
+def test_one_arm_fast_step_is_only_used_where_it_applies():
+    assert sae.parallel_env()._engine.one_step_ok
+    for cfg in ({"subgoal_source": "random"}, {"action_penalty": 0.1}, {"hold_penalty": 0.1}):
+        assert not sae.parallel_env(**cfg)._engine.one_step_ok
+    assert not TorchArm(sae.make_config(), 1).engine.one_step_ok
+
+
 def test_local_vec_env_rows_share_done_and_time_outs():
     env = LocalSegmentsVecEnv(5, num_segments=3, max_cycles=7, seed=1)
     assert env.num_envs == 15 and env.num_actions == 6 and env.cfg.subgoal_source == "random"

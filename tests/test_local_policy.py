@@ -101,3 +101,12 @@ def test_local_controller_names_the_agent_with_a_bad_observation():
             controller.act({**obs, "segment_1": bad})
     with pytest.raises(ValueError, match="missing"):
         controller.act({k: v for k, v in obs.items() if k != "segment_2"})
+
+
+def test_local_checkpoint_of_another_observation_layout_is_refused(tmp_path):
+    data = load_checkpoint("default")
+    assert data["infos"]["segment_obs"] == "q,tip,subgoal,error"
+    del data["infos"]["segment_obs"]  # (what checkpoints of the earlier layout look like)
+    torch.save(data, tmp_path / "old.pt")
+    with pytest.raises(ValueError, match=r"old\.pt.*laid out as 'q,error,tip,subgoal'.*retrain"):
+        agents.load(str(tmp_path / "old.pt"), kind="local", num_segments=4)

@@ -217,16 +217,16 @@ def test_discrete_coordinator_moves_subgoals_along_a_direction():
 def test_random_subgoals_are_held_in_the_segment_base_frame():
     env = sae.parallel_env(num_segments=3, subgoal_source="random", subgoal_timeout=1000, max_cycles=100)
     obs, _ = env.reset(seed=4)
-    before = {a: obs[a][12:15].copy() for a in env.segment_agents}
+    before = {a: obs[a][9:12].copy() for a in env.segment_agents}
     rng = np.random.default_rng(0)
     for _ in range(5):
         acts = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
         obs, *_, infos = env.step(acts)
     for a in env.segment_agents:
         if not infos[a]["subgoal_reached"]:
-            np.testing.assert_allclose(obs[a][12:15], before[a], atol=1e-5)  # fixed in its own base frame
+            np.testing.assert_allclose(obs[a][9:12], before[a], atol=1e-5)  # fixed in its own base frame
         # every random sub-goal is a reachable tip of that segment alone
-        assert np.linalg.norm(obs[a][12:15]) <= env.cfg.arm.segment.reach + 1e-6
+        assert np.linalg.norm(obs[a][9:12]) <= env.cfg.arm.segment.reach + 1e-6
     assert not obs[COORDINATOR][6 * 3 + 6], "in random mode the coordinator never acts"
 
 
@@ -238,7 +238,7 @@ def test_base_frame_subgoals_are_held_in_the_segment_base_frame():
     space = env.action_space(COORDINATOR)
     assert space.shape == (n, 3) and np.isclose(space.high.max(), env.cfg.arm.segment.reach)
     for a in env.segment_agents:  # before the coordinator speaks, every segment holds its tip
-        np.testing.assert_allclose(obs[a][12:15], obs[a][9:12], atol=1e-6)
+        np.testing.assert_allclose(obs[a][9:12], obs[a][6:9], atol=1e-6)
         assert infos[a]["subgoal_distance"] < 1e-9
     target = np.tile([0.3, -0.2, 0.8], (n, 1)).astype(np.float32)
     rng = np.random.default_rng(0)
@@ -247,7 +247,7 @@ def test_base_frame_subgoals_are_held_in_the_segment_base_frame():
         acts[COORDINATOR] = target if t == 0 else rng.uniform(-1, 1, (n, 3)).astype(np.float32)  # later: ignored
         obs, *_, infos = env.step(acts)
         for i, a in enumerate(env.segment_agents):
-            np.testing.assert_allclose(obs[a][12:15], target[i], atol=1e-6)  # fixed in its own base frame
+            np.testing.assert_allclose(obs[a][9:12], target[i], atol=1e-6)  # fixed in its own base frame
             base = np.eye(4) if i == 0 else env._engine.frames[0, i - 1]
             world = base[:3, :3] @ target[i] + base[:3, 3]  # ... and so it moves with the segments above
             np.testing.assert_allclose(env.subgoals[i], world, atol=1e-9)
@@ -266,15 +266,15 @@ def test_segment_observation_is_local_and_has_neighbour_slots():
     sub1_local = base1[:3, :3].T @ (env.subgoals[1] - base1[:3, 3])
     o = obs["segment_1"]
     np.testing.assert_allclose(o[:6], q[1], atol=1e-6)
-    np.testing.assert_allclose(o[9:12], tip1_local, atol=1e-5)
-    np.testing.assert_allclose(o[12:15], sub1_local, atol=1e-5)
-    np.testing.assert_allclose(o[6:9], o[12:15] - o[9:12], atol=1e-5)
+    np.testing.assert_allclose(o[6:9], tip1_local, atol=1e-5)
+    np.testing.assert_allclose(o[9:12], sub1_local, atol=1e-5)
+    np.testing.assert_allclose(o[12:15], o[9:12] - o[6:9], atol=1e-5)
     prev, nxt = o[15:25], o[25:35]
     assert prev[0] == 1 and nxt[0] == 1
     np.testing.assert_allclose(prev[1:7], q[0], atol=1e-6)
     np.testing.assert_allclose(nxt[1:7], q[2], atol=1e-6)
-    np.testing.assert_allclose(prev[7:10], obs["segment_0"][6:9], atol=1e-6)  # the neighbour's own error
-    np.testing.assert_allclose(nxt[7:10], obs["segment_2"][6:9], atol=1e-6)
+    np.testing.assert_allclose(prev[7:10], obs["segment_0"][12:15], atol=1e-6)  # the neighbour's own error
+    np.testing.assert_allclose(nxt[7:10], obs["segment_2"][12:15], atol=1e-6)
     first, last = obs["segment_0"], obs["segment_2"]
     assert first[15] == 0 and not first[15:25].any(), "segment 0 has no previous neighbour"
     assert last[25] == 0 and not last[25:35].any(), "the last segment has no next neighbour"
@@ -349,7 +349,7 @@ def test_random_subgoal_is_redrawn_after_being_held():
     for _ in range(5):
         obs, *_, infos = env.step(zero)
         assert infos["segment_0"]["subgoal_reached"] or len(goals) == 4
-        goals.append(obs["segment_0"][12:15].copy())
+        goals.append(obs["segment_0"][9:12].copy())
     for k in range(3):  # held for subgoal_hold more steps, then redrawn
         np.testing.assert_allclose(goals[k], goals[0], atol=1e-6)
     assert not np.allclose(goals[3], goals[0])
