@@ -463,6 +463,14 @@ class ArmEngine:
         cut = self.n * self.layout.segment.shape[1]
         return both[:, :cut].reshape(self.b, self.n, -1), both[:, cut:]
 
+    def observations_one(self) -> tuple[np.ndarray, np.ndarray]:
+        """Arm 0's (N, D) segment and (6N + 8,) coordinator observations, fresh float32 arrays (numpy: the single env's
+        step, one gather from the record's row)."""
+        self._coordinator_fields()
+        both = self.record[0].take(self.tables["both"]).astype(self.obs_dtype)
+        cut = self.n * self.layout.segment.shape[1]
+        return both[:cut].reshape(self.n, -1), both[cut:]
+
     def states(self) -> Array:
         """(B, 12N + 4) the centralised state: a view of the record (copy it to keep it)."""
         self.record[:, self.layout.state_size - 1] = self.steps * (1.0 / self.cfg.max_cycles)

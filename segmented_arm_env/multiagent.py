@@ -212,10 +212,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
         return seg, coord
 
     def _observations(self) -> dict:
-        e = self._engine
-        segments, coordinator = e.observations()
-        obs = dict(zip(self.segment_agents, segments[0], strict=True))
-        obs[COORDINATOR] = coordinator[0]
+        segments, coordinator = self._engine.observations_one()
+        obs = dict(zip(self.segment_agents, segments, strict=True))
+        obs[COORDINATOR] = coordinator
         return obs
 
     def _infos(self, out: OneStep | None) -> dict:
