@@ -34,14 +34,17 @@ def bench_vec_step(num_arms: int, num_segments: int, device: str = "cpu", rounds
     gen = torch.Generator(device=env.device).manual_seed(0)
     actions = torch.rand(env.num_envs, 6, generator=gen, device=env.device) * 2 - 1
     q = env.engine.q.reshape(num_arms, -1).clone()
+    # the floor set by memory alone: writing one critic observation (every row carries its arm's whole state)
+    critic = torch.empty_like(env.get_observations()["critic"])
     with torch.inference_mode():
         fk_call = env._arm.fk.frames_and_local  # the FK the step runs
-        step, fk = _paired_medians_s([lambda: env.step(actions), lambda: fk_call(q)], rounds, sync)
+        step, fk, write = _paired_medians_s([lambda: env.step(actions), lambda: fk_call(q),
+                                             lambda: critic.fill_(0.0)], rounds, sync)
     rows = num_arms * num_segments
     return {"device": str(env.device), "num_arms": num_arms, "num_segments": num_segments,
-            "step_ms": round(step * 1e3, 3), "fk_ms": round(fk * 1e3, 3),
+            "step_ms": round(step * 1e3, 3), "fk_ms": round(fk * 1e3, 3), "critic_write_ms": round(write * 1e3, 3),
             "segment_steps_per_s": round(rows / step), "fk_segments_per_s": round(rows / fk),
-            "ratio_to_fk": round(step / fk, 2)}
+            "ns_per_segment": round(step / rows * 1e9, 1), "ratio_to_fk": round(step / fk, 2)}
 
 
 def run_all(device: str = "cpu", arms=(256, 4096, 16384), segments=(4, 16, 64), max_rows: int = 2**20) -> list[dict]:
@@ -64,6 +67,8 @@ def bench_training(iterations: int = 10, num_envs: int = 256, num_segments: int 
 def markdown(rows: list[dict]) -> str:
     from .rollout import markdown_table
 
-    return markdown_table(["device", "arms B", "N", "step (ms)", "FK alone (ms)", "segment-steps/s", "ratio to FK"],
+    return markdown_table(["device", "arms B", "N", "step (ms)", "FK alone (ms)", "critic write alone (ms)",
+                           "segment-steps/s", "ns per segment", "ratio to FK"],
                           [[r["device"], r["num_arms"], r["num_segments"], f"{r['step_ms']:.2f}", f"{r['fk_ms']:.2f}",
-                            f"{r['segment_steps_per_s'] / 1e6:.2f}M", f"{r['ratio_to_fk']:.2f}x"] for r in rows])
+                            f"{r['critic_write_ms']:.2f}", f"{r['segment_steps_per_s'] / 1e6:.2f}M",
+                            f"{r['ns_per_segment']:.0f}", f"{r['ratio_to_fk']:.2f}x"] for r in rows])
