@@ -227,7 +227,7 @@ class ArmEngine:
         lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
         return lo + self.uniform((k, dof)) * (hi - lo)
 
-    def sample_goals(self, q: Array) -> Array:
+    def end_effectors(self, q: Array) -> Array:
         """(k, 3) end-effector positions of the random valid configurations ``q`` (k, 6N): always reachable."""
         return self.chain_frames_fn(q)[0][:, -1, :3, 3]
 
@@ -255,7 +255,7 @@ class ArmEngine:
         if goal is not None:
             self.goal[ids] = goal
         elif rows is None:
-            self.goal[ids] = self.sample_goals(goal_q)
+            self.goal[ids] = self.end_effectors(goal_q)
         self.steps[ids] = 0
         self.since_decision[ids] = 0
         self.decision[ids] = True

@@ -13,6 +13,7 @@ from . import task
 from .backends import MujocoBackend, PinocchioFK
 from .config import EnvConfig, make_config
 from .engine import ArmEngine, OneStep
+from .kinematics import ArmKinematics
 from .validation import as_action, as_discrete, as_point
 
 COORDINATOR = "coordinator_0"
@@ -33,6 +34,7 @@ class NumpyArm:
         self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.frames_and_local, self.fk.segment_frames,
                                 self.uniform, backend, subgoals=subgoals)
         self.renderer = None
+        self._probe: ArmKinematics | None = None  # IK for the reachability of a goal given to reset
 
     def uniform(self, shape) -> np.ndarray:
         return self.np_random.random(shape)
@@ -44,7 +46,9 @@ class NumpyArm:
         if options.get("goal") is not None:
             goal = as_point(options["goal"], "reset options['goal']", self.cfg.arm.reach)
             tol = self.cfg.goal_tolerance
-            closest = self.fk.arm.reach_distance(goal, tol)
+            if self._probe is None:  # (its own Pinocchio data: the env's holds the frames of the current pose)
+                self._probe = ArmKinematics(self.cfg.arm)
+            closest = self._probe.reach_distance(goal, tol)
             if closest >= tol:
                 raise ValueError(f"reset options['goal']: {goal.tolist()} is outside the workspace: no pose within the "
                                  f"joint limits reaches it (closest end effector found by IK from 16 poses: "

@@ -140,6 +140,24 @@ def test_goal_inside_the_reach_but_beyond_the_joint_limits_is_refused(n):
         np.testing.assert_array_equal(env.goal, goal)
 
 
+def test_refused_goal_leaves_the_frames_of_the_pose():
+    """The reachability check runs IK on Pinocchio data of its own: after a refused goal the next step is the one
+    an untouched twin takes (base-frame discrete sub-goals read the segments' frames before any FK)."""
+    def make():
+        env = sae.parallel_env(num_segments=3, subgoal_frame="base", coordinator_action="discrete")
+        env.reset(seed=4)
+        return env
+
+    env, twin = make(), make()
+    with pytest.raises(ValueError, match="outside the workspace"):
+        env.reset(seed=9, options={"goal": [0.0, 0.0, -2.9]})
+    actions = {a: np.full(6, 0.3, np.float32) for a in env.segment_agents} | {"coordinator_0": 1}
+    for _ in range(3):
+        ours, theirs = env.step(actions)[0], twin.step(actions)[0]
+        for agent in ours:
+            np.testing.assert_array_equal(ours[agent], theirs[agent])
+
+
 def test_flat_env_bad_action():
     import gymnasium as gym
 
