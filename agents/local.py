@@ -171,6 +171,7 @@ class LocalController:
                 if not numeric or not np.isfinite(x).all():
                     got = "NaN or inf" if numeric else f"{x.dtype} of shape {x.shape}"
                     raise ValueError(f"observations[{a!r}]: expected a finite float array of shape ({dim},), got {got}")
+            raise ValueError(f"observations: expected {self.num_segments} finite float arrays of shape ({dim},)")
         return obs
 
     def act(self, observations: dict) -> dict:
