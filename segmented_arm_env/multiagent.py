@@ -17,6 +17,7 @@ from .kinematics import ArmKinematics
 from .validation import as_action, as_discrete, as_point
 
 COORDINATOR = "coordinator_0"
+_REAL = "biuf"  # numpy dtype kinds an action may have (bool, integers, floats)
 
 
 def segment_agent(i: int) -> str:
@@ -182,12 +183,14 @@ class SegmentedArmParallelEnv(ParallelEnv):
         """Validate every action before anything changes; return (1, N, 6) segment and coordinator arrays."""
         try:  # fast path: everything well formed (one array, one finiteness check)
             if isinstance(actions, dict) and len(actions) == len(self.agents) == len(self.possible_agents):
-                seg = np.array([actions[a] for a in self.segment_agents], dtype=np.float64)
-                coord = np.asarray(actions[COORDINATOR], dtype=np.float64)
-                # (one sum for the finiteness of both: a NaN, an inf or an overflow of huge values takes the slow path)
-                if seg.shape == self._seg_shape and coord.shape == self._coord_shape \
-                        and math.isfinite(seg.sum() + coord.sum()) and self._coord_ok(coord):
-                    return seg[None], (coord.astype(np.int64) if self._discrete else coord)[None]
+                seg = np.array([actions[a] for a in self.segment_agents])
+                coord = np.asarray(actions[COORDINATOR])
+                if seg.dtype.kind in _REAL and coord.dtype.kind in _REAL:  # (complex, text...: the slow path says so)
+                    seg, coord = seg.astype(np.float64), coord.astype(np.float64, copy=False)
+                    # (one sum for the finiteness of both: a NaN, an inf or an overflow of huge values: the slow path)
+                    if seg.shape == self._seg_shape and coord.shape == self._coord_shape \
+                            and math.isfinite(seg.sum() + coord.sum()) and self._coord_ok(coord):
+                        return seg[None], (coord.astype(np.int64) if self._discrete else coord)[None]
         except (KeyError, TypeError, ValueError):
             pass
         return self._parse_slowly(actions)

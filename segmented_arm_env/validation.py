@@ -8,10 +8,12 @@ import numpy as np
 def as_action(value, shape: tuple[int, ...], who: str, bounds: str = "[-1, 1]") -> np.ndarray:
     """A finite float array of exactly ``shape``, or a ``TypeError``/``ValueError`` naming ``who``."""
     try:
+        if np.asarray(value).dtype.kind not in "biuf":  # (complex, text, objects: not a real number each)
+            raise TypeError(f"dtype {np.asarray(value).dtype}")
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{who}: expected a numeric action of shape {shape} in {bounds}, got {type(value).__name__}") \
-            from exc
+        kind = type(value).__name__ + (f" of dtype {value.dtype}" if hasattr(value, "dtype") else "")
+        raise TypeError(f"{who}: expected a real-valued action of shape {shape} in {bounds}, got {kind}") from exc
     if arr.shape != shape:
         raise ValueError(f"{who}: expected an action of shape {shape} in {bounds}, got shape {arr.shape}")
     if not np.isfinite(arr).all():

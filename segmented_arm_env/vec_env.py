@@ -81,6 +81,8 @@ class Buffers:
 def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:
     if not isinstance(actions, torch.Tensor):
         raise TypeError(f"actions: expected a torch.Tensor of shape {shape}, got {type(actions).__name__}")
+    if actions.is_complex():
+        raise TypeError(f"actions: expected real values (shape {shape}, in [-1, 1]), got dtype {actions.dtype}")
     if tuple(actions.shape) != shape:
         raise ValueError(f"actions: expected shape {shape} (rows x actions) in [-1, 1], got {tuple(actions.shape)}")
     if not torch.isfinite(actions.sum()) and not torch.isfinite(actions).all():  # (one reduction when all is well)

@@ -168,4 +168,19 @@ def test_flat_env_bad_action():
         env.step(np.zeros(6))
     with pytest.raises(ValueError, match="finite"):
         env.step(np.full(12, np.nan))
+    with pytest.raises(TypeError, match="real-valued.*complex"):
+        env.step(np.full(12, 0.1 + 1j))
     np.testing.assert_array_equal(env._engine.q, q)
+
+
+def test_complex_or_text_actions_are_refused_not_cast():
+    env = sae.parallel_env(num_segments=2)
+    env.reset(seed=0)
+    before = snapshot(env)
+    actions = {a: env.action_space(a).sample() for a in env.agents}
+    for agent, bad in (("segment_1", np.full(6, 0.1 + 1j)), ("segment_0", np.array(["a"] * 6)),
+                       ("coordinator_0", np.full((2, 3), 0.5 + 0j))):
+        with pytest.raises(TypeError, match=rf"{agent}: expected a real-valued action"):
+            env.step({**actions, agent: bad})
+    assert snapshot(env) == before
+    env.step({**actions, "segment_0": np.ones(6, dtype=int)})  # integers are numbers

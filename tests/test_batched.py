@@ -175,7 +175,7 @@ def test_vec_env_rejects_bad_actions_and_keeps_state():
     env = LocalSegmentsVecEnv(4, num_segments=2, seed=0)
     q = env.engine.q.clone()
     for bad, err in [(torch.zeros(8, 5), ValueError), (torch.full((8, 6), float("nan")), ValueError),
-                     (np.zeros((8, 6)), TypeError)]:
+                     (np.zeros((8, 6)), TypeError), (torch.zeros(8, 6, dtype=torch.complex64), TypeError)]:
         with pytest.raises(err, match="actions"):
             env.step(bad)
     assert torch.equal(env.engine.q, q)
