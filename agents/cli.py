@@ -12,8 +12,10 @@ def _demo(args) -> int:
     import segmented_arm_env as sae
 
     from .evaluate import reach_controller
-    from .rollout import evaluate, run_episode, summary, table, write_video
+    from .rollout import evaluate, run_episode, summary, table, video_path, write_video
 
+    if args.gif:
+        video_path(args.gif)  # (a bad path fails before the rollouts)
     env = sae.parallel_env(num_segments=args.num_segments, backend=args.backend, render_mode="rgb_array")
     n = args.num_segments
     scripted = args.controller == "scripted"
@@ -89,10 +91,10 @@ def _train_flat(args) -> int:
         result = flat_dqn.train(args.num_segments, args.seed, cfg, log_dir=log_dir)
         evaluate_batched = flat_dqn.evaluate_batched
         tags = ["flat_dqn/episode_success", "flat_dqn/distance_to_goal", "flat_dqn/loss"]
-    csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve", tags,
-                                title=f"flat {args.algo}, {args.num_segments} segments, seed {args.seed}")
+    curve = export(log_dir, f"{log_dir}/learning_curve", tags,
+                   title=f"flat {args.algo}, {args.num_segments} segments, seed {args.seed}")
     result["eval"] = evaluate_batched(result["checkpoint"], 256, args.seed + 10_000)
-    result["learning_curve"] = [str(csv_path), str(png_path)]
+    result["learning_curve"] = [str(p) for p in curve]
     if args.ship and args.algo == "ppo":
         result["shipped"] = _ship(result["checkpoint"], "flat_default.pt")
     print(json.dumps(result, indent=1))
@@ -129,11 +131,11 @@ def _train_coordinator(args) -> int:
                     eps_schedule=args.eps_schedule)
     result = train(args.num_segments, args.local, args.seed, cfg, log_dir=log_dir, resume=args.resume,
                    agnostic=args.agnostic, subgoal_frame=args.subgoal_frame)
-    csv_path, png_path = export(log_dir, f"{log_dir}/learning_curve",
-                                ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
-                                title=f"DQN coordinator, {args.num_segments} segments, seed {args.seed}")
+    curve = export(log_dir, f"{log_dir}/learning_curve",
+                   ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
+                   title=f"DQN coordinator, {args.num_segments} segments, seed {args.seed}")
     result["eval"] = evaluate_batched(result["checkpoint"], 256, args.seed + 10_000, args.num_segments)
-    result["learning_curve"] = [str(csv_path), str(png_path)]
+    result["learning_curve"] = [str(p) for p in curve]
     if args.ship:
         name = "any" if args.agnostic else f"n{args.num_segments}"
         result["shipped"] = _ship(result["checkpoint"], f"hierarchical_default_{name}.pt")
@@ -153,11 +155,11 @@ def _train_local(args) -> int:
     tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
     if args.demonstrations:
         tags = ["dagger/loss", "dagger/subgoal_success", *tags]
-    csv_path, png_path = export(args.log_dir, f"{args.log_dir}/learning_curve", tags,
-                                title=f"local policy, {args.num_segments} segments, seed {args.seed}")
+    curve = export(args.log_dir, f"{args.log_dir}/learning_curve", tags,
+                   title=f"local policy, {args.num_segments} segments, seed {args.seed}")
     result["eval"] = evaluate_random_subgoals(result["checkpoint"], num_segments=args.num_segments,
                                               seed=args.seed + 10_000)
-    result["learning_curve"] = [str(csv_path), str(png_path)]
+    result["learning_curve"] = [str(p) for p in curve]
     if args.ship:
         result["shipped"] = _ship(result["checkpoint"], "local_default.pt")
     print(json.dumps(result, indent=1))
@@ -193,8 +195,9 @@ def _render(args) -> int:
     import segmented_arm_env as sae
 
     from .evaluate import reach_controller
-    from .rollout import run_episode, write_video
+    from .rollout import run_episode, video_path, write_video
 
+    video_path(args.out)  # (a bad path fails before the rollout)
     make, env_cfg, info = reach_controller(args.checkpoint, args.num_segments)
     env = sae.parallel_env(num_segments=args.num_segments, backend=args.backend, render_mode="rgb_array",
                            render_width=args.width, render_height=args.height, **env_cfg)

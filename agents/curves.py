@@ -20,8 +20,9 @@ def read_scalars(log_dir: str | Path, tags: list[str]) -> dict[str, list[tuple[i
     return {t: sorted(v.items()) for t, v in series.items()}
 
 
-def export(log_dir: str | Path, out: str | Path, tags: list[str], title: str = "") -> tuple[Path, Path]:
-    """Write ``out``.csv (iteration, one column per tag) and ``out``.png (one panel per tag)."""
+def export(log_dir: str | Path, out: str | Path, tags: list[str], title: str = "") -> tuple[Path, Path, Path]:
+    """Write ``out``.csv (iteration, one column per tag), ``out``.md (the same as a markdown table) and ``out``.png
+    (one panel per tag)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -38,6 +39,11 @@ def export(log_dir: str | Path, out: str | Path, tags: list[str], title: str = "
         w.writerow(["iteration", *tags])
         for s in steps:
             w.writerow([s, *[table[t].get(s, "") for t in tags]])
+    from .rollout import markdown_table
+
+    md_path = out.with_suffix(".md")
+    rows = [[s, *[f"{table[t][s]:.4g}" if s in table[t] else "" for t in tags]] for s in steps]
+    md_path.write_text((f"{title}\n\n" if title else "") + markdown_table(["iteration", *tags], rows) + "\n")
     fig, axes = plt.subplots(1, len(tags), figsize=(4 * len(tags), 3.2), squeeze=False)
     for ax, tag in zip(axes[0], tags, strict=True):
         xs, ys = zip(*series[tag], strict=True) if series[tag] else ((), ())
@@ -51,4 +57,4 @@ def export(log_dir: str | Path, out: str | Path, tags: list[str], title: str = "
     png_path = out.with_suffix(".png")
     fig.savefig(png_path, dpi=100)
     plt.close(fig)
-    return csv_path, png_path
+    return csv_path, png_path, md_path

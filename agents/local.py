@@ -158,6 +158,11 @@ class LocalController:
         if missing:
             raise ValueError(f"observations: missing {missing} (this controller drives {self.num_segments} "
                              f"segments: {self.agents[0]} .. {self.agents[-1]})")
+        if len(observations) > self.num_segments + 1:  # (more segments than it drives: say so, drop none silently)
+            extra = [a for a in observations if str(a).startswith("segment_") and a not in self.agents]
+            if extra:
+                raise ValueError(f"observations: {extra} beyond the {self.num_segments} segments this controller "
+                                 f"drives: load it with num_segments={self.num_segments + len(extra)}")
         dim = int(self.meta["obs_dim"])
         try:
             obs = np.array([observations[a] for a in self.agents], dtype=np.float32)

@@ -49,17 +49,25 @@ def summary(stats: list[EpisodeStats], num_segments: int) -> dict:
     }
 
 
-def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 25) -> Path:
-    """A GIF, or a video (``.mp4`` etc.: needs ``imageio-ffmpeg``), of rgb frames."""
-    import imageio.v2 as imageio
-
+def video_path(path: str | Path) -> Path:
+    """``path`` if a GIF or an MP4 (with ``imageio-ffmpeg``) can be written there, else a ``ValueError`` saying why."""
     path = Path(path)
-    if path.suffix != ".gif":
+    if path.suffix not in (".gif", ".mp4"):
+        raise ValueError(f"{path}: expected a .gif or .mp4 path, got {path.suffix or 'no extension'!r}")
+    if path.suffix == ".mp4":
         try:
             import imageio_ffmpeg  # noqa: F401
         except ImportError as exc:
-            raise ValueError(f"{path}: writing {path.suffix or 'this format'} needs imageio-ffmpeg (pip install "
-                             "'segmented-arm-env[video]'); or write a .gif") from exc
+            raise ValueError(f"{path}: writing .mp4 needs imageio-ffmpeg (pip install 'segmented-arm-env[video]'); "
+                             "or write a .gif") from exc
+    return path
+
+
+def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 25) -> Path:
+    """A GIF, or an MP4 (needs ``imageio-ffmpeg``), of rgb frames."""
+    import imageio.v2 as imageio
+
+    path = video_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".gif":
         imageio.mimsave(path, frames, duration=1000 / fps, loop=0)

@@ -48,9 +48,10 @@ class SegmentedArmReachEnv(gym.Env):
         return task.reach_reward(d, self.cfg.goal_tolerance, self.cfg.reward_mode, self.cfg.success_bonus)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        goal, q = self._arm.parse_options(options)  # (checked before anything changes, the generator included)
         super().reset(seed=seed)
         self._arm.np_random = self.np_random  # one generator: gymnasium's
-        self._arm.reset(None, options)
+        self._engine.reset(goal=goal, q=q)
         d = float(self._engine.target_distances()[0, -1])
         return self._obs(), {"is_success": d < self.cfg.goal_tolerance, "distance_to_goal": d,
                              "physics_unstable": False}

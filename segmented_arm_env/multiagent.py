@@ -42,6 +42,13 @@ class NumpyArm:
 
     def reset(self, seed: int | None, options: dict | None) -> None:
         """Reset; ``options`` may fix ``goal`` (3,) and/or initial joint angles ``q`` (6N,); other keys are ignored."""
+        goal, q = self.parse_options(options)
+        if seed is not None:
+            self.np_random = np.random.default_rng(seed)
+        self.engine.reset(goal=goal, q=q)
+
+    def parse_options(self, options: dict | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The reset options' goal (1, 3) and angles (1, N, 6), checked (a ``ValueError`` naming the field)."""
         options = options or {}
         goal = q = None
         if options.get("goal") is not None:
@@ -61,9 +68,7 @@ class NumpyArm:
             lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper
             if (q < lo).any() or (q > hi).any():
                 raise ValueError("reset options['q']: joint angles outside the joint range")
-        if seed is not None:
-            self.np_random = np.random.default_rng(seed)
-        self.engine.reset(goal=goal, q=q)
+        return goal, q
 
     def render(self):
         if self.cfg.render_mode is None:

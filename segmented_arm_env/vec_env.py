@@ -85,6 +85,7 @@ def _check_actions(actions, shape: tuple[int, int]) -> torch.Tensor:
         raise TypeError(f"actions: expected real values (shape {shape}, in [-1, 1]), got dtype {actions.dtype}")
     if tuple(actions.shape) != shape:
         raise ValueError(f"actions: expected shape {shape} (rows x actions) in [-1, 1], got {tuple(actions.shape)}")
+    actions = actions.detach()  # (the env is data: no gradient flows through it, and none may reach its state)
     if not torch.isfinite(actions.sum()) and not torch.isfinite(actions).all():  # (one reduction when all is well)
         raise ValueError(f"actions: must be finite (shape {shape}, in [-1, 1]); got NaN or inf")
     return actions

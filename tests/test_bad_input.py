@@ -173,6 +173,17 @@ def test_flat_env_bad_action():
     np.testing.assert_array_equal(env._engine.q, q)
 
 
+def test_gymnasium_env_refusing_a_goal_keeps_its_generator():
+    import gymnasium as gym
+
+    env, twin = (gym.make("SegmentedArmReach-v0", num_segments=1) for _ in range(2))
+    env.reset(seed=2)
+    twin.reset(seed=2)
+    with pytest.raises(ValueError, match="outside the workspace"):
+        env.reset(seed=99, options={"goal": [0.0, 0.0, -0.9]})
+    np.testing.assert_array_equal(env.reset()[0]["desired_goal"], twin.reset()[0]["desired_goal"])
+
+
 def test_complex_or_text_actions_are_refused_not_cast():
     env = sae.parallel_env(num_segments=2)
     env.reset(seed=0)

@@ -139,6 +139,9 @@ def test_cli_train_coordinator_and_flat(tmp_path, capsys):
     result = json.loads(out[out.index("{") :])
     assert result["checkpoint"].endswith("coordinator_60.pt") and result["eval"]["num_segments"] == 2
     assert (tmp_path / "c" / "learning_curve.png").is_file()
+    table = (tmp_path / "c" / "learning_curve.md").read_text()  # CSV + PNG + markdown table (DESIGN.md section 6)
+    assert "| iteration | coordinator/episode_success |" in table and sorted(result["learning_curve"]) == sorted(
+        str(tmp_path / "c" / f"learning_curve.{ext}") for ext in ("csv", "png", "md"))
     assert main(["train", "flat", "--num-segments", "2", "--num-envs", "16", "--iterations", "2",
                  "--log-dir", str(tmp_path / "f"), "--threads", "1"]) == 0
     out = capsys.readouterr().out

@@ -181,6 +181,19 @@ def test_vec_env_rejects_bad_actions_and_keeps_state():
     assert torch.equal(env.engine.q, q)
 
 
+@pytest.mark.parametrize("cls", [LocalSegmentsVecEnv, FlatArmVecEnv])
+def test_actions_that_require_grad_are_taken_as_data(cls):
+    """A policy's output stepped without no_grad (rsl-rl steps under inference mode; a user's loop may not)."""
+    env, twin = cls(3, num_segments=2, seed=0), cls(3, num_segments=2, seed=0)
+    weight = torch.full((env.num_envs, env.num_actions), 0.5, requires_grad=True)
+    for _ in range(3):
+        obs, rewards, dones, _ = env.step(weight * 1.0)
+        ref = twin.step(torch.full((env.num_envs, env.num_actions), 0.5))[0]
+        assert not obs["critic"].requires_grad and not rewards.requires_grad
+        torch.testing.assert_close(obs["critic"], ref["critic"], rtol=0, atol=0)
+    assert not env.engine.record.requires_grad
+
+
 def test_flat_vec_env():
     env = FlatArmVecEnv(6, num_segments=2, seed=0, max_cycles=5)
     assert env.num_envs == 6 and env.num_actions == 12

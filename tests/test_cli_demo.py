@@ -81,6 +81,8 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, capsys):
             main(args)
         assert exc.value.code == 2
         assert f"argument {option}: expected an integer >=" in capsys.readouterr().err
+    assert main(["render", "--out", str(tmp_path / "x.webm")]) == 2  # refused before the rollout, nothing written
+    assert "expected a .gif or .mp4 path" in capsys.readouterr().err and not (tmp_path / "x.webm").exists()
     with pytest.raises(ValueError, match="episodes"):
         reach(lambda env: None, 2, episodes=0)
     with pytest.raises(ValueError, match="num_segments"):

@@ -101,6 +101,9 @@ def test_local_controller_names_the_agent_with_a_bad_observation():
             controller.act({**obs, "segment_1": bad})
     with pytest.raises(ValueError, match="missing"):
         controller.act({k: v for k, v in obs.items() if k != "segment_2"})
+    bigger, _ = sae.parallel_env(num_segments=5).reset(seed=0)  # more segments than it drives: none dropped silently
+    with pytest.raises(ValueError, match=r"\['segment_3', 'segment_4'\].*num_segments=5"):
+        controller.act(bigger)
 
 
 def test_local_checkpoint_of_another_observation_layout_is_refused(tmp_path):
