@@ -45,14 +45,33 @@ TRAIN_CFG = {
 
 
 class SegarmRunner(OnPolicyRunner):
-    """rsl-rl's runner; every checkpoint also records how to rebuild the env and policy (``infos``)."""
+    """rsl-rl's runner; every checkpoint also records how to rebuild the env and policy (``infos``), and how many
+    PPO iterations it holds, so that a resumed run starts with the next one (rsl-rl's ``iter`` is the index of the
+    last iteration run, and ``learn`` starts from it: a resumed run would repeat it)."""
 
     def __init__(self, env, train_cfg: dict, log_dir: str | None, device: str, meta: dict):
         super().__init__(env, train_cfg, log_dir, device)
-        self.meta = meta
+        self.meta, self.iterations_done, self._learning = meta, 0, False
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+        self.current_learning_iteration = self.iterations_done
+        self._learning = True
+        try:
+            super().learn(num_learning_iterations, init_at_random_ep_len)
+        finally:
+            self._learning = False
+        self.iterations_done = self.current_learning_iteration + 1
 
     def save(self, path: str, infos: dict | None = None) -> None:
-        super().save(path, {**self.meta, **(infos or {})})
+        done = self.current_learning_iteration + 1 if self._learning else self.iterations_done
+        super().save(path, {**self.meta, "iterations_done": done, **(infos or {})})
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
+        infos = super().load(path, load_cfg, strict, map_location)
+        done = (infos or {}).get("iterations_done")
+        if load_cfg is None or load_cfg.get("iteration"):  # (a checkpoint from before this count: its iter)
+            self.iterations_done = self.current_learning_iteration if done is None else done
+        return infos
 
 
 def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",

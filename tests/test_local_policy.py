@@ -52,7 +52,10 @@ def test_losses_are_finite():
 def test_resume_continues_from_the_checkpoint(smoke_checkpoint, tmp_path):
     result = train(num_envs=16, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path),
                    resume=smoke_checkpoint["checkpoint"])
-    assert load_checkpoint(result["checkpoint"])["iter"] > load_checkpoint(smoke_checkpoint["checkpoint"])["iter"]
+    before, after = load_checkpoint(smoke_checkpoint["checkpoint"]), load_checkpoint(result["checkpoint"])
+    assert (before["iter"], before["infos"]["iterations_done"]) == (2, 3)  # iterations 0, 1, 2
+    assert (after["iter"], after["infos"]["iterations_done"]) == (4, 5)  # then 3 and 4: none run twice
+    assert result["checkpoint"].endswith("model_4.pt")
 
 
 @pytest.mark.parametrize("content", [b"", b"not a torch file at all", b"PK\x03\x04garbage"])
