@@ -287,6 +287,34 @@ class ArmEngine:
         reach = self.segment_reach if base else self.reach
         return task.clip(self.xp, action, -reach, reach)  # targets stay inside the reach box
 
+    def _apply_subgoals(self, new: Array, arms: Array | None = None) -> None:
+        """Hold the coordinator's new sub-goals (in the arms where the mask ``arms`` is set; all when None)."""
+        held = self.subgoal_local if self.local_subgoals else self.subgoal_world
+        held[...] = new if arms is None else self.xp.where(arms[:, None, None], new, held)
+        if self.progress:
+            self._frame_subgoals()
+            self._measure_targets()
+
+    def _advance(self, segment_actions: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """The step's physics and task maths once the sub-goals are set: joint commands (relative to the measured
+        angles: on MuJoCo the pose lags the command, no wind-up; kinematic: q = q_cmd), the backend, FK, frames, then
+        one distance and reward for every segment's sub-goal and, in the last column, the global goal. Returns the
+        clipped actions, the (B,) unstable flags, and the (B, N + 1) distances, reached flags and rewards."""
+        cfg = self.cfg
+        action = task.clip(self.xp, segment_actions, -1.0, 1.0)
+        self.q_cmd = task.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
+        q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
+        self.q[...] = q
+        self._kinematics(q)
+        self._frame_subgoals()
+        dists = self.target_distances()
+        reached = dists < cfg.goal_tolerance
+        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
+                                    cfg.progress_scale, reached)
+        if self.progress:
+            self.prev_dist = dists
+        return action, unstable, dists, reached, rewards
+
     def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
         """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
         xp, cfg, n = self.xp, self.cfg, self.n
@@ -294,27 +322,9 @@ class ArmEngine:
         # (on numpy, skip the sub-goal update between decisions; a device array is never synchronised for that)
         if self.coordinated and coordinator_action is not None and (xp is not np or self.decision.any()):
             decided = self.decision
-            new = self.coordinator_subgoals(coordinator_action)
-            held = self.subgoal_local if self.local_subgoals else self.subgoal_world
-            held[...] = xp.where(decided[:, None, None], new, held)
+            self._apply_subgoals(self.coordinator_subgoals(coordinator_action), decided)
             self.since_decision = self.since_decision * ~decided
-            if self.progress:
-                self._frame_subgoals()
-                self._measure_targets()
-        action = task.clip(xp, segment_actions, -1.0, 1.0)
-        # relative to the measured angles (on MuJoCo the pose lags the command: no wind-up; kinematic: q = q_cmd)
-        self.q_cmd = task.joint_targets(xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
-        q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
-        self.q[...] = q
-        self._kinematics(q)
-        self._frame_subgoals()
-        # one distance and reward for every segment's sub-goal and, in the last column, the global goal
-        dists = self.target_distances()
-        reached = dists < cfg.goal_tolerance
-        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
-                                    cfg.progress_scale, reached)
-        if self.progress:
-            self.prev_dist = dists
+        action, unstable, dists, reached, rewards = self._advance(segment_actions)
         dist, success, g_reward = dists[:, -1], reached[:, -1], rewards[:, -1]
         self.steps = self.steps + 1
         terminated = success if cfg.terminate_on_success else self._false
@@ -353,26 +363,9 @@ class ArmEngine:
         since, decided = int(self.since_decision[0]), False
         if coordinator_action is not None and self.decision[0]:
             decided, since = True, 0
-            (self.subgoal_local if self.local_subgoals else self.subgoal_world)[...] = \
-                self.coordinator_subgoals(coordinator_action)
-            if self.progress:
-                self._frame_subgoals()
-                self._measure_targets()
-        action = task.clip(np, segment_actions, -1.0, 1.0)
-        self.q_cmd = task.joint_targets(np, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
-        q, unstable = self.q_cmd, False
-        if self.backend is not None:
-            q, flags = self.backend.step(self.q_cmd)
-            unstable = bool(flags[0])
-        self.q[...] = q
-        self._kinematics(q)
-        self._frame_subgoals()
-        dists = self.target_distances()
-        reached = dists < cfg.goal_tolerance
-        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
-                                    cfg.progress_scale, reached)
-        if self.progress:
-            self.prev_dist = dists
+            self._apply_subgoals(self.coordinator_subgoals(coordinator_action))
+        unstable, dists, reached, rewards = self._advance(segment_actions)[1:]
+        unstable = bool(unstable[0])
         d, r, hit = dists[0].tolist(), rewards[0].tolist(), reached[0].tolist()
         steps = int(self.steps[0]) + 1
         success = hit[n]
