@@ -1,0 +1,135 @@
+"""Every view replays a rollout recorded before the tasks moved into ``segmented_arm_env.tasks``: the same
+observations, rewards, terminations, infos and states, step for step.
+
+Regenerate (only when a behaviour change is intended): ``python tests/test_env_rollouts.py``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import segmented_arm_env as sae
+
+DATA = Path(__file__).parent / "data" / "env_rollouts.npz"
+STEPS = 40
+PARALLEL = {
+    "default": {},
+    "sparse_n2": {"num_segments": 2, "reward_mode": "sparse"},
+    "progress_base": {"reward_mode": "progress", "subgoal_frame": "base"},
+    "discrete_n3": {"num_segments": 3, "coordinator_action": "discrete"},
+    "random_subgoals": {"subgoal_source": "random", "reward_mode": "progress", "subgoal_hold": 2,
+                        "subgoal_timeout": 7, "action_penalty": 0.1, "hold_penalty": 0.2},
+    "absolute_short": {"action_mode": "absolute", "max_cycles": 15, "terminate_on_success": False},
+    "mujoco_n2": {"num_segments": 2, "backend": "mujoco", "frame_skip": 4},
+}
+FLAT = {"dense": {}, "sparse_n2": {"num_segments": 2, "reward_mode": "sparse"}}
+VEC = {"local": ("LocalSegmentsVecEnv", {}), "local_dense": ("LocalSegmentsVecEnv", {"reward_mode": "dense"}),
+       "flat": ("FlatArmVecEnv", {"max_cycles": 12}), "flat_progress": ("FlatArmVecEnv", {"reward_mode": "progress"})}
+
+
+def _parallel(cfg: dict) -> dict[str, np.ndarray]:
+    env = sae.parallel_env(**cfg)
+    rng = np.random.default_rng(7)
+    out: dict[str, list] = {k: [] for k in ("obs", "reward", "done", "info", "state")}
+    obs, _ = env.reset(seed=3)
+    for t in range(STEPS):
+        if not env.agents:
+            obs, _ = env.reset(seed=100 + t)
+        actions = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.segment_agents}
+        if cfg.get("coordinator_action") == "discrete":
+            actions[sae.COORDINATOR] = int(rng.integers(7))
+        else:
+            actions[sae.COORDINATOR] = (env.tip_positions + rng.uniform(-0.3, 0.3, (env.num_segments, 3))
+                                        ).astype(np.float32) if cfg.get("subgoal_frame") != "base" else \
+                rng.uniform(-0.5, 0.5, (env.num_segments, 3)).astype(np.float32)
+        obs, rewards, term, trunc, infos = env.step(actions)
+        agents = env.possible_agents
+        out["obs"].append(np.concatenate([obs[a].reshape(-1) for a in agents]))
+        out["reward"].append([rewards[a] for a in agents])
+        out["done"].append([term[a] for a in agents] + [trunc[a] for a in agents])
+        out["info"].append([float(v) for a in agents for k, v in sorted(infos[a].items())])
+        out["state"].append(env.state())
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+def _flat(cfg: dict) -> dict[str, np.ndarray]:
+    env = gym.make("SegmentedArmReach-v0", **cfg)
+    rng = np.random.default_rng(5)
+    obs, _ = env.reset(seed=4)
+    out: dict[str, list] = {k: [] for k in ("obs", "reward", "done", "info")}
+    for t in range(STEPS):
+        obs, reward, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        out["obs"].append(np.concatenate([obs[k].reshape(-1) for k in sorted(obs)]))
+        out["reward"].append([reward])
+        out["done"].append([term, trunc])
+        out["info"].append([float(v) for _, v in sorted(info.items())])
+        if term or trunc:
+            obs, _ = env.reset(seed=200 + t)
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+def _vec(name: str, cfg: dict) -> dict[str, np.ndarray]:
+    env = getattr(sae, name)(6, num_segments=3, seed=2, **cfg)
+    gen = torch.Generator().manual_seed(9)
+    out: dict[str, list] = {k: [] for k in ("obs", "critic", "reward", "done", "time_outs")}
+    with torch.inference_mode():
+        for _ in range(STEPS):
+            obs, reward, done, extras = env.step(torch.rand(env.num_envs, env.num_actions, generator=gen) * 2 - 1)
+            out["obs"].append(obs["policy"].numpy().reshape(-1))
+            # (the critic's extra columns: the arm's state, one copy per arm)
+            out["critic"].append(obs["critic"][:: env.num_envs // env.num_arms, obs["policy"].shape[1]:].numpy())
+            out["reward"].append(reward.numpy())
+            out["done"].append(done.numpy())
+            out["time_outs"].append(extras["time_outs"].numpy())
+    return {k: np.asarray(v, dtype=np.float32 if k in ("obs", "critic") else np.float64) for k, v in out.items()}
+
+
+def record() -> dict[str, np.ndarray]:
+    arrays = {}
+    for case, cfg in PARALLEL.items():
+        arrays.update({f"parallel/{case}/{k}": v for k, v in _parallel(cfg).items()})
+    for case, cfg in FLAT.items():
+        arrays.update({f"flat/{case}/{k}": v for k, v in _flat(cfg).items()})
+    for case, (name, cfg) in VEC.items():
+        arrays.update({f"vec/{case}/{k}": v for k, v in _vec(name, cfg).items()})
+    return arrays
+
+
+@pytest.fixture(scope="module")
+def recorded() -> dict[str, np.ndarray]:
+    with np.load(DATA) as data:
+        return dict(data)
+
+
+def _check(recorded: dict, prefix: str, got: dict[str, np.ndarray]) -> None:
+    for key, value in got.items():
+        want = recorded[f"{prefix}/{key}"]
+        assert value.shape == want.shape, f"{prefix}/{key}: shape {value.shape} != {want.shape}"
+        np.testing.assert_allclose(value, want, rtol=0, atol=1e-6, err_msg=f"{prefix}/{key}")
+
+
+@pytest.mark.parametrize("case", PARALLEL)
+def test_parallel_env_replays_recorded_rollout(recorded, case):
+    _check(recorded, f"parallel/{case}", _parallel(PARALLEL[case]))
+
+
+@pytest.mark.parametrize("case", FLAT)
+def test_gymnasium_env_replays_recorded_rollout(recorded, case):
+    _check(recorded, f"flat/{case}", _flat(FLAT[case]))
+
+
+@pytest.mark.parametrize("case", VEC)
+def test_vec_env_replays_recorded_rollout(recorded, case):
+    torch.set_num_threads(1)
+    _check(recorded, f"vec/{case}", _vec(*VEC[case]))
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(1)
+    np.savez_compressed(DATA, **record())
+    print(f"wrote {DATA}")
