@@ -1,4 +1,4 @@
-"""The task configuration shared by every view (PettingZoo, Gymnasium, batched engine)."""
+"""The configuration shared by every view (PettingZoo, Gymnasium, batched engine)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from .spec import ArmSpec
+from .tasks import task_class
 
 _CHOICES = {
     "backend": ("kinematic", "mujoco"),
@@ -20,14 +21,16 @@ _CHOICES = {
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Every knob of the reach task. Build one with :func:`make_config` (keyword arguments, validated)."""
+    """Every option of an env. Build one with :func:`make_config` (keyword arguments, validated, the task's
+    defaults under them)."""
 
     num_segments: int = 4
     arm: ArmSpec | None = None  # full arm spec; overrides num_segments when given
+    task: str = "reach"  # a registered task (segmented_arm_env.tasks): "reach", "local", ...
     backend: str = "kinematic"
     max_cycles: int = 200
     render_mode: str | None = None
-    subgoal_period: int = 10  # coordinator decision period (steps); also the random sub-goal timeout
+    subgoal_period: int = 10  # coordinator decision period (steps; a decision comes sooner once all are reached)
     subgoal_source: str = "coordinator"
     # coordinator sub-goals: "world" targets stay put in the world frame; "base" targets are given and held in
     # each segment's own base frame (as random sub-goals are), so they move with the segments above it
@@ -58,6 +61,7 @@ class EnvConfig:
             raise TypeError(f"arm: expected an ArmSpec, got {type(arm).__name__}")
         object.__setattr__(self, "arm", arm)
         object.__setattr__(self, "num_segments", arm.num_segments)
+        task_class(self.task)
         for name, choices in _CHOICES.items():
             if getattr(self, name) not in choices:
                 raise ValueError(f"{name}: expected one of {choices}, got {getattr(self, name)!r}")
@@ -94,12 +98,13 @@ _FIELDS = {f.name for f in fields(EnvConfig)}
 
 
 def make_config(config: EnvConfig | None = None, **kwargs) -> EnvConfig:
-    """An :class:`EnvConfig` from keyword arguments; unknown names raise a ``TypeError`` that lists the known ones."""
+    """An :class:`EnvConfig` from keyword arguments over the named task's defaults (``task``, default ``"reach"``),
+    or ``config`` with the given fields replaced; unknown names raise a ``TypeError`` that lists the known ones."""
     unknown = sorted(set(kwargs) - _FIELDS)
     if unknown:
         raise TypeError(f"unknown config option(s) {unknown}; known: {sorted(_FIELDS)}")
     if config is None:
-        return EnvConfig(**kwargs)
+        return EnvConfig(**{**task_class(kwargs.get("task", "reach")).defaults, **kwargs})
     return config.replace(**kwargs) if kwargs else config
 
 

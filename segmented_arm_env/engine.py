@@ -1,7 +1,8 @@
-"""The reach task as one batched state machine over B arms: numpy for the single envs, torch for the batch.
+"""B arms stepped together: numpy for the single envs, torch for the batch.
 
-The PettingZoo, Gymnasium and rsl-rl views all drive an :class:`ArmEngine`; it owns the episode state
-(joint angles, goals, sub-goals, counters), calls the task maths in :mod:`task` and a backend for the physics.
+The PettingZoo, Gymnasium and rsl-rl views all drive an :class:`ArmEngine`; it owns the episode state (joint
+angles, goals, sub-goals, counters) in one record (:mod:`.record`), the FK and frames, resets and gathers; the
+task (:mod:`.tasks`) supplies the reward terms, success, termination and goal sampling, a backend the physics.
 """
 
 from __future__ import annotations
@@ -12,8 +13,12 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import task
+from . import maths
 from .config import EnvConfig
+from .record import record_layout
+from .tasks import base as terms
+from .tasks import local as random_subgoals
+from .tasks import task_class
 
 Array = Any
 
@@ -70,7 +75,8 @@ class ArmEngine:
     segment's base frame (K, N, 3), or None (numpy only) when the engine is to compute them;
     ``segment_frames(q)`` maps (M, 6) to (M, 4, 4) tips of a lone segment; ``uniform(shape)`` draws U[0, 1);
     ``backend`` (None: kinematic, the angles follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q,
-    unstable)``. ``subgoals=False`` skips the sub-goal maths (the flat task).
+    unstable)``. ``subgoals=False`` skips the sub-goal maths (the flat view). With ``log_terms`` set, every step
+    leaves each scaled reward term in :attr:`reward_log` (name -> array).
     """
 
     def __init__(self, config: EnvConfig, batch_size: int, xp, like: Array, chain_frames: Callable,
@@ -86,8 +92,12 @@ class ArmEngine:
         self.local_subgoals = self.random_subgoals or (self.coordinated and config.subgoal_frame == "base")
         self.progress = config.reward_mode == "progress"  # rewards need the distances of the step before
         self.obs_dtype = xp.float32
+        self.task = task_class(config.task)(config)
+        self.target_terms = self.task.target_terms()
+        self.segment_terms = self.task.segment_terms() if subgoals else ()
+        self.log_terms, self.reward_log = False, {}
         arm = config.arm
-        self.dtype, self.device = like.dtype, task.device_of(like)
+        self.dtype, self.device = like.dtype, maths.device_of(like)
         self.lower = self.asarray(arm.segment.lower)
         self.upper = self.asarray(arm.segment.upper)
         # the bounds of the per-step clamp: Python floats when every joint has the same range (torch clamps to
@@ -95,13 +105,13 @@ class ArmEngine:
         lo, hi = arm.segment.lower, arm.segment.upper
         uniform = bool(np.all(lo == lo[0]) and np.all(hi == hi[0]))
         self.limits = (float(lo[0]), float(hi[0])) if uniform else (self.lower, self.upper)
-        self.layout = task.record_layout(self.n, config.neighbor_depth)
+        self.layout = record_layout(self.n, config.neighbor_depth)
         # every observation as a gather from the record ("world": tips and world sub-goals, for one transform)
         self.tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
             ("segment", self.layout.segment.reshape(-1)), ("coordinator", self.layout.coordinator),
             ("both", np.concatenate([self.layout.segment.reshape(-1), self.layout.coordinator])),
             ("world", np.r_[self.layout.slices["tips"], self.layout.slices["subgoal_world"]]))}
-        self.directions = self.asarray(task.DIRECTIONS)
+        self.directions = self.asarray(maths.DIRECTIONS)
         self.fractions = self.asarray([(i + 1) / self.n for i in range(self.n)])
         self.reach = float(arm.reach)
         self.segment_reach = float(arm.segment.reach)
@@ -111,7 +121,7 @@ class ArmEngine:
             return xp.zeros(shape, dtype=dtype or self.dtype, device=self.device)
 
         self.q_cmd = zeros(b, n, 6)
-        # q, tips, goal, sub-goals (both frames) and errors are views of one record (:class:`task.Record`), updated
+        # q, tips, goal, sub-goals (both frames) and errors are views of one record (:class:`.record.Record`), updated
         # in place: the state is a slice of it and every observation one gather from it
         self.record = self.layout.empty(xp, b, self.dtype, self.device)
         self._views()
@@ -157,7 +167,7 @@ class ArmEngine:
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self.xp = task.namespace(self.record)
+        self.xp = maths.namespace(self.record)
         self._chain = None
         self._views()
         self._kinematics(self.q)
@@ -175,7 +185,7 @@ class ArmEngine:
                 chain, local = chain[:k], None if local is None else local[:k]
             self._chain[ids] = chain
             self.tips[ids] = chain[:, 1:, :3, 3]
-            self.tip_local[ids] = task.to_local(self.bases[ids], self.tips[ids]) if local is None else local
+            self.tip_local[ids] = maths.to_local(self.bases[ids], self.tips[ids]) if local is None else local
             return
         chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
         if chain is not self._chain:  # (the single env's FK returns the same live view every time)
@@ -188,7 +198,7 @@ class ArmEngine:
         if self._fk_local:
             self.tip_local[...] = local
         elif self.local_subgoals:  # (world-frame sub-goals: transformed with them, in _frame_subgoals)
-            task.to_local(self.bases, self.tips, out=self.tip_local)
+            maths.to_local(self.bases, self.tips, out=self.tip_local)
 
     def refresh(self) -> None:
         """Recompute everything derived from the angles and sub-goals after editing them in place."""
@@ -204,36 +214,33 @@ class ArmEngine:
         if ids is not None:
             if self.subgoals:
                 if self.local_subgoals:
-                    self.subgoal_world[ids] = task.to_world(self.bases[ids], self.subgoal_local[ids])
+                    self.subgoal_world[ids] = maths.to_world(self.bases[ids], self.subgoal_local[ids])
                 else:
-                    self.subgoal_local[ids] = task.to_local(self.bases[ids], self.subgoal_world[ids])
+                    self.subgoal_local[ids] = maths.to_local(self.bases[ids], self.subgoal_world[ids])
                 self.error[ids] = self.subgoal_local[ids] - self.tip_local[ids]
             self.goal_error[ids] = self.goal[ids] - self.tips[ids, -1]
             return
         if self.subgoals:
             if self.local_subgoals:
-                self.subgoal_world[...] = task.to_world(self.bases, self.subgoal_local)
+                self.subgoal_world[...] = maths.to_world(self.bases, self.subgoal_local)
             elif self._fk_local:
-                task.to_local(self.bases, self.subgoal_world, out=self.subgoal_local)
+                maths.to_local(self.bases, self.subgoal_world, out=self.subgoal_local)
             else:  # no local tips from the FK (Pinocchio, numpy): R^T (p - t) of tips and sub-goals, in place
                 (world, rel, rel_rows, local_rows), (rot, trans) = self._numpy_buffers, self._base_rt
                 self.record.take(self.tables["world"], axis=1, out=world)
                 np.subtract(world.reshape(rel.shape), trans, out=rel)
                 np.matmul(rel_rows, rot, out=local_rows)
-            task.subtract(self.subgoal_local, self.tip_local, out=self.error)
-        task.subtract(self.goal, self.tips[:, -1], out=self.goal_error)
+            maths.subtract(self.subgoal_local, self.tip_local, out=self.error)
+        maths.subtract(self.goal, self.tips[:, -1], out=self.goal_error)
 
-    def _sample_q(self, k: int, dof: int) -> Array:
+    def sample_q(self, k: int, dof: int) -> Array:
+        """(k, dof) joint angles uniform in the joint range (dof a multiple of 6)."""
         lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
         return lo + self.uniform((k, dof)) * (hi - lo)
 
     def end_effectors(self, q: Array) -> Array:
-        """(k, 3) end-effector positions of the random valid configurations ``q`` (k, 6N): always reachable."""
+        """(k, 3) end-effector positions of the configurations ``q`` (k, 6N)."""
         return self.chain_frames_fn(q)[0][:, -1, :3, 3]
-
-    def _sample_local_subgoals(self, k: int) -> Array:
-        """(k, 3) tips of random configurations of one segment, in its own base frame."""
-        return self.segment_frames_fn(self._sample_q(k, 6))[:, :3, 3]
 
     def reset(self, ids: Array | None = None, goal: Array | None = None, q: Array | None = None) -> None:
         """Start new episodes in rows ``ids`` (all rows when None); optional fixed goal (k, 3) / angles (k, N, 6)."""
@@ -245,12 +252,12 @@ class ArmEngine:
             return
         if q is None:
             noise = self.cfg.init_noise
-            q = task.clip(xp, (self.uniform((k, n, 6)) * 2.0 - 1.0) * noise, *self.limits)
+            q = maths.clip(xp, (self.uniform((k, n, 6)) * 2.0 - 1.0) * noise, *self.limits)
         self.q_cmd[ids] = q
         self.q[ids] = q
         if self.backend is not None:
             self.backend.reset(q)
-        goal_q = self._sample_q(k, 6 * n) if goal is None else None
+        goal_q = self.task.goal_angles(self, k) if goal is None else None
         rows = ids if k < self.b else None  # (some arms: the FK and frames of those only, their goals in one call)
         if goal is not None:
             self.goal[ids] = goal
@@ -264,11 +271,11 @@ class ArmEngine:
         self.subgoal_streak[ids] = 0
         self.subgoal_met[ids] = False
         if self.random_subgoals:
-            self.subgoal_local[ids] = self._sample_local_subgoals(k * n).reshape(k, n, 3)
+            random_subgoals.reset(self, ids)
         self._kinematics(self.q, rows, None if rows is None else goal_q)
         if not self.random_subgoals:  # hold the pose until the coordinator speaks
             if self.local_subgoals:
-                self.subgoal_local[ids] = task.to_local(self.bases[ids], self.tips[ids])
+                self.subgoal_local[ids] = maths.to_local(self.bases[ids], self.tips[ids])
             else:
                 self.subgoal_world[ids] = self.tips[ids]
         self._frame_subgoals(rows)
@@ -281,11 +288,11 @@ class ArmEngine:
         in every segment's base frame with ``subgoal_frame="base"`` (the continuous action is then given so)."""
         base = self.cfg.subgoal_frame == "base"
         if self.cfg.coordinator_action == "discrete":
-            action = task.discrete_subgoals(self.tips, self.directions[action], self.fractions, self.cfg.subgoal_step)
+            action = maths.discrete_subgoals(self.tips, self.directions[action], self.fractions, self.cfg.subgoal_step)
             if base:
-                action = task.to_local(self.bases, action)
+                action = maths.to_local(self.bases, action)
         reach = self.segment_reach if base else self.reach
-        return task.clip(self.xp, action, -reach, reach)  # targets stay inside the reach box
+        return maths.clip(self.xp, action, -reach, reach)  # targets stay inside the reach box
 
     def _apply_subgoals(self, new: Array, arms: Array | None = None) -> None:
         """Hold the coordinator's new sub-goals (in the arms where the mask ``arms`` is set; all when None)."""
@@ -301,23 +308,51 @@ class ArmEngine:
         one distance and reward for every segment's sub-goal and, in the last column, the global goal. Returns the
         clipped actions, the (B,) unstable flags, and the (B, N + 1) distances, reached flags and rewards."""
         cfg = self.cfg
-        action = task.clip(self.xp, segment_actions, -1.0, 1.0)
-        self.q_cmd = task.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
+        action = maths.clip(self.xp, segment_actions, -1.0, 1.0)
+        self.q_cmd = maths.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
         q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
         self.q[...] = q
         self._kinematics(q)
         self._frame_subgoals()
         dists = self.target_distances()
         reached = dists < cfg.goal_tolerance
-        rewards = task.reach_reward(dists, cfg.goal_tolerance, cfg.reward_mode, cfg.success_bonus, self.prev_dist,
-                                    cfg.progress_scale, reached)
+        rewards = self._rewards(dists, reached, action)
         if self.progress:
             self.prev_dist = dists
         return action, unstable, dists, reached, rewards
 
+    def _rewards(self, dists: Array, reached: Array, action: Array) -> Array:
+        """(B, N + 1) rewards: the task's target terms for every sub-goal and the goal, then its segment terms added
+        to the segments' columns."""
+        log = self.reward_log if self.log_terms else None
+        x = terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance)
+        rewards = terms.total(self.target_terms, x, log=log)
+        if self.segment_terms:
+            n = self.n
+            x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1))
+            segments = terms.total(self.segment_terms, x, rewards[:, :n], log)
+            rewards = self.xp.concat([segments, rewards[:, n:]], axis=1)
+        return rewards
+
+    def _bookkeeping(self, steps, since, acc, decision, success, all_reached, g_reward, unstable):
+        """One step of an arm's episode and decision counters, for arrays (:meth:`step`) and Python values
+        (:meth:`step_one`) alike: returns steps, steps since the decision, whether the coordinator decides next, its
+        accumulated and paid reward (the global reward summed over its window, paid when the window closes), and
+        the termination and truncation flags."""
+        cfg = self.cfg
+        steps = steps + 1
+        terminated = self.task.terminated(success)
+        truncated = (steps >= cfg.max_cycles) | unstable
+        if self.coordinated:
+            since = since + 1
+            decision = (since >= cfg.subgoal_period) | all_reached
+        acc = acc + g_reward
+        paid = acc * (decision | terminated | truncated)
+        return steps, since, decision, acc - paid, paid, terminated, truncated
+
     def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
         """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
-        xp, cfg, n = self.xp, self.cfg, self.n
+        xp, n = self.xp, self.n
         decided = self._false
         # (on numpy, skip the sub-goal update between decisions; a device array is never synchronised for that)
         if self.coordinated and coordinator_action is not None and (xp is not np or self.decision.any()):
@@ -325,27 +360,16 @@ class ArmEngine:
             self._apply_subgoals(self.coordinator_subgoals(coordinator_action), decided)
             self.since_decision = self.since_decision * ~decided
         action, unstable, dists, reached, rewards = self._advance(segment_actions)
-        dist, success, g_reward = dists[:, -1], reached[:, -1], rewards[:, -1]
-        self.steps = self.steps + 1
-        terminated = success if cfg.terminate_on_success else self._false
-        truncated = self.steps >= cfg.max_cycles
-        if self.backend is not None:
-            truncated = truncated | unstable
+        dist, success, g_reward = dists[:, -1], self.task.success(reached[:, -1]), rewards[:, -1]
         sub_dist = sub_reached = s_reward = None
         if self.subgoals:
             sub_dist, sub_reached, s_reward = dists[:, :n], reached[:, :n], rewards[:, :n]
-            if cfg.action_penalty or cfg.hold_penalty:
-                effort = (action * action).mean(-1)
-                s_reward = s_reward - cfg.action_penalty * effort - cfg.hold_penalty * (effort * sub_reached)
             if self.random_subgoals:
-                self._resample_random(sub_reached)
-            if self.coordinated:
-                self.since_decision = self.since_decision + 1
-                self.decision = (self.since_decision >= cfg.subgoal_period) | sub_reached.all(-1)
-        # the coordinator is paid the global reward summed over its window, when the window closes
-        self.coord_acc = self.coord_acc + g_reward
-        c_reward = self.coord_acc * (self.decision | terminated | truncated)
-        self.coord_acc = self.coord_acc - c_reward
+                random_subgoals.after_step(self, sub_reached)
+        all_reached = sub_reached.all(-1) if self.coordinated else None
+        (self.steps, self.since_decision, self.decision, self.coord_acc, c_reward, terminated,
+         truncated) = self._bookkeeping(self.steps, self.since_decision, self.coord_acc, self.decision, success,
+                                        all_reached, g_reward, unstable)
         return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
                           unstable, decided)
 
@@ -359,30 +383,24 @@ class ArmEngine:
         """:meth:`step` of one arm on numpy (the single env's hot path, where ~20 small array operations on (1,)
         counters and their bookkeeping cost a third of a step): the same task maths, the per-arm counters in Python
         scalars, written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
-        cfg, n = self.cfg, self.n
+        n = self.n
         since, decided = int(self.since_decision[0]), False
         if coordinator_action is not None and self.decision[0]:
             decided, since = True, 0
             self._apply_subgoals(self.coordinator_subgoals(coordinator_action))
         unstable, dists, reached, rewards = self._advance(segment_actions)[1:]
-        unstable = bool(unstable[0])
         d, r, hit = dists[0].tolist(), rewards[0].tolist(), reached[0].tolist()
-        steps = int(self.steps[0]) + 1
-        success = hit[n]
-        terminated = success and cfg.terminate_on_success
-        truncated = steps >= cfg.max_cycles or unstable
-        since += 1
-        decision = since >= cfg.subgoal_period or all(hit[:n])
-        acc = float(self.coord_acc[0]) + r[n]
-        c_reward = acc if decision or terminated or truncated else 0.0
-        self.steps[0], self.since_decision[0], self.decision[0] = steps, since, decision
-        self.coord_acc[0] = acc - c_reward
+        success = self.task.success(hit[n])
+        unstable = bool(unstable[0])
+        steps, since, decision, acc, c_reward, terminated, truncated = self._bookkeeping(
+            int(self.steps[0]), since, float(self.coord_acc[0]), True, success, all(hit[:n]), r[n], unstable)
+        self.steps[0], self.since_decision[0], self.decision[0], self.coord_acc[0] = steps, since, decision, acc
         return OneStep(r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated, unstable, decided,
                        decision)
 
     def target_distances(self) -> Array:
         """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
-        return task.norm(self._errors)
+        return maths.norm(self._errors)
 
     def _measure_targets(self, ids: Array | None = None) -> None:
         """The baseline of the next progress reward: distances to the targets as they are now (of arms ``ids``)."""
@@ -390,33 +408,7 @@ class ArmEngine:
             self.prev_dist = self.target_distances()
         else:  # (a copy: prev_dist may be the distances the last step returned)
             self.prev_dist = self.xp.asarray(self.prev_dist, copy=True)
-            self.prev_dist[ids] = task.norm(self._errors[ids])
-
-    def _resample_random(self, reached: Array) -> None:
-        xp = self.xp
-        self.subgoal_age = self.subgoal_age + 1
-        # (counters are zeroed by a product with a mask: torch's where with a scalar costs ~5x as much)
-        self.subgoal_streak = (self.subgoal_streak + 1) * reached
-        self.subgoal_hits = self.subgoal_hits + (reached & ~self.subgoal_met)
-        self.subgoal_met = self.subgoal_met | reached
-        renew = (self.subgoal_streak > self.cfg.subgoal_hold) | (self.subgoal_age >= self.cfg.subgoal_timeout)
-        self.subgoal_misses = self.subgoal_misses + (renew & ~self.subgoal_met)
-        rows = xp.nonzero(renew.reshape(-1))[0]
-        if rows.shape[0]:
-            arm, seg = rows // self.n, rows % self.n
-            new = self._sample_local_subgoals(rows.shape[0])
-            self.subgoal_local[arm, seg] = new
-            keep = ~renew
-            self.subgoal_age = self.subgoal_age * keep
-            self.subgoal_streak = self.subgoal_streak * keep
-            self.subgoal_met = self.subgoal_met & keep
-            # only the redrawn sub-goals moved: their world points, errors and progress baselines
-            self.subgoal_world[arm, seg] = task.to_world(self.bases[arm, seg], new)
-            error = new - self.tip_local[arm, seg]
-            self.error[arm, seg] = error
-            if self.progress:  # (a copy: prev_dist is this step's distances, which the step returns)
-                self.prev_dist = xp.asarray(self.prev_dist, copy=True)
-                self.prev_dist[arm, seg] = task.norm(error)
+            self.prev_dist[ids] = maths.norm(self._errors[ids])
 
     # ------------------------------------------------------------------ views
     def _take(self, table: str) -> Array:
@@ -441,7 +433,7 @@ class ArmEngine:
         rec[:, sl["window"].start] = self.since_decision * (1.0 / self.cfg.subgoal_period)
 
     def segment_observations(self) -> Array:
-        """(B, N, D) every segment's observation (layout: :class:`task.Record`)."""
+        """(B, N, D) every segment's observation (layout: :class:`~segmented_arm_env.record.Record`)."""
         return self._gather("segment").reshape(self.b, self.n, -1)
 
     def coordinator_observations(self) -> Array:

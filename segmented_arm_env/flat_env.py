@@ -8,9 +8,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from . import task
+from . import maths, record
 from .config import EnvConfig, make_config
-from .multiagent import NumpyArm
+from .single import NumpyArm
+from .tasks import base as terms
 from .validation import as_action
 
 
@@ -18,7 +19,8 @@ class SegmentedArmReachEnv(gym.Env):
     """Reach a random goal with the whole arm. GoalEnv-style dict observation, for HER.
 
     ``observation``: joint angles (6N) then every tip position (3N, world frame); ``achieved_goal``: the end
-    effector; ``desired_goal``: the global goal. Rewards come from the same task maths as the multi-agent env.
+    effector; ``desired_goal``: the global goal. Rewards are the task's reward terms on the goal, as in the
+    multi-agent env.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
@@ -32,20 +34,18 @@ class SegmentedArmReachEnv(gym.Env):
         n = cfg.num_segments
         self._arm = NumpyArm(cfg, subgoals=False)
         self._engine = self._arm.engine
-        r = np.float32(cfg.arm.reach)
-        seg = cfg.arm.segment
-        lo = np.concatenate([np.tile(seg.lower - 0.5, n), np.full(3 * n, -r)]).astype(np.float32)
-        hi = np.concatenate([np.tile(seg.upper + 0.5, n), np.full(3 * n, r)]).astype(np.float32)
-        goal = spaces.Box(-r, r, (3,), dtype=np.float32)
+        limits = record.bounds(cfg.arm)
+        goal = record.box(record.FLAT[1:2], 1, limits)
         self.observation_space = spaces.Dict(
-            {"observation": spaces.Box(lo, hi, dtype=np.float32), "achieved_goal": goal, "desired_goal": goal}
+            {"observation": record.box(record.FLAT, n, limits), "achieved_goal": goal, "desired_goal": goal}
         )
         self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), dtype=np.float32)
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray | float:
         """Vectorised reward of (..., 3) achieved/desired goals (GoalEnv convention, for HER relabelling)."""
-        d = task.distance(np.asarray(achieved_goal, dtype=float), np.asarray(desired_goal, dtype=float))
-        return task.reach_reward(d, self.cfg.goal_tolerance, self.cfg.reward_mode, self.cfg.success_bonus)
+        d = maths.distance(np.asarray(achieved_goal, dtype=float), np.asarray(desired_goal, dtype=float))
+        tol = self.cfg.goal_tolerance
+        return terms.total(self._engine.target_terms, terms.Inputs(d, d < tol, None, tol))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         goal, q = self._arm.parse_options(options)  # (checked before anything changes, the generator included)

@@ -9,12 +9,11 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from . import task
-from .backends import MujocoBackend, PinocchioFK
+from . import record
 from .config import EnvConfig, make_config
-from .engine import ArmEngine, OneStep
-from .kinematics import ArmKinematics
-from .validation import as_action, as_discrete, as_point
+from .engine import OneStep
+from .single import NumpyArm
+from .validation import as_action, as_discrete
 
 COORDINATOR = "coordinator_0"
 _REAL = "biuf"  # numpy dtype kinds an action may have (bool, integers, floats)
@@ -22,70 +21,6 @@ _REAL = "biuf"  # numpy dtype kinds an action may have (bool, integers, floats)
 
 def segment_agent(i: int) -> str:
     return f"segment_{i}"
-
-
-class NumpyArm:
-    """One arm (B = 1) of the engine on numpy, with Pinocchio FK and the configured backend; shared by the views."""
-
-    def __init__(self, cfg: EnvConfig, subgoals: bool = True):
-        self.cfg = cfg
-        self.fk = PinocchioFK(cfg.arm)
-        self.np_random = np.random.default_rng()
-        backend = MujocoBackend(cfg.arm, cfg.frame_skip) if cfg.backend == "mujoco" else None
-        self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.frames_and_local, self.fk.segment_frames,
-                                self.uniform, backend, subgoals=subgoals)
-        self.renderer = None
-        self._probe: ArmKinematics | None = None  # IK for the reachability of a goal given to reset
-
-    def uniform(self, shape) -> np.ndarray:
-        return self.np_random.random(shape)
-
-    def reset(self, seed: int | None, options: dict | None) -> None:
-        """Reset; ``options`` may fix ``goal`` (3,) and/or initial joint angles ``q`` (6N,); other keys are ignored."""
-        goal, q = self.parse_options(options)
-        if seed is not None:
-            self.np_random = np.random.default_rng(seed)
-        self.engine.reset(goal=goal, q=q)
-
-    def parse_options(self, options: dict | None) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The reset options' goal (1, 3) and angles (1, N, 6), checked (a ``ValueError`` naming the field)."""
-        options = options or {}
-        goal = q = None
-        if options.get("goal") is not None:
-            goal = as_point(options["goal"], "reset options['goal']", self.cfg.arm.reach)
-            tol = self.cfg.goal_tolerance
-            if self._probe is None:  # (its own Pinocchio data: the env's holds the frames of the current pose)
-                self._probe = ArmKinematics(self.cfg.arm)
-            closest = self._probe.reach_distance(goal, tol)
-            if closest >= tol:
-                raise ValueError(f"reset options['goal']: {goal.tolist()} is outside the workspace: no pose within the "
-                                 f"joint limits reaches it (closest end effector found by IK from 16 poses: "
-                                 f"{closest:.3f} away; goal_tolerance {tol:g})")
-            goal = goal[None]
-        if options.get("q") is not None:
-            n = self.cfg.num_segments
-            q = as_action(options["q"], (6 * n,), "reset options['q']", bounds="the joint range").reshape(1, n, 6)
-            lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper
-            if (q < lo).any() or (q > hi).any():
-                raise ValueError("reset options['q']: joint angles outside the joint range")
-        return goal, q
-
-    def render(self):
-        if self.cfg.render_mode is None:
-            warnings.warn("render() called with render_mode=None; pass render_mode='rgb_array'", stacklevel=3)
-            return None
-        if self.renderer is None:
-            from .render import ArmRenderer
-
-            self.renderer = ArmRenderer(self.cfg.arm, self.cfg.render_width, self.cfg.render_height,
-                                        self.cfg.render_mode)
-        e = self.engine
-        return self.renderer.render(e.q[0], e.goal[0], e.subgoal_world[0] if e.subgoals else None)
-
-    def close(self) -> None:
-        if self.renderer is not None:
-            self.renderer.close()
-            self.renderer = None
 
 
 class SegmentedArmParallelEnv(ParallelEnv):
@@ -112,22 +47,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._arm = NumpyArm(cfg)
         self._engine = self._arm.engine
-        reach, seg = cfg.arm.reach, cfg.arm.segment
-        big = np.inf  # positions in a segment's frame: unbounded, so the space is the same for every N
-        jlo, jhi = seg.lower - 0.5, seg.upper + 0.5
-        depth = cfg.neighbor_depth
-        slot_lo = np.concatenate([[0.0], jlo, [-big] * 3])
-        slot_hi = np.concatenate([[1.0], jhi, [big] * 3])
-        lo = np.concatenate([jlo, [-big] * 9, np.tile(slot_lo, 2 * depth)]).astype(np.float32)
-        hi = np.concatenate([jhi, [big] * 9, np.tile(slot_hi, 2 * depth)]).astype(np.float32)
-        segment_obs = spaces.Box(lo, hi, dtype=np.float32)
-        r = np.float32(reach)
-        # world sub-goals: within the reach box, or, held in the base frames (a box of one segment's reach around
-        # each base), within (N - 1) segment reaches + sqrt(3) of one
-        g = np.float32(reach + (np.sqrt(3.0) - 1.0) * seg.reach if base else reach)
-        c_lo = np.concatenate([np.full(3 * n + 6, -r), np.full(3 * n, -g), [0.0, 0.0]]).astype(np.float32)
-        c_hi = np.concatenate([np.full(3 * n + 6, r), np.full(3 * n, g), [1.0, 1.0]]).astype(np.float32)
-        self.observation_spaces = {COORDINATOR: spaces.Box(c_lo, c_hi, dtype=np.float32)}
+        limits = record.bounds(cfg.arm, cfg.subgoal_frame)
+        segment_obs = record.segment_space(cfg.arm, cfg.neighbor_depth, limits)
+        self.observation_spaces = {COORDINATOR: record.box(record.COORDINATOR, n, limits)}
         segment_action = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self.action_spaces = {
             COORDINATOR: spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
@@ -137,12 +59,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         for a in self.segment_agents:
             self.observation_spaces[a] = segment_obs
             self.action_spaces[a] = segment_action
-        s_lo = np.concatenate([np.tile(jlo, n), np.full(3 * n + 3, -r), np.full(3 * n, -g), [0.0]]).astype(np.float32)
-        s_hi = np.concatenate([np.tile(jhi, n), np.full(3 * n + 3, r), np.full(3 * n, g), [1.0]]).astype(np.float32)
-        self.state_space = spaces.Box(s_lo, s_hi, dtype=np.float32)
-        assert segment_obs.shape[0] == task.segment_obs_size(depth)
-        assert self.state_space.shape[0] == task.state_size(n)
-        assert self.observation_spaces[COORDINATOR].shape[0] == task.coordinator_obs_size(n)
+        self.state_space = record.box(record.STATE, n, limits)
 
     # PettingZoo API --------------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Space:

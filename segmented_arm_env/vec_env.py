@@ -112,6 +112,7 @@ class ArmVecEnv(VecEnv):
         self.device = _usable_device(device)
         self._arm = TorchArm(self.cfg, num_envs, self.device, seed=seed, subgoals=subgoals)
         self.engine = self._arm.engine
+        self.engine.log_terms = True
         self.max_episode_length = self.cfg.max_cycles
 
     def _finish(self, out) -> tuple[torch.Tensor, torch.Tensor, dict]:
@@ -120,6 +121,9 @@ class ArmVecEnv(VecEnv):
         self.last_success, self.last_distance = out.success, out.distance  # the outcome before the resets
         time_outs = out.truncated & ~out.terminated
         log = {"/distance_to_goal": out.distance.mean()}
+        for name, value in self.engine.reward_log.items():  # (the rewards this view pays: segments', or the goal's)
+            log[f"/reward/{name}"] = (value[:, : self.num_segments] if self.engine.subgoals and value.shape[1] > 1
+                                      else value[:, -1:]).float().mean()
         if done.any():
             log["/episode_success"] = out.success[done].float().mean()
         self.engine.reset(torch.nonzero(done)[:, 0])
@@ -147,19 +151,17 @@ class LocalSegmentsVecEnv(ArmVecEnv):
     or clone it, not ``.view()``), both in a buffer recycled once nothing holds them. All rows of an arm share its
     done and time-out. Sub-goals are
     random, drawn and held in each segment's own base frame, redrawn when reached or after
-    ``subgoal_timeout`` steps. With ``coordinator`` (a callable ``engine -> (B, N, 3)`` world-frame tip targets)
+    ``subgoal_timeout`` steps: the ``"local"`` task (:mod:`segmented_arm_env.tasks.local`), unless another ``task``
+    is given. With ``coordinator`` (a callable ``engine -> (B, N, 3)`` world-frame tip targets)
     the sub-goals come from it instead, at every decision of the engine (phase 2b: the local policy trains under
     a coordinator's sub-goals).
     """
 
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, coordinator=None,
                  **cfg):
-        cfg.setdefault("terminate_on_success", False)
-        cfg.setdefault("reward_mode", "progress")  # sub-goals are redrawn when reached: reward progress
-        cfg.setdefault("subgoal_hold", 5)  # ... after being held a few steps: the policy learns to stay put
+        cfg.setdefault("task", "local")
         if coordinator is not None:
             cfg.update(subgoal_source="coordinator", coordinator_action="continuous")
-        cfg.setdefault("subgoal_source", "random")
         self.coordinator = coordinator
         super().__init__(num_envs, num_segments, device, seed, subgoals=True, **cfg)
         self._buffers = Buffers(self.device)
@@ -210,15 +212,14 @@ class LocalSegmentsVecEnv(ArmVecEnv):
 class FlatArmVecEnv(ArmVecEnv):
     """rsl-rl ``VecEnv`` with one row per arm and 6N actions (the flat baseline on the same task).
 
-    Observation ``policy`` (and ``critic``): joint angles (6N), tips (3N), goal (3), goal - end effector (3).
+    Observation ``policy`` (and ``critic``): :data:`segmented_arm_env.record.FLAT_VEC` (joint angles (6N), tips (3N),
+    goal (3), goal - end effector (3)).
     """
 
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
         super().__init__(num_envs, num_segments, device, seed, subgoals=False, **cfg)
         self.num_actions = 6 * self.num_segments
-        sl = self.engine.layout.slices  # the record starts with q, tips, goal; then the goal's error, further on
-        self._table = torch.cat([torch.arange(sl["goal"].stop), torch.arange(sl["goal_error"].start,
-                                                                             sl["goal_error"].stop)]).to(self.device)
+        self._table = torch.as_tensor(self.engine.layout.flat, device=self.device)  # record.FLAT_VEC's columns
         self._buffers = Buffers(self.device)
 
     def get_observations(self) -> TensorDict:
