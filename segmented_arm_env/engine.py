@@ -101,7 +101,7 @@ class ArmEngine:
         self.lower = self.asarray(arm.segment.lower)
         self.upper = self.asarray(arm.segment.upper)
         # the bounds of the per-step clamp: Python floats when every joint has the same range (torch clamps to
-        # scalars ~10x faster than to broadcast bound tensors: 15 vs 142 us at 4096 x 4 x 6, measured)
+        # scalars much faster than to broadcast bound tensors)
         lo, hi = arm.segment.lower, arm.segment.upper
         uniform = bool(np.all(lo == lo[0]) and np.all(hi == hi[0]))
         self.limits = (float(lo[0]), float(hi[0])) if uniform else (self.lower, self.upper)
@@ -325,8 +325,8 @@ class ArmEngine:
         """(B, N + 1) rewards: the task's target terms for every sub-goal and the goal, then its segment terms added
         to the segments' columns."""
         log = self.reward_log if self.log_terms else None
-        x = terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance)
-        rewards = terms.total(self.target_terms, x, log=log)
+        rewards = terms.total(self.target_terms, terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance),
+                              None, log)
         if self.segment_terms:
             n = self.n
             x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1))
@@ -380,9 +380,9 @@ class ArmEngine:
                 and not self.cfg.hold_penalty)
 
     def step_one(self, segment_actions: Array, coordinator_action: Array | None = None) -> OneStep:
-        """:meth:`step` of one arm on numpy (the single env's hot path, where ~20 small array operations on (1,)
-        counters and their bookkeeping cost a third of a step): the same task maths, the per-arm counters in Python
-        scalars, written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
+        """:meth:`step` of one arm on numpy (the single env's hot path, where small array operations on (1,) counters
+        are a large part of a step): the same task maths and bookkeeping, the per-arm counters in Python scalars,
+        written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
         n = self.n
         since, decided = int(self.since_decision[0]), False
         if coordinator_action is not None and self.decision[0]:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-try:  # numpy's clip ufunc itself: half the cost of minimum(maximum()) on small arrays, a third of np.clip's wrapper
+try:  # numpy's clip ufunc itself: cheaper on small arrays than minimum(maximum()) or np.clip's wrapper
     from numpy._core.umath import clip as _np_clip
 except ImportError:  # pragma: no cover (numpy < 2)
     def _np_clip(x, lo, hi):
@@ -71,8 +71,7 @@ def to_world(frames: Array, points: Array) -> Array:
 
 
 def norm(x: Array) -> Array:
-    """Euclidean norm over the last axis, the fastest way measured on each library (on the record's strided views,
-    torch's ``vector_norm`` is slower than this product)."""
+    """Euclidean norm over the last axis (on the record's strided views this product beats torch's ``vector_norm``)."""
     if isinstance(x, np.ndarray):
         return np.sqrt(np.vecdot(x, x))
     return (x * x).sum(-1) ** 0.5

@@ -2,7 +2,7 @@
 
 A segment is a serial chain of revolute joints. Joint ``k`` sits at ``joint_origins[k]`` (a 4x4 placement in
 the frame of the previous joint, or of the segment base for ``k = 0``) and rotates about ``axes[k]``; the
-segment tip is at ``tip_origin`` in the frame of the last joint. The default is DESIGN.md section 1: axes
+segment tip is at ``tip_origin`` in the frame of the last joint. The default (the reference kinematics): axes
 ``x, y, x, y, x, y``, a link of ``L/6`` along local z after every joint, ``L = 1``, range ``[-pi/2, pi/2]``.
 """
 

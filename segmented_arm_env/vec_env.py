@@ -43,8 +43,8 @@ class TorchArm:
 class Buffers:
     """Output tensors reused once nothing outside holds them any more (CPU only).
 
-    A fresh tensor above glibc's mmap threshold is page-faulted in on every step (at 4096 arms x 64 segments the
-    critic observation is 0.9 GB: the faults cost more than writing it). The pool keeps each buffer and hands out
+    A fresh tensor above glibc's mmap threshold is page-faulted in on every step (for large batches the faults
+    cost more than writing it). The pool keeps each buffer and hands out
     a view of it, so that the handed-out tensor itself, any view of it and any TensorDict holding either count as
     users of its storage; a buffer is handed out again only when its storage has no user left but the pool, so
     kept observations never change. At most ``size`` buffers per name; past that, or without PyTorch's storage use

@@ -75,12 +75,10 @@ def effort_at_target(x: Inputs) -> Array:
 def total(terms: tuple[Term, ...], x: Inputs, start: Array | None = None, log: dict | None = None) -> Array:
     """``start + sum(scale * fn(x))`` in the terms' order (``log``: each scaled term, by name)."""
     out = start
-    for term in terms:
-        value = term.fn(x)
-        if term.scale != 1.0:
-            value = value * term.scale
+    for name, scale, fn, _ in terms:
+        value = fn(x) if scale == 1.0 else fn(x) * scale
         if log is not None:
-            log[term.name] = value
+            log[name] = value
         out = value if out is None else out + value
     return out
 

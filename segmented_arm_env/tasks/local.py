@@ -39,7 +39,7 @@ def after_step(engine, reached: Array) -> None:
     baselines too)."""
     xp, cfg = engine.xp, engine.cfg
     engine.subgoal_age = engine.subgoal_age + 1
-    # (counters are zeroed by a product with a mask: torch's where with a scalar costs ~5x as much)
+    # (counters are zeroed by a product with a mask: cheaper than torch's where with a scalar)
     engine.subgoal_streak = (engine.subgoal_streak + 1) * reached
     engine.subgoal_hits = engine.subgoal_hits + (reached & ~engine.subgoal_met)
     engine.subgoal_met = engine.subgoal_met | reached
