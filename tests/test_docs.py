@@ -1,5 +1,8 @@
-"""The README's Python blocks and every script in examples/ run as they are (in a scratch folder)."""
+"""The docs follow the code: the README's Python blocks and every script in examples/ run as they are (in a
+scratch folder), its option table lists every ``EnvConfig`` field, its segment-observation table follows
+``task.SEGMENT_FIELDS``, its prose stays a short guide, and no doc points outside the repository."""
 
+import dataclasses
 import os
 import re
 import subprocess
@@ -8,15 +11,55 @@ from pathlib import Path
 
 import pytest
 
+import segmented_arm_env
+from segmented_arm_env import task
+
 ROOT = Path(__file__).resolve().parents[1]
-BLOCKS = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+README = (ROOT / "README.md").read_text()
+BLOCKS = re.findall(r"```python\n(.*?)```", README, flags=re.S)
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
+DOCS = [ROOT / "README.md", ROOT / "benchmarks" / "RESULTS.md", *sorted((ROOT / "docs").glob("**/*.md"))]
+MAX_PROSE_WORDS = 1600
 
 
 def _run(args: list[str], cwd: Path) -> None:
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
+
+
+def _section(text: str, heading: str) -> str:
+    """The body of the markdown section whose heading line is ``heading`` (up to the next heading of any level)."""
+    lines = text.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.strip() == heading), None)
+    assert start is not None, f"README: no section {heading!r}"
+    body = []
+    for line in lines[start + 1 :]:
+        if line.startswith("#"):
+            break
+        body.append(line)
+    return "\n".join(body)
+
+
+def _table_names(section: str) -> list[str]:
+    """The backticked names in the first column of the section's table rows, in order (``| `name` | ...``)."""
+    names = []
+    for line in section.splitlines():
+        m = re.match(r"\|\s*`([^`]+)`\s*\|", line.strip())
+        if m:
+            names.append(m.group(1))
+    return names
+
+
+def _table_rows(section: str) -> list[list[str]]:
+    return [[c.strip() for c in line.strip().strip("|").split("|")] for line in section.splitlines()
+            if line.strip().startswith("|")]
+
+
+def prose_words(text: str) -> int:
+    """Words outside fenced code blocks and tables."""
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    return sum(len(line.split()) for line in text.splitlines() if not line.lstrip().startswith("|"))
 
 
 @pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
@@ -27,3 +70,70 @@ def test_readme_python_block_runs(code, tmp_path):
 @pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
 def test_example_runs(script, tmp_path):
     _run([str(script)], tmp_path)
+
+
+def test_readme_blocks_use_public_api_only():
+    """Python blocks import only the packages' top level (deep modules are free to move)."""
+    for code in BLOCKS:
+        for line in code.splitlines():
+            assert not re.match(r"\s*(from|import)\s+(segmented_arm_env|agents)\.", line), line
+        assert not re.search(r"\b(segmented_arm_env|sae|agents)\.[a-z_]+\.", code.replace("agents.load(", "")), code
+
+
+def test_options_table_lists_every_config_field():
+    documented = _table_names(_section(README, "## Options"))
+    fields = [f.name for f in dataclasses.fields(segmented_arm_env.EnvConfig)]
+    missing = [name for name in fields if name not in documented]
+    assert not missing, f"EnvConfig fields missing from the README's option table: {missing}"
+    stale = [name for name in documented if name not in fields]
+    assert not stale, f"README option table rows that are not EnvConfig fields: {stale}"
+    assert len(documented) == len(set(documented)), "an option is listed twice"
+
+
+def test_options_table_defaults_match_the_code():
+    defaults = {f.name: f.default for f in dataclasses.fields(segmented_arm_env.EnvConfig)
+                if f.default is not dataclasses.MISSING}
+    for row in _table_rows(_section(README, "## Options")):
+        name = row[0].strip("`")
+        if name in defaults:
+            assert row[1] == f"`{defaults[name]!r}`".replace("'", '"'), (name, row[1], defaults[name])
+
+
+def test_segment_observation_table_follows_the_code():
+    section = _section(README, "### Segment observation")
+    rows = [r for r in _table_rows(section) if r[0].startswith("`")]
+    fields = list(task.SEGMENT_FIELDS)
+    assert [r[0].strip("`") for r in rows[: len(fields)]] == fields, "segment fields out of the code's order"
+    for row, (name, where) in zip(rows, task.SEGMENT_FIELDS.items(), strict=False):
+        assert row[1] == str(where.stop - where.start), f"size of {name}"
+    assert len(rows) == len(fields) + 1, "the segment fields, then one row for the neighbour slot"
+    slot = rows[len(fields)]
+    assert "neighbour" in slot[0] and slot[1].startswith(str(task.SLOT_SIZE)), slot
+    assert f"{task.SEGMENT_CORE} + {2 * task.SLOT_SIZE} * neighbor_depth" in section
+
+
+def test_observation_sizes_in_readme_match_the_code():
+    for n in (1, 4, 7):
+        assert task.coordinator_obs_size(n) == 6 * n + 8 and task.state_size(n) == 12 * n + 4
+    assert "`6N + 8`" in README and "`12N + 4`" in README
+
+
+def test_readme_prose_is_short():
+    words = prose_words(README)
+    assert words <= MAX_PROSE_WORDS, f"README prose is {words} words (limit {MAX_PROSE_WORDS}); move details out"
+
+
+def test_quickstart_is_make_demo_then_make_test():
+    commands = [line.split("#")[0].strip() for line in _section(README, "## Quickstart").splitlines()
+                if line.startswith("make ")]
+    assert commands == ["make demo", "make test"]
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=[str(p.relative_to(ROOT)) for p in DOCS])
+def test_docs_stay_inside_the_repository(doc):
+    text = doc.read_text()
+    for pattern in (r"DESIGN\.md", r"\.\./", r"shared/", r"seeds/\d", r"(?<![\w.])/tmp/", r"(?<![\w.])/work/"):
+        assert not re.search(pattern, text), f"{doc.name} refers outside the repository: {pattern}"
+    for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):  # relative markdown links must exist
+        if not re.match(r"[a-z]+://", target):
+            assert (doc.parent / target).exists(), f"{doc.name}: broken link {target}"
