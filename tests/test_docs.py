@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import segmented_arm_env
-from segmented_arm_env import task
+from segmented_arm_env import record
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -99,22 +99,40 @@ def test_options_table_defaults_match_the_code():
             assert row[1] == f"`{defaults[name]!r}`".replace("'", '"'), (name, row[1], defaults[name])
 
 
-def test_segment_observation_table_follows_the_code():
+def _declared_rows(section: str) -> list[tuple[str, str]]:
+    """(name, size) of the section's table rows whose first cell is a backticked name."""
+    return [(r[0].strip("`"), r[1]) for r in _table_rows(section) if r[0].startswith("`")]
+
+
+def _size(field) -> str:
+    return f"{field.size}N" if field.per_segment else str(field.size)
+
+
+def test_segment_observation_table_is_the_declaration():
     section = _section(README, "### Segment observation")
-    rows = [r for r in _table_rows(section) if r[0].startswith("`")]
-    fields = list(task.SEGMENT_FIELDS)
-    assert [r[0].strip("`") for r in rows[: len(fields)]] == fields, "segment fields out of the code's order"
-    for row, (name, where) in zip(rows, task.SEGMENT_FIELDS.items(), strict=False):
-        assert row[1] == str(where.stop - where.start), f"size of {name}"
-    assert len(rows) == len(fields) + 1, "the segment fields, then one row for the neighbour slot"
-    slot = rows[len(fields)]
-    assert "neighbour" in slot[0] and slot[1].startswith(str(task.SLOT_SIZE)), slot
-    assert f"{task.SEGMENT_CORE} + {2 * task.SLOT_SIZE} * neighbor_depth" in section
+    rows = _declared_rows(section)
+    assert rows[:-1] == [(f.name, _size(f)) for f in record.SEGMENT], "segment fields as record.SEGMENT declares"
+    name, size = rows[-1]
+    assert name == "neighbour" and size.startswith(str(record.SLOT_SIZE)), rows[-1]
+    slot = next(line for line in section.splitlines() if line.startswith("| `neighbour`"))
+    assert re.findall(r"`(\w+)` \((\d+)", slot) == [(f.name, str(f.size)) for f in record.SLOT], slot
+    assert f"{record.SEGMENT_CORE} + {2 * record.SLOT_SIZE} * neighbor_depth" in section
+    assert list(record.SEGMENT_FIELDS) == [f.name for f in record.SEGMENT]
 
 
-def test_observation_sizes_in_readme_match_the_code():
+def test_coordinator_and_state_tables_are_the_declarations():
+    section = _section(README, "### Coordinator observation and `state()`")
+    tables = [[]]
+    for line in section.splitlines():
+        if line.strip().startswith("|"):
+            tables[-1].append(line)
+        elif tables[-1]:
+            tables.append([])
+    coordinator, state = (_declared_rows("\n".join(t)) for t in tables if t)
+    assert coordinator == [(f.name, _size(f)) for f in record.COORDINATOR]
+    assert state == [(f.name, _size(f)) for f in record.STATE]
     for n in (1, 4, 7):
-        assert task.coordinator_obs_size(n) == 6 * n + 8 and task.state_size(n) == 12 * n + 4
+        assert record.coordinator_obs_size(n) == 6 * n + 8 and record.state_size(n) == 12 * n + 4
     assert "`6N + 8`" in README and "`12N + 4`" in README
 
 
