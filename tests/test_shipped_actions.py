@@ -1,0 +1,76 @@
+"""The shipped controllers (and the scripted reference) act exactly as recorded in tests/data/shipped_actions.npz.
+
+Regenerate the recording (only when a behaviour change is intended): ``python tests/test_shipped_actions.py``.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import agents
+import segmented_arm_env as sae
+from segmented_arm_env.multiagent import COORDINATOR
+
+DATA = Path(__file__).parent / "data" / "shipped_actions.npz"
+SEEDS = (0, 1)
+STEPS = 30
+# name -> (load kwargs or "scripted", env kwargs); episodes run on after success
+CASES = {
+    "local_n4": ({"kind": "local", "num_segments": 4}, {"num_segments": 4}),
+    "local_n8": ({"kind": "local", "num_segments": 8}, {"num_segments": 8}),
+    "hierarchical_n4_world": ({"kind": "hierarchical", "num_segments": 4}, {"num_segments": 4}),
+    "hierarchical_n8_world": ({"kind": "hierarchical", "num_segments": 8}, {"num_segments": 8}),
+    "hierarchical_n4_base": ({"kind": "hierarchical", "num_segments": 4, "subgoal_frame": "base"},
+                             {"num_segments": 4, "subgoal_frame": "base"}),
+    "hierarchical_n8_base": ({"kind": "hierarchical", "num_segments": 8, "subgoal_frame": "base"},
+                             {"num_segments": 8, "subgoal_frame": "base"}),
+    "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
+    "scripted_n4_world": ("scripted", {"num_segments": 4}),
+    "scripted_n4_base": ("scripted", {"num_segments": 4, "subgoal_frame": "base"}),
+}
+
+
+def _controller(spec, env):
+    if spec == "scripted":
+        from agents.evaluate import reach_controller
+
+        return reach_controller("scripted", env.num_segments)[0](env)
+    return agents.load("default", **spec)
+
+
+def rollout(name: str, seed: int) -> np.ndarray:
+    """(T, 9N) actions of every agent (coordinator_0's tips, then the segments'), one row per step."""
+    spec, env_cfg = CASES[name]
+    env = sae.parallel_env(terminate_on_success=False, **env_cfg)
+    controller = _controller(spec, env)
+    obs, _ = env.reset(seed=seed)
+    controller.reset()
+    # the local controller's sub-goals: fixed points near the starting tips (world frame)
+    offsets = np.random.default_rng(seed).uniform(-0.15, 0.15, (env.num_segments, 3))
+    fixed = (env.tip_positions + offsets).astype(np.float32)
+    rows = []
+    for _ in range(STEPS):
+        if not env.agents:
+            break
+        actions = controller.act(obs)
+        if spec != "scripted" and spec["kind"] == "local":
+            actions[COORDINATOR] = fixed
+        rows.append(np.concatenate([np.asarray(actions[a], dtype=np.float32).reshape(-1)
+                                    for a in env.possible_agents]))
+        obs, *_ = env.step(actions)
+    env.close()
+    return np.stack(rows)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("name", list(CASES))
+def test_shipped_actions_unchanged(name, seed):
+    recorded = np.load(DATA)[f"{name}_s{seed}"]
+    np.testing.assert_allclose(rollout(name, seed), recorded, atol=1e-6, rtol=0)
+
+
+if __name__ == "__main__":
+    DATA.parent.mkdir(exist_ok=True)
+    np.savez_compressed(DATA, **{f"{name}_s{seed}": rollout(name, seed) for name in CASES for seed in SEEDS})
+    print(f"wrote {DATA} ({DATA.stat().st_size} bytes)")
