@@ -6,6 +6,10 @@
 
 from __future__ import annotations
 
+from .policies.flat import FlatController
+from .policies.hierarchical import load_hierarchical
+from .policies.local import LocalController
+
 
 def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4, device: str = "cpu",
          **options):
@@ -15,7 +19,7 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     ``coordinator_0`` to the caller (world-frame tip targets). ``kind="hierarchical"``: the DQN coordinator
     and the local policy it was trained over, playing every agent; ``"default"`` is shipped for several N.
     ``kind="flat"``: a flat PPO or DQN checkpoint (one network for all 6N joints, trained for one N; ``"default"``:
-    the shipped flat PPO policy of 4 segments) playing every agent (:class:`agents.flat.FlatController`).
+    the shipped flat PPO policy of 4 segments) playing every agent (:class:`agents.policies.flat.FlatController`).
     ``options`` go to the hierarchical controller: the ``subgoal_frame`` (default ``"world"``),
     ``subgoal_period`` and ``goal_tolerance`` of the env it plays, if not the defaults.
     """
@@ -24,16 +28,10 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     if kind != "hierarchical" and options:
         raise TypeError(f"load(kind={kind!r}): unexpected options {sorted(options)}")
     if kind == "local":
-        from .local import LocalController
-
         return LocalController(checkpoint, num_segments, device)
     if kind == "hierarchical":
-        from .coordinator import HierarchicalController
-
-        return HierarchicalController(checkpoint, num_segments, device, **options)
+        return load_hierarchical(checkpoint, num_segments, device, **options)
     if kind == "flat":
-        from .flat import FlatController
-
         return FlatController(checkpoint, num_segments, device)
     raise ValueError(f"kind: expected 'local', 'hierarchical' or 'flat', got {kind!r}")
 

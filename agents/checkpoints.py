@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import torch
+from rsl_rl.models import MLPModel
+from rsl_rl.utils import resolve_class
+from tensordict import TensorDict
 
 from segmented_arm_env import task
 
@@ -65,10 +69,6 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
 
     For a coordinator/hierarchical checkpoint: the local policy embedded in it.
     """
-    from rsl_rl.models import MLPModel
-    from rsl_rl.utils import resolve_class
-    from tensordict import TensorDict
-
     data = load_checkpoint(checkpoint, kind, num_segments)
     if kind not in RSL_RL_KINDS:
         data = data["local"]
@@ -90,8 +90,9 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
 
 
 def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> str:
-    """What a checkpoint file holds: ``"hierarchical"`` (a coordinator), ``"flat"`` (flat PPO), ``"flat_dqn"`` or
-    ``"local"`` (also for an unreadable file: its loader then raises the clear error); ``"default"``: ``default``."""
+    """What a checkpoint file holds: ``"hierarchical"`` (a coordinator), ``"flat"`` (flat PPO), ``"flat_dqn"``,
+    ``"coordinator_ppo"`` or ``"local"`` (also for an unreadable file: its loader then raises the clear error);
+    ``"default"``: ``default``."""
     if str(checkpoint) == "default":
         return default
     try:
@@ -104,4 +105,23 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
     if data.get("kind") in own:
         return own[data["kind"]]
     infos = data.get("infos")
-    return "flat" if isinstance(infos, dict) and infos.get("kind") == "flat" else "local"
+    found = infos.get("kind") if isinstance(infos, dict) else None
+    return found if found in ("flat", "coordinator_ppo") else "local"
+
+
+def shipped_name(checkpoint: str | Path, kind: str) -> str:
+    """The file a checkpoint of ``kind`` ships as: ``local_default.pt``, ``flat_default.pt``, or for a coordinator
+    (``"hierarchical"``) ``hierarchical_default_any.pt`` if N-agnostic, else ``hierarchical_default_n{N}.pt``."""
+    if kind != "hierarchical":
+        return f"{kind}_default.pt"
+    data = load_checkpoint(checkpoint, "coordinator")
+    return f"hierarchical_default_{'any' if data.get('agnostic') else 'n' + str(int(data['num_segments']))}.pt"
+
+
+def ship(checkpoint: str | Path, kind: str, folder: str | Path | None = None) -> Path:
+    """Copy a checkpoint into ``folder`` (default :data:`SHIPPED`) as the ``"default"`` of its kind."""
+    folder = Path(SHIPPED if folder is None else folder)
+    folder.mkdir(exist_ok=True)
+    target = folder / shipped_name(checkpoint, kind)
+    shutil.copy(checkpoint, target)
+    return target

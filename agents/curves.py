@@ -1,9 +1,20 @@
-"""Learning curves: TensorBoard scalars of a run -> CSV + PNG (matplotlib)."""
+"""TensorBoard scalars of a run: the writer the training loops log to, and learning curves (CSV + PNG + markdown)."""
 
 from __future__ import annotations
 
 import csv
 from pathlib import Path
+
+from segmented_arm_env.bench import markdown_table
+
+
+def summary_writer(log_dir: str | Path | None):
+    """A TensorBoard ``SummaryWriter`` on ``log_dir`` (None: no logging, None)."""
+    if log_dir is None:
+        return None
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(log_dir)
 
 
 def read_scalars(log_dir: str | Path, tags: list[str]) -> dict[str, list[tuple[int, float]]]:
@@ -39,8 +50,6 @@ def export(log_dir: str | Path, out: str | Path, tags: list[str], title: str = "
         w.writerow(["iteration", *tags])
         for s in steps:
             w.writerow([s, *[table[t].get(s, "") for t in tags]])
-    from .rollout import markdown_table
-
     md_path = out.with_suffix(".md")
     rows = [[s, *[f"{table[t][s]:.4g}" if s in table[t] else "" for t in tags]] for s in steps]
     md_path.write_text((f"{title}\n\n" if title else "") + markdown_table(["iteration", *tags], rows) + "\n")

@@ -11,7 +11,7 @@ import json
 
 import torch
 
-from agents.bench import markdown, run_all
+from segmented_arm_env.bench import env_step_markdown, run_env_step
 
 if __name__ == "__main__":
     torch.set_num_threads(1)
@@ -19,5 +19,5 @@ if __name__ == "__main__":
     p.add_argument("--json", action="store_true")
     p.add_argument("--quick", action="store_true", help="fewer rounds (a smoke run)")
     args = p.parse_args()
-    rows = run_all(steps=60, rounds=3) if args.quick else run_all()
-    print(json.dumps(rows, indent=1) if args.json else markdown(rows))
+    rows = run_env_step(steps=60, rounds=3) if args.quick else run_env_step()
+    print(json.dumps(rows, indent=1) if args.json else env_step_markdown(rows))

@@ -12,7 +12,8 @@ import json
 
 import torch
 
-from agents.vecbench import bench_training, markdown, run_all
+from agents.cli.bench import bench_training
+from segmented_arm_env.bench import run_vec_step, vec_step_markdown
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -23,12 +24,12 @@ if __name__ == "__main__":
     p.add_argument("--train-iterations", type=int, default=10, help="0: skip the training throughput")
     args = p.parse_args()
     torch.set_num_threads(1)
-    rows = run_all(args.device, args.arms, args.segments)
+    rows = run_vec_step(args.device, args.arms, args.segments)
     training = bench_training(args.train_iterations) if args.train_iterations else None
     if args.json:
         print(json.dumps({"vec_step": rows, "training": training}, indent=1))
     else:
-        print(markdown(rows))
+        print(vec_step_markdown(rows))
         if training:
             print(f"\nPPO training ({training['rows']} rows x {training['steps_per_iteration']} steps, "
                   f"{training['iterations']} iterations, {training['wall_time_s']} s): "

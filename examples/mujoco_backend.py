@@ -6,7 +6,7 @@ GIF of one episode.
 
 import agents
 import segmented_arm_env as sae
-from agents.rollout import run_episode, write_video
+from agents.evaluation import run_episode, write_video
 
 for n in (4, 8):
     env = sae.parallel_env(num_segments=n, backend="mujoco", render_mode="rgb_array", render_width=320,

@@ -4,11 +4,12 @@
 """
 
 import agents
-from agents.evaluate import IKHierarchy, hold_and_move_last, reach
+from agents.evaluation import hold_and_move_last, reach
+from agents.policies import ik_hierarchy
 
 
 def hierarchy(env):
-    return IKHierarchy(env, agents.load("default", num_segments=env.num_segments))
+    return ik_hierarchy(env, agents.load("default", num_segments=env.num_segments))
 
 
 for n in (4, 8):

@@ -10,11 +10,15 @@ import torch
 
 import agents
 import segmented_arm_env as sae
-from agents import flat, flat_dqn
+from agents.algorithms.dqn import DQNConfig
 from agents.checkpoints import load_checkpoint
 from agents.cli import main
-from agents.coordinator import DQNConfig, finetune_local, train
+from agents.evaluation import evaluate_batched
 from agents.experiments import paper
+from agents.policies.flat import action_table
+from agents.train import flat
+from agents.train.coordinator import train
+from agents.train.finetune import finetune_local
 
 TINY = DQNConfig(num_arms=8, env_steps=40, learning_starts=16, batch_size=16, target_update=10, eps_decay=20)
 
@@ -23,7 +27,7 @@ def test_flat_ppo_smoke(tmp_path):
     result = flat.train(num_envs=16, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path))
     data = load_checkpoint(result["checkpoint"], "flat")
     assert data["infos"]["kind"] == "flat" and data["infos"]["num_actions"] == 12
-    ev = flat.evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
+    ev = evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
     assert ev["episodes"] == 8 and 0.0 <= ev["success_rate"] <= 1.0 and math.isfinite(ev["mean_final_error"])
 
 
@@ -38,7 +42,7 @@ def test_flat_controller_plays_a_parallel_env(tmp_path, algo, capsys):
     if algo == "ppo":
         checkpoint = flat.train(num_envs=16, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path))["checkpoint"]
     else:
-        checkpoint = flat_dqn.train(2, seed=0, config=TINY, log_dir=str(tmp_path), progress=False)["checkpoint"]
+        checkpoint = flat.train_dqn(2, seed=0, config=TINY, log_dir=str(tmp_path), progress=False)["checkpoint"]
     controller = agents.load(checkpoint, kind="flat", num_segments=2)
     assert controller.algo == algo
     env = sae.parallel_env(num_segments=2, max_cycles=30)
@@ -68,12 +72,12 @@ def test_flat_controller_plays_a_parallel_env(tmp_path, algo, capsys):
 
 
 def test_flat_dqn_action_table_and_smoke(tmp_path):
-    table = flat_dqn.action_table(2)
+    table = action_table(2)
     assert table.shape == (25, 12) and torch.all(table[0] == 0)
     assert torch.all(table.abs().sum(-1)[1:] == 1) and table[1, 0] == 1 and table[2, 0] == -1
-    result = flat_dqn.train(2, seed=0, config=TINY, log_dir=str(tmp_path), progress=False)
+    result = flat.train_dqn(2, seed=0, config=TINY, log_dir=str(tmp_path), progress=False)
     assert math.isfinite(result["final_loss"])
-    ev = flat_dqn.evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
+    ev = evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
     assert ev["episodes"] == 8 and 0.0 <= ev["success_rate"] <= 1.0
 
 
@@ -99,17 +103,18 @@ def test_phase_2b_on_several_arm_sizes_at_once(tmp_path):
 
 
 def test_continuous_coordinator_smoke(tmp_path):
-    from agents import coordinator_ppo
+    from agents.policies.coordinators import step_size
+    from agents.train.coordinator import CoordinatorVecEnv, train_ppo
 
-    assert coordinator_ppo.step_size(torch.tensor([-1.0, 1.0])).tolist() == pytest.approx([0.05, 0.05 * 2**7])
-    env = coordinator_ppo.CoordinatorVecEnv(4, num_segments=2, subgoal_period=3, max_cycles=8)
+    assert step_size(torch.tensor([-1.0, 1.0])).tolist() == pytest.approx([0.05, 0.05 * 2**7])
+    env = CoordinatorVecEnv(4, num_segments=2, subgoal_period=3, max_cycles=8)
     obs = env.get_observations()["policy"]
     assert obs.shape == (4, 10) and torch.all(obs[:, -1] == 1)  # every arm decides at reset
     for _ in range(9):
         obs, rewards, dones, extras = env.step(torch.zeros(4, 1))
     assert torch.isfinite(rewards).all() and "time_outs" in extras
-    result = coordinator_ppo.train(2, num_envs=8, iterations=2, log_dir=str(tmp_path))
-    ev = coordinator_ppo.evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
+    result = train_ppo(2, num_envs=8, iterations=2, log_dir=str(tmp_path))
+    ev = evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
     assert ev["coordinator"] == "ppo" and 0.0 <= ev["success_rate"] <= 1.0
 
 

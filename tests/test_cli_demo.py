@@ -8,9 +8,9 @@ import pytest
 import agents
 import segmented_arm_env as sae
 from agents.cli import main
-from agents.controllers import ScriptedController, solve_ik
-from agents.evaluate import reach
-from agents.rollout import evaluate, summary
+from agents.evaluation import evaluate, reach, summary
+from agents.experts.ik import solve_ik
+from agents.policies.hierarchical import scripted as ScriptedController
 
 
 def test_ik_reaches_random_goals():

@@ -8,8 +8,8 @@ from tensordict import TensorDict
 
 import segmented_arm_env as sae
 from agents.checkpoints import load_checkpoint, policy_from_checkpoint
-from agents.demonstrations import SegmentIKExpert
-from agents.local import train
+from agents.experts.ik import SegmentIKExpert
+from agents.train.local import train
 
 
 def _random_targets(kin, rng, k):

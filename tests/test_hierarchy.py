@@ -9,11 +9,14 @@ import torch
 
 import agents
 import segmented_arm_env as sae
+from agents.algorithms.dqn import DQNConfig, epsilon
 from agents.checkpoints import SHIPPED, load_checkpoint
 from agents.cli import main
-from agents.coordinator import STEPS, DQNConfig, DQNCoordinator, epsilon, train
 from agents.experiments import extend
-from agents.planning import IKPlanner, fabrik, span_range, waypoint
+from agents.experts.fabrik import fabrik, span_range, waypoint
+from agents.experts.ik import IKPlanner
+from agents.policies.coordinators import STEPS, DQNCoordinator
+from agents.train.coordinator import train
 from segmented_arm_env.multiagent import COORDINATOR
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv, TorchArm
 
@@ -184,7 +187,7 @@ def test_n_agnostic_coordinator_runs_on_any_n(tmp_path):
 
 def test_with_subgoals_rebuilds_the_env_observation():
     """The controller's relabelling equals what a subgoal_frame="base" env shows for the same sub-goals."""
-    from agents.hierarchy import with_subgoals
+    from agents.policies.hierarchical import with_subgoals
 
     n = 3
     world = sae.parallel_env(num_segments=n, neighbor_depth=2)

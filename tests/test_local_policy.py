@@ -11,7 +11,7 @@ import agents
 import segmented_arm_env as sae
 from agents.checkpoints import SHIPPED, load_checkpoint
 from agents.cli import main
-from agents.local import make_runner, train
+from agents.train.local import make_runner, train
 from segmented_arm_env.multiagent import COORDINATOR
 
 

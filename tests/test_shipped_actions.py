@@ -10,6 +10,7 @@ import pytest
 
 import agents
 import segmented_arm_env as sae
+from agents.policies.hierarchical import scripted
 from segmented_arm_env.multiagent import COORDINATOR
 
 DATA = Path(__file__).parent / "data" / "shipped_actions.npz"
@@ -33,9 +34,7 @@ CASES = {
 
 def _controller(spec, env):
     if spec == "scripted":
-        from agents.evaluate import reach_controller
-
-        return reach_controller("scripted", env.num_segments)[0](env)
+        return scripted(env)
     return agents.load("default", **spec)
 
 

@@ -12,13 +12,15 @@ import csv
 import json
 from pathlib import Path
 
+from segmented_arm_env.bench import markdown_table
 from segmented_arm_env.config import make_config
 
+from ..algorithms.dqn import DQNConfig
 from ..checkpoints import policy_from_checkpoint
-from ..coordinator import DQNConfig, evaluate_batched, train
-from ..hierarchy import reach_rollout
-from ..planning import GeometricCoordinator, IKPlanner
-from ..rollout import markdown_table
+from ..evaluation.batched import evaluate_batched, reach_rollout
+from ..experts.fabrik import GeometricCoordinator
+from ..experts.ik import IKPlanner
+from ..train.coordinator import train
 
 COLUMNS = ["num_segments", "coordinator", "success_rate", "mean_final_error", "mean_steps", "train_wall_s"]
 

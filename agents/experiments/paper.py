@@ -18,13 +18,16 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from .. import coordinator, flat, flat_dqn
+from segmented_arm_env.bench import markdown_table
+
+from ..algorithms.dqn import DQNConfig
+from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import load_checkpoint
 from ..curves import read_scalars
-from ..dqn import DQNConfig
-from ..local import TRAIN_CFG
-from ..rollout import markdown_table
+from ..evaluation.batched import evaluate_batched
+from ..train import coordinator, flat
 
 METHODS = ("hierarchical", "flat-ppo", "flat-dqn")
 DQN_ARMS, PPO_ENVS = 128, 512
@@ -60,16 +63,16 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
         coordinator.train(n, local, seed, dqn, log_dir=str(log), progress=progress,
                           save_every=max(1, dqn_steps // points))
         files, per_step = "coordinator_*.pt", DQN_ARMS
-        evaluate = partial(coordinator.evaluate_batched, num_segments=n)
+        evaluate = partial(evaluate_batched, num_segments=n)
     elif method == "flat-ppo":
         iters = max(1, arm_steps // (PPO_ENVS * TRAIN_CFG["num_steps_per_env"]))
         flat.train(PPO_ENVS, n, iters, seed, log_dir=str(log), save_interval=max(1, iters // points))
         files, per_step = "model_*.pt", PPO_ENVS * TRAIN_CFG["num_steps_per_env"]
-        evaluate = flat.evaluate_batched
+        evaluate = evaluate_batched
     elif method == "flat-dqn":
-        flat_dqn.train(n, seed, dqn, log_dir=str(log), progress=progress, save_every=max(1, dqn_steps // points))
+        flat.train_dqn(n, seed, dqn, log_dir=str(log), progress=progress, save_every=max(1, dqn_steps // points))
         files, per_step = "flat_dqn_*.pt", DQN_ARMS
-        evaluate = flat_dqn.evaluate_batched
+        evaluate = evaluate_batched
     else:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     wall = time.time() - t0
@@ -104,8 +107,6 @@ def run(segments=(2, 4, 8), seeds=(0, 1, 2), arm_steps: int = 1_000_000, out: st
     extra = pretraining_arm_steps(local) if count_pretraining else 0
     rows = []
     jobs = [(m, n, s) for n in segments for m in methods for s in seeds]
-    from tqdm import tqdm
-
     curves, rewards = [], []
     for method, n, seed in tqdm(jobs, disable=not progress, desc="paper runs"):
         budget = arm_steps + (extra if method != "hierarchical" else 0)

@@ -8,9 +8,13 @@ from tqdm import tqdm
 import segmented_arm_env as sae
 from segmented_arm_env.multiagent import COORDINATOR
 
-from .controllers import IKHierarchy
+from .. import load
+from ..checkpoints import checkpoint_kind
+from ..policies.hierarchical import ik_hierarchy, scripted
+from ..policies.local import LocalController
+from .rollout import evaluate, summary
 
-__all__ = ["IKHierarchy", "hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
+__all__ = ["hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
 
 
 def _check_episodes(episodes) -> None:
@@ -80,8 +84,6 @@ def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int =
 def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, progress: bool = True,
           **env_cfg) -> dict:
     """Global reach task: success = end effector within tolerance of the goal before ``max_cycles``."""
-    from .rollout import evaluate, summary
-
     _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, **env_cfg)
     stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress)
@@ -95,15 +97,9 @@ def reach_controller(checkpoint: str, num_segments: int) -> tuple:
     checkpoint (``"default"`` included) or a flat one plays every agent (a flat one on its training episode
     length); a local one drives the segments under the IK-oracle coordinator.
     """
-    from . import load
-    from .checkpoints import checkpoint_kind
-    from .local import LocalController
-
     n = num_segments
     if checkpoint == "scripted":
-        from .controllers import ScriptedController
-
-        return ScriptedController, {}, {"coordinator": "ik-oracle", "controller": "scripted"}
+        return scripted, {}, {"coordinator": "ik-oracle", "controller": "scripted"}
     kind = checkpoint_kind(checkpoint)
     if kind == "hierarchical":
         controller = load(checkpoint, "hierarchical", n)
@@ -114,4 +110,4 @@ def reach_controller(checkpoint: str, num_segments: int) -> tuple:
         return ((lambda env: controller), {"max_cycles": cycles},
                 {"coordinator": None, "controller": f"flat-{controller.algo}", "max_cycles": cycles})
     local = LocalController(checkpoint, n)
-    return (lambda env: IKHierarchy(env, local)), {}, {"coordinator": "ik-oracle"}
+    return (lambda env: ik_hierarchy(env, local)), {}, {"coordinator": "ik-oracle"}

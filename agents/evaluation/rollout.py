@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from segmented_arm_env.bench import markdown_table
+
 
 @dataclass
 class EpisodeStats:
@@ -76,13 +78,6 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: int = 25) -> Pa
     return path
 
 
-def markdown_table(header: list[str], rows: list[list]) -> str:
-    """A markdown table from a header and rows of already formatted cells."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
 def table(stats: list[EpisodeStats]) -> str:
     """Markdown table of episodes."""
     return markdown_table(["seed", "success", "final error", "steps", "sub-goals reached"],
@@ -90,4 +85,4 @@ def table(stats: list[EpisodeStats]) -> str:
                             f"{s.subgoals_reached:.2f}"] for s in stats])
 
 
-__all__ = ["EpisodeStats", "asdict", "evaluate", "run_episode", "summary", "table", "write_video"]
+__all__ = ["EpisodeStats", "asdict", "evaluate", "run_episode", "summary", "table", "video_path", "write_video"]

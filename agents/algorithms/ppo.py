@@ -1,0 +1,69 @@
+"""rsl-rl PPO: the base training config, derived configs, and the runner every PPO recipe uses."""
+
+from __future__ import annotations
+
+import copy
+
+from rsl_rl.runners import OnPolicyRunner
+
+TRAIN_CFG = {
+    "num_steps_per_env": 32,
+    "save_interval": 25,
+    "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+    "algorithm": {
+        "class_name": "PPO", "num_learning_epochs": 5, "num_mini_batches": 4, "clip_param": 0.2, "gamma": 0.97,
+        "lam": 0.95, "value_loss_coef": 1.0, "entropy_coef": 0.002, "learning_rate": 1e-3, "max_grad_norm": 1.0,
+        "schedule": "adaptive", "desired_kl": 0.01,
+    },
+    "actor": {
+        "class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu", "obs_normalization": True,
+        "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 0.4},
+    },
+    "critic": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu", "obs_normalization": True},
+    "logger": "tensorboard",
+}
+
+
+def ppo_config(hidden_dims: list[int] | None = None, init_std: float | None = None, gamma: float | None = None,
+               **top) -> dict:
+    """A deep copy of :data:`TRAIN_CFG` with the actor's and critic's ``hidden_dims``, the actor's initial action
+    noise ``init_std``, the discount ``gamma`` and any top-level keys (``seed``, ``obs_groups``, ...) replaced."""
+    cfg = copy.deepcopy(TRAIN_CFG)
+    if hidden_dims is not None:
+        cfg["actor"]["hidden_dims"], cfg["critic"]["hidden_dims"] = list(hidden_dims), list(hidden_dims)
+    if init_std is not None:
+        cfg["actor"]["distribution_cfg"]["init_std"] = init_std
+    if gamma is not None:
+        cfg["algorithm"]["gamma"] = gamma
+    cfg.update(top)
+    return cfg
+
+
+class SegarmRunner(OnPolicyRunner):
+    """rsl-rl's runner; every checkpoint also records how to rebuild the env and policy (``infos``), and how many
+    PPO iterations it holds, so that a resumed run starts with the next one (rsl-rl's ``iter`` is the index of the
+    last iteration run, and ``learn`` starts from it: a resumed run would repeat it)."""
+
+    def __init__(self, env, train_cfg: dict, log_dir: str | None, device: str, meta: dict):
+        super().__init__(env, train_cfg, log_dir, device)
+        self.meta, self.iterations_done, self._learning = meta, 0, False
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+        self.current_learning_iteration = self.iterations_done
+        self._learning = True
+        try:
+            super().learn(num_learning_iterations, init_at_random_ep_len)
+        finally:
+            self._learning = False
+        self.iterations_done = self.current_learning_iteration + 1
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        done = self.current_learning_iteration + 1 if self._learning else self.iterations_done
+        super().save(path, {**self.meta, "iterations_done": done, **(infos or {})})
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
+        infos = super().load(path, load_cfg, strict, map_location)
+        done = (infos or {}).get("iterations_done")
+        if load_cfg is None or load_cfg.get("iteration"):  # (a checkpoint from before this count: its iter)
+            self.iterations_done = self.current_learning_iteration if done is None else done
+        return infos

@@ -1,0 +1,145 @@
+"""The ``segarm`` command: its parser, and ``main``; every subcommand runs from its own module here."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+
+def _integer(minimum: int):
+    """An argparse type: an integer >= ``minimum`` (argparse names the option in its error)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+POSITIVE, NON_NEGATIVE = _integer(1), _integer(0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="segarm", description="Hyper-redundant segmented arm: envs, agents, benchmarks.")
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="rollouts of the shipped hierarchical policy: success table and a GIF")
+    d.add_argument("--controller", choices=["hierarchical", "scripted"], default="hierarchical",
+                   help="hierarchical: shipped DQN coordinator + local policy; scripted: the classical IK reference")
+    d.add_argument("--num-segments", type=POSITIVE, default=4)
+    d.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic")
+    d.add_argument("--episodes", type=POSITIVE, default=5)
+    d.add_argument("--seed", type=NON_NEGATIVE, default=0)
+    d.add_argument("--gif", default="demo.gif", help="output GIF/MP4 path ('' to skip)")
+    t = sub.add_parser("train", help="train a policy (rsl-rl PPO; TensorBoard logs, checkpoints, learning curve)")
+    t.add_argument("what", choices=["local", "coordinator", "hierarchical", "flat"],
+                   help="local: the shared segment policy on random sub-goals (rsl-rl PPO); coordinator: the DQN "
+                        "goal-setter over a frozen local policy; hierarchical: that, then the local policy "
+                        "fine-tuned under the coordinator's plans; flat: one PPO policy over all 6N joints")
+    t.add_argument("--algo", choices=["ppo", "dqn"], default=None,
+                   help="flat: rsl-rl PPO (default, --iterations) or DQN over discretised joint steps (--env-steps);"
+                        " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations)")
+    t.add_argument("--num-envs", type=POSITIVE, default=None,
+                   help="arms simulated at once (local 256, coordinator 128)")
+    t.add_argument("--num-segments", type=POSITIVE, default=4)
+    t.add_argument("--iterations", type=NON_NEGATIVE, default=None,
+                   help="PPO iterations (local, flat, coordinator --algo ppo: default 700; hierarchical: PPO in phase "
+                        "2b, default 0)")
+    t.add_argument("--coordinator", default=None,
+                   help="hierarchical: skip phase 2a and fine-tune under this coordinator ('default': the shipped one)")
+    t.add_argument("--env-steps", type=POSITIVE, default=6000, help="DQN (coordinator, flat dqn): batched env steps")
+    t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
+    t.add_argument("--agnostic", action="store_true",
+                   help="coordinator: N-agnostic input (goal - end effector, end effector, goal): runs on any N")
+    t.add_argument("--eps-schedule", choices=["linear", "exponential"], default="linear",
+                   help="coordinator: epsilon decay")
+    t.add_argument("--subgoal-frame", choices=["base", "world"], default="base",
+                   help="coordinator, hierarchical: sub-goals each in its segment's base frame (default) or in the "
+                        "world frame")
+    t.add_argument("--demonstrations", type=NON_NEGATIVE, default=0,
+                   help="DAgger rounds from the IK expert (agents/experts/ik.py); local: before PPO; "
+                        "hierarchical: phase 2b, on the states the hierarchy visits (default 6)")
+    t.add_argument("--finetune-segments", type=POSITIVE, nargs="+", default=None,
+                   help="hierarchical with an N-agnostic coordinator: phase 2b on arms of these sizes at once "
+                        "(default: --num-segments)")
+    t.add_argument("--seed", type=NON_NEGATIVE, default=0)
+    t.add_argument("--log-dir", default=None, help="default: runs/local, runs/coordinator_n{N}")
+    t.add_argument("--resume", default=None, help="checkpoint to continue from")
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--threads", type=POSITIVE, default=2, help="torch CPU threads")
+    t.add_argument("--ship", action="store_true",
+                   help="copy the final checkpoint into the package as 'default' (coordinator: for this "
+                        "--num-segments, or for every N with --agnostic; hierarchical: for every N; flat: PPO, "
+                        "for its N)")
+    e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
+    # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
+    e.add_argument("checkpoint", help="a checkpoint file, 'default' for the one shipped in the package, or "
+                                      "'scripted' (--task reach) for the classical IK reference")
+    e.add_argument("--task", choices=["local", "reach", "hold"], default="local",
+                   help="local: random sub-goals per segment; hold: move the last sub-goal, hold the others; "
+                        "reach: global goals; a hierarchical checkpoint ('default' included) plays every agent, "
+                        "a local one runs under the IK-oracle coordinator")
+    e.add_argument("--num-segments", type=POSITIVE, default=4)
+    e.add_argument("--episodes", type=POSITIVE, default=100)
+    e.add_argument("--seed", type=NON_NEGATIVE, default=1000)
+    e.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic",
+                   help="the env's physics (the shipped policies were trained on the kinematic backend)")
+    e.add_argument("--vec-steps", type=NON_NEGATIVE, default=0,
+                   help="also evaluate this many batched steps (local task)")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    r = sub.add_parser("render", help="a GIF/MP4 of one reach episode (goal and sub-goal markers drawn)")
+    r.add_argument("checkpoint", nargs="?", default="default",
+                   help="'default' (the shipped hierarchy), 'scripted' (the classical IK reference), or a "
+                        "hierarchical, flat or local checkpoint file (a local one under the IK-oracle coordinator)")
+    r.add_argument("--num-segments", type=POSITIVE, default=4)
+    r.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic")
+    r.add_argument("--seed", type=NON_NEGATIVE, default=0, help="the episode's seed (goal and start pose)")
+    r.add_argument("--out", default="rollout.gif", help="output path: .gif, or .mp4 (needs imageio-ffmpeg)")
+    r.add_argument("--fps", type=POSITIVE, default=25)
+    r.add_argument("--width", type=POSITIVE, default=480)
+    r.add_argument("--height", type=POSITIVE, default=480)
+    x = sub.add_parser("experiment", help="reproduce a claim; writes CSV, PNG and a markdown table")
+    x.add_argument("which", choices=["paper", "extend"],
+                   help="paper: hierarchy vs flat PPO vs flat DQN on 12/24/48 DOF (Fig. 5, Fig. 6, Table I); "
+                        "extend: the 4-segment local policy, unchanged, on longer arms (coordinator retrained per N)")
+    x.add_argument("--segments", type=POSITIVE, nargs="+", default=None,
+                   help="arm sizes (paper: 2 4 8; extend: 4 5 6 8 12 16)")
+    x.add_argument("--seeds", type=NON_NEGATIVE, nargs="+", default=[0, 1, 2], help="paper: training seeds")
+    x.add_argument("--arm-steps", type=POSITIVE, default=1_000_000,
+                   help="paper: training budget per run (arm-steps; phase 2 for the hierarchy)")
+    x.add_argument("--phase2-only", action="store_true",
+                   help="paper: do not add the local policy's pre-training cost to the flat methods' budget")
+    x.add_argument("--local", default="default", help="the frozen local policy checkpoint")
+    x.add_argument("--env-steps", type=POSITIVE, default=6000, help="extend: DQN training budget per N (batched steps)")
+    x.add_argument("--episodes", type=POSITIVE, default=256, help="held-out evaluation episodes per run")
+    x.add_argument("--seed", type=NON_NEGATIVE, default=0, help="extend: training seed")
+    x.add_argument("--out", default=None, help="output folder (default runs/paper, runs/extend)")
+    x.add_argument("--threads", type=POSITIVE, default=2, help="torch CPU threads")
+    x.add_argument("--agnostic-on", type=POSITIVE, default=8,
+                   help="extend: train the N-agnostic coordinator on this many segments (0: skip it)")
+    x.add_argument("--subgoal-frame", choices=["base", "world"], default="base",
+                   help="extend: how the coordinators hand out sub-goals (each segment's base frame, or world)")
+    x.add_argument("--json", action="store_true", help="print the rows as one JSON list")
+    b = sub.add_parser("bench", help="env step vs the bare Pinocchio / MuJoCo call; batched engine throughput")
+    b.add_argument("--json", action="store_true", help="print one JSON object {env_step: [...], vec_step: [...]}")
+    b.add_argument("--quick", action="store_true", help="fewer rounds (smoke run)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    command = importlib.import_module(f"{__name__}.{args.command}")
+    try:
+        return command.run(args)
+    except ValueError as exc:  # bad input (a checkpoint, a size, a path): said in one line, exit status 2
+        print(f"segarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

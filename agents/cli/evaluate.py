@@ -1,0 +1,32 @@
+"""``segarm evaluate``: a checkpoint ('default': shipped; 'scripted': the IK reference) on held-out seeds."""
+
+from __future__ import annotations
+
+import json
+
+from ..evaluation.batched import evaluate_batched
+from ..evaluation.protocols import hold_and_move_last, local_subgoals, reach, reach_controller
+from ..policies.local import LocalController
+
+
+def run(args) -> int:
+    n, progress, backend = args.num_segments, not args.json, {"backend": args.backend}
+    if args.task == "local":
+        result = local_subgoals(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
+                                progress=progress, **backend)
+        if args.vec_steps:
+            result["batched"] = evaluate_batched(args.checkpoint, seed=args.seed, num_segments=n, kind="local",
+                                                 steps=args.vec_steps)
+    elif args.task == "hold":
+        result = hold_and_move_last(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
+                                    progress=progress, **backend)
+    else:  # reach: see reach_controller for who plays which agent
+        make, env_cfg, info = reach_controller(args.checkpoint, n)
+        result = {**reach(make, n, args.episodes, args.seed, progress=progress, **env_cfg, **backend), **info}
+    result.update(checkpoint=str(args.checkpoint), backend=args.backend)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:>18}: {value}")
+    return 0

@@ -1,0 +1,105 @@
+"""``segarm train``: every recipe ends alike (:func:`finish`): learning curves, held-out evaluation, shipping."""
+
+from __future__ import annotations
+
+import json
+
+import torch
+
+from ..algorithms.dqn import DQNConfig
+from ..checkpoints import ship
+from ..curves import export
+from ..evaluation.batched import evaluate_batched
+from ..train import coordinator as coordinator_recipes
+from ..train import flat as flat_recipes
+from ..train import local as local_recipe
+from ..train.finetune import finetune_local
+
+
+def run(args) -> int:
+    torch.set_num_threads(args.threads)
+    return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local}[args.what](args)
+
+
+def finish(args, result: dict, checkpoint: str, kind: str | None = None, log_dir: str | None = None,
+           tags: list[str] | None = None, title: str = "", eval_key: str = "eval", ship_as: str | None = None) -> int:
+    """Export the learning curves of ``tags`` (CSV + PNG + markdown) from ``log_dir``, evaluate ``checkpoint`` on
+    held-out seeds into ``result[eval_key]``, ship it as the ``"default"`` of ``ship_as``, print ``result``."""
+    curve = None if tags is None else export(log_dir, f"{log_dir}/learning_curve", tags, title=title)
+    result[eval_key] = evaluate_batched(checkpoint, 256, args.seed + 10_000, args.num_segments, kind=kind)
+    if curve is not None:
+        result["learning_curve"] = [str(p) for p in curve]
+    if ship_as is not None:
+        result["shipped"] = str(ship(checkpoint, ship_as))
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+def _dqn_config(args, **extra) -> DQNConfig:
+    return DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
+                     eps_schedule=args.eps_schedule, **extra)
+
+
+def local(args) -> int:
+    log_dir = args.log_dir or "runs/local"
+    iterations = 700 if args.iterations is None else args.iterations
+    result = local_recipe.train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=iterations,
+                                seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device,
+                                demonstrations=args.demonstrations)
+    tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
+    if args.demonstrations:
+        tags = ["dagger/loss", "dagger/subgoal_success", *tags]
+    return finish(args, result, result["checkpoint"], "local", log_dir, tags,
+                  f"local policy, {args.num_segments} segments, seed {args.seed}",
+                  ship_as="local" if args.ship else None)
+
+
+def coordinator(args) -> int:
+    if args.algo == "ppo":  # the continuous variant
+        log_dir = args.log_dir or f"runs/coordinator_ppo_n{args.num_segments}"
+        result = coordinator_recipes.train_ppo(args.num_segments, args.num_envs or 128, args.iterations or 700,
+                                               args.seed, log_dir, args.local)
+        return finish(args, result, result["checkpoint"], "coordinator_ppo")
+    log_dir = args.log_dir or f"runs/coordinator_n{args.num_segments}"
+    result = coordinator_recipes.train(args.num_segments, args.local, args.seed, _dqn_config(args), log_dir=log_dir,
+                                       resume=args.resume, agnostic=args.agnostic, subgoal_frame=args.subgoal_frame)
+    return finish(args, result, result["checkpoint"], "hierarchical", log_dir,
+                  ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
+                  f"DQN coordinator, {args.num_segments} segments, seed {args.seed}",
+                  ship_as="hierarchical" if args.ship else None)
+
+
+def hierarchical(args) -> int:
+    """Phase 2a (DQN coordinator, local frozen; or --coordinator), then 2b (the local policy under its plans)."""
+    log_dir = args.log_dir or f"runs/hierarchical_n{args.num_segments}"
+    result = {}
+    coordinator = args.coordinator
+    if coordinator is None:
+        result["phase_2a"] = coordinator_recipes.train(args.num_segments, args.local, args.seed, _dqn_config(args),
+                                                       log_dir=f"{log_dir}/coordinator",
+                                                       subgoal_frame=args.subgoal_frame, agnostic=args.agnostic)
+        coordinator = result["phase_2a"]["checkpoint"]
+    result["eval_2a"] = evaluate_batched(coordinator, 256, args.seed + 10_000, args.num_segments, kind="hierarchical")
+    rounds = args.demonstrations if args.demonstrations or args.iterations else 6  # neither given: DAgger, 6
+    phase_b = finetune_local(coordinator, args.iterations or 0, args.num_envs or 64, args.seed, log_dir,
+                             num_segments=args.finetune_segments or args.num_segments,
+                             local_checkpoint=None if args.local == "default" else args.local, demonstrations=rounds)
+    result["phase_2b"] = phase_b
+    return finish(args, result, phase_b["hierarchical_checkpoint"], "hierarchical", eval_key="eval_2b",
+                  ship_as="hierarchical" if args.ship else None)
+
+
+def flat(args) -> int:
+    algo = args.algo or "ppo"
+    log_dir = args.log_dir or f"runs/flat_{algo}_n{args.num_segments}"
+    if algo == "ppo":
+        result = flat_recipes.train(num_envs=args.num_envs or 512, num_segments=args.num_segments,
+                                    iterations=args.iterations or 700, seed=args.seed, log_dir=log_dir,
+                                    resume=args.resume, device=args.device)
+        tags = ["/episode_success", "/distance_to_goal", "Train/mean_reward"]
+    else:
+        result = flat_recipes.train_dqn(args.num_segments, args.seed, _dqn_config(args, eps_end=0.1), log_dir=log_dir)
+        tags = ["flat_dqn/episode_success", "flat_dqn/distance_to_goal", "flat_dqn/loss"]
+    return finish(args, result, result["checkpoint"], "flat" if algo == "ppo" else "flat_dqn", log_dir, tags,
+                  f"flat {algo}, {args.num_segments} segments, seed {args.seed}",
+                  ship_as="flat" if args.ship and algo == "ppo" else None)

@@ -1,0 +1,168 @@
+"""The hierarchy on a ``parallel_env``: a coordinator plans sub-goals, a segment controller drives every segment.
+
+One :class:`HierarchicalController` serves every pairing: the shipped one (DQN coordinator + shared local policy,
+:func:`load_hierarchical`), the IK oracle over any segment controller (:func:`ik_hierarchy`) and the scripted
+reference, IK oracle + DLS tracking (:func:`scripted`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from segmented_arm_env import task
+from segmented_arm_env.multiagent import COORDINATOR, segment_agent
+
+from ..experts.ik import DLSSegmentController, IKCoordinator
+from .coordinators import DQNCoordinator
+from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
+from .local import LocalController
+
+FRAMES = ("world", "base")
+
+
+def with_subgoals(obs: np.ndarray, sub_local: np.ndarray) -> np.ndarray:
+    """One arm's segment observations (N, D) with every sub-goal replaced by ``sub_local`` (N, 3), each in its
+    segment's base frame: the error, the sub-goal and the neighbour slots are recomputed, the rest is kept."""
+    depth = (obs.shape[1] - task.SEGMENT_CORE) // (2 * task.SLOT_SIZE)
+    f = SEGMENT_FIELDS
+    return task.segment_observations(obs[:, f["q"]], obs[:, f["tip"]], sub_local, depth)
+
+
+class Relay:
+    """Base-frame sub-goals carried from a controller's coordinator to its own segments, in a world-frame env.
+
+    The env applies a coordinator action only at its decisions and judges "reached" against world points, which
+    these sub-goals are not; so the relay keeps the base-frame env's rules itself: the segments start by holding
+    their tips, act on the sub-goals in force, and a new plan takes effect from the next step; a plan is due every
+    ``period`` steps or once every segment is within ``tolerance`` of its target (the env's defaults). Each
+    segment gets its target by a rewrite of its observation (:func:`with_subgoals`).
+    """
+
+    def __init__(self, period: int = 10, tolerance: float = 0.05):
+        self.period, self.tolerance = period, tolerance
+        self.reset()
+
+    def reset(self) -> None:
+        self.targets: np.ndarray | None = None
+        self.age = 0
+
+    def step(self, segments: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The env's (N, D) segment observations relabelled with the targets in force, and whether a plan is due."""
+        if self.targets is None:
+            self.targets = segments[:, SEGMENT_FIELDS["tip"]].copy()  # hold the pose until the coordinator speaks
+        relabelled = with_subgoals(segments, self.targets)
+        reached = bool((np.linalg.norm(relabelled[:, SEGMENT_FIELDS["error"]], axis=-1) < self.tolerance).all())
+        self.age += 1
+        return relabelled, reached or self.age >= self.period
+
+    def plan(self, targets: np.ndarray) -> None:
+        """New (N, 3) base-frame targets, in force from the next step."""
+        self.targets, self.age = np.asarray(targets, dtype=np.float32), 0
+
+
+class Coordinator(Protocol):
+    def reset(self) -> None: ...
+
+    def plan(self, segments: np.ndarray, coordinator_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) tip targets in the world frame and each in its segment's base frame."""
+
+
+class Segments(Protocol):
+    def reset(self) -> None: ...
+
+    def check(self, observations: dict) -> np.ndarray:
+        """(N, D) segment observations from a PettingZoo dict."""
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """(N, D) segment observations -> (N, 6) actions."""
+
+
+def _check_frame(subgoal_frame: str) -> None:
+    if subgoal_frame not in FRAMES:
+        raise ValueError(f"subgoal_frame: expected 'world' or 'base', got {subgoal_frame!r}")
+
+
+class HierarchicalController:
+    """A coordinator and a segment controller playing every agent of a ``parallel_env`` of N segments.
+
+    ``plan_frame``: the frame the coordinator hands its sub-goals out in; ``env_frame``: the env's
+    ``subgoal_frame``. Base-frame plans in a base-frame env go through the env; in a world-frame env the controller
+    carries them to its segments itself (a :class:`Relay`, re-planning by the base-frame rule every
+    ``subgoal_period`` steps or once all are within ``goal_tolerance``), sending the env the plan's world-frame
+    tips as ``coordinator_0``'s action. Otherwise a plan is made whenever the env says the coordinator acts, and
+    repeated in between (the env ignores it then).
+    """
+
+    def __init__(self, coordinator: Coordinator, segments: Segments, num_segments: int, plan_frame: str = "base",
+                 env_frame: str = "world", subgoal_period: int = 10, goal_tolerance: float = 0.05):
+        self.coordinator, self.segments, self.n = coordinator, segments, num_segments
+        self.plan_frame, self.env_frame = plan_frame, env_frame
+        self.agents = [segment_agent(i) for i in range(num_segments)]
+        relay = plan_frame == "base" and env_frame == "world"
+        self.relay = Relay(subgoal_period, goal_tolerance) if relay else None
+        self.acting = coordinator_fields(num_segments)["acting"]
+        self._action: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._action = None
+        self.coordinator.reset()
+        self.segments.reset()
+        if self.relay is not None:
+            self.relay.reset()
+
+    def act(self, observations: dict) -> dict:
+        segments = self.segments.check(observations)
+        if COORDINATOR not in observations:
+            raise ValueError(f"observations: missing {COORDINATOR!r}")
+        obs, size = np.asarray(observations[COORDINATOR]), coordinator_obs_size(self.n)
+        if obs.shape != (size,):
+            raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({size},), got {obs.shape}")
+        if self.relay is not None:
+            segments, due = self.relay.step(segments)
+        else:
+            due = self._action is None or bool(obs[self.acting][0] > 0.5)
+        actions = dict(zip(self.agents, self.segments.act_batch(segments), strict=True))
+        if due:
+            world, base = self.coordinator.plan(segments, obs)
+            self._action = base if self.plan_frame == "base" and self.env_frame == "base" else world
+            if self.relay is not None:
+                self.relay.plan(base)
+        actions[COORDINATOR] = self._action
+        return actions
+
+
+def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "cpu", subgoal_frame: str = "world",
+                      subgoal_period: int = 10, goal_tolerance: float = 0.05) -> HierarchicalController:
+    """A DQN coordinator checkpoint and the local policy it embeds, for an env of ``subgoal_frame`` (and, with a
+    relay, that env's ``subgoal_period`` and ``goal_tolerance``, if not the defaults)."""
+    _check_frame(subgoal_frame)
+    coordinator = DQNCoordinator(checkpoint, num_segments)
+    if coordinator.num_segments != num_segments:
+        raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {coordinator.num_segments} "
+                         f"segments, got {num_segments}")
+    local = LocalController(checkpoint, num_segments, device, kind="hierarchical")
+    return HierarchicalController(coordinator, local, num_segments, coordinator.subgoal_frame, subgoal_frame,
+                                  subgoal_period, goal_tolerance)
+
+
+def ik_hierarchy(env, segments: Segments, subgoal_frame: str = "base") -> HierarchicalController:
+    """The IK-oracle coordinator (it reads the true angles and goal of ``env``) over ``segments``.
+
+    ``subgoal_frame="base"``: each segment is handed its target in its own base frame of the plan; ``"world"``:
+    the env's world-frame sub-goals as they are, each segment chasing its point while the segments above it move.
+    A base-frame env always gets base-frame targets.
+    """
+    _check_frame(subgoal_frame)
+    cfg = env.cfg
+    coordinator = IKCoordinator(env)
+    plan_frame = "base" if cfg.subgoal_frame == "base" else subgoal_frame
+    return HierarchicalController(coordinator, segments, cfg.num_segments, plan_frame, cfg.subgoal_frame,
+                                  cfg.subgoal_period, cfg.goal_tolerance)
+
+
+def scripted(env, subgoal_frame: str = "base") -> HierarchicalController:
+    """The classical reference: IK-oracle coordinator + DLS tracking in every segment (no learning)."""
+    return ik_hierarchy(env, DLSSegmentController(env.cfg), subgoal_frame)

@@ -1,0 +1,74 @@
+"""The shared local policy: one rsl-rl actor for every segment of an arm of any N."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from segmented_arm_env.multiagent import segment_agent
+
+from ..checkpoints import policy_from_checkpoint
+
+
+def local_actions(policy, engine) -> torch.Tensor:
+    """(B, N, 6) actions of the shared local policy for every segment of every arm of a batched engine."""
+    obs = engine.segment_observations()
+    b, n, d = obs.shape
+    out = policy(TensorDict({"policy": obs.reshape(b * n, d)}, batch_size=[b * n]))
+    return out.clamp(-1.0, 1.0).reshape(b, n, 6).to(engine.dtype)
+
+
+class LocalController:
+    """The shared local policy for every ``segment_*`` agent of a ``parallel_env`` of any N.
+
+    ``act(observations)`` returns actions for the segments only: the sub-goals come from whoever plays
+    ``coordinator_0`` (add its action to the dict before stepping).
+    """
+
+    def __init__(self, checkpoint: str | Path, num_segments: int, device: str = "cpu", kind: str = "local"):
+        self.policy, self.meta = policy_from_checkpoint(checkpoint, device, kind, num_segments)
+        self.num_segments, self.device = num_segments, device
+        self.agents = [segment_agent(i) for i in range(num_segments)]
+
+    def reset(self) -> None:
+        pass
+
+    @torch.no_grad()
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """(K, D) segment observations -> (K, 6) actions in [-1, 1]."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+        out = self.policy(TensorDict({"policy": x}, batch_size=[x.shape[0]]))
+        return out.clamp(-1.0, 1.0).cpu().numpy()
+
+    def check(self, observations: dict) -> np.ndarray:
+        """(N, D) segment observations from a PettingZoo dict; a ``ValueError`` names what is missing or wrong."""
+        missing = [a for a in self.agents if a not in observations]
+        if missing:
+            raise ValueError(f"observations: missing {missing} (this controller drives {self.num_segments} "
+                             f"segments: {self.agents[0]} .. {self.agents[-1]})")
+        if len(observations) > self.num_segments + 1:  # (more segments than it drives: say so, drop none silently)
+            extra = [a for a in observations if str(a).startswith("segment_") and a not in self.agents]
+            if extra:
+                raise ValueError(f"observations: {extra} beyond the {self.num_segments} segments this controller "
+                                 f"drives: load it with num_segments={self.num_segments + len(extra)}")
+        dim = int(self.meta["obs_dim"])
+        try:
+            obs = np.array([observations[a] for a in self.agents], dtype=np.float32)
+            ok = obs.shape == (self.num_segments, dim) and np.isfinite(obs).all()
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:  # (say which agent's observation is wrong, and how)
+            for a in self.agents:
+                x = np.asarray(observations[a])
+                numeric = x.shape == (dim,) and np.issubdtype(x.dtype, np.number)
+                if not numeric or not np.isfinite(x).all():
+                    got = "NaN or inf" if numeric else f"{x.dtype} of shape {x.shape}"
+                    raise ValueError(f"observations[{a!r}]: expected a finite float array of shape ({dim},), got {got}")
+            raise ValueError(f"observations: expected {self.num_segments} finite float arrays of shape ({dim},)")
+        return obs
+
+    def act(self, observations: dict) -> dict:
+        return dict(zip(self.agents, self.act_batch(self.check(observations)), strict=True))

@@ -1,0 +1,66 @@
+"""Phase 2b: the shared local policy trained on under a coordinator's sub-goal plans (coordinator frozen)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+
+from ..algorithms.dqn import DQNConfig
+from ..checkpoints import load_checkpoint, resolve
+from ..policies.coordinators import STEPS, DQNCoordinator
+from . import local
+from .coordinator import save
+
+
+def finetune_local(checkpoint: str | Path, iterations: int = 0, num_envs: int = 64, seed: int = 0,
+                   log_dir: str = "runs/hierarchical", explore: float = 0.0,
+                   num_segments: int | Sequence[int] | None = None, local_checkpoint: str | None = None,
+                   demonstrations: int = 6) -> dict:
+    """The local policy of a coordinator checkpoint, trained on under its plans.
+
+    ``demonstrations`` DAgger rounds (the hierarchy drives, the IK expert labels every segment state it visits),
+    then ``iterations`` of PPO. Starts from the local policy the coordinator was trained over
+    (``local_checkpoint``, or the source recorded in ``checkpoint``); ``explore`` is the chance that a deciding arm
+    takes a random plan, so the local policy also meets the plans the coordinator might try. An N-agnostic
+    coordinator is fine-tuned on ``num_segments``: one N, or several (DAgger on all of them at once, as many
+    segment rows each; ``num_envs`` arms of the first).
+    Returns the new local checkpoint and a hierarchical checkpoint pairing it with the coordinator.
+    """
+    sizes = [num_segments] if num_segments is None or isinstance(num_segments, int) else list(num_segments)
+    data = load_checkpoint(checkpoint, "coordinator", sizes[0] or 4)
+    agnostic = bool(data.get("agnostic", False))
+    if not agnostic:
+        if len(sizes) > 1:
+            raise ValueError(f"num_segments: a coordinator trained for N={data['num_segments']} fine-tunes on that N "
+                             f"only, got {sizes}; train one with --agnostic for several")
+        sizes = [int(data["num_segments"])]
+    gen = torch.Generator().manual_seed(seed)
+    log = Path(log_dir)
+    start = resolve(local_checkpoint or data.get("local_source", "default"))  # full rsl-rl checkpoint
+
+    def coordinator_for(n: int):
+        coord = DQNCoordinator(checkpoint, n)
+
+        def coordinator(engine) -> torch.Tensor:
+            a = coord.act(engine.tips, engine.goal, coord.reach)
+            rand = torch.randint(len(STEPS), a.shape, generator=gen)
+            return coord.plans(engine, torch.where(torch.rand(a.shape, generator=gen) < explore, rand, a))
+
+        return coord, coordinator
+
+    n = sizes[0]
+    coord, coordinator = coordinator_for(n)
+    result = local.train(num_envs=num_envs, num_segments=n, iterations=iterations, seed=seed,
+                         log_dir=str(log / "local"), resume=str(start), coordinator=coordinator,
+                         demonstrations=demonstrations, terminate_on_success=True,
+                         subgoal_frame=data["env_cfg"].get("subgoal_frame", "world"),
+                         also={m: coordinator_for(m)[1] for m in sizes[1:]})
+    path = log / f"hierarchical_n{n}.pt"
+    qnet = coord.qnet
+    optim = torch.optim.Adam(qnet.parameters())
+    optim.load_state_dict(data["optimizer"])
+    save(path, qnet, optim, int(data["env_steps"]), DQNConfig.from_dict(data["dqn_config"]), int(data["num_segments"]),
+         result["checkpoint"], data["env_cfg"], agnostic)
+    return {**result, "hierarchical_checkpoint": str(path)}

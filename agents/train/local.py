@@ -1,0 +1,94 @@
+"""Phase 1: one shared local policy for every segment, trained with rsl-rl PPO on random sub-goals.
+
+Every segment of every arm is one row of ``LocalSegmentsVecEnv``; one policy over all rows *is* the
+shared-parameter local controller. Optionally the IK expert is first cloned into it by DAgger.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+
+from segmented_arm_env import task
+from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+from ..algorithms.dagger import dagger
+from ..algorithms.ppo import TRAIN_CFG, SegarmRunner, ppo_config
+from ..checkpoints import load_checkpoint
+from ..curves import summary_writer
+from ..experts.ik import SegmentIKExpert
+
+TRAIN_TOLERANCE = 0.03
+TRAIN_ACTION_PENALTY = 0.0
+DEMO_STD = 0.05  # action noise PPO starts from after cloning the IK expert
+DEMO_HOLD = 20  # DAgger: a reached random sub-goal is redrawn after this many more steps within tolerance
+DEMO_STEPS = 48  # DAgger: env steps per round
+
+
+def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",
+                coordinator=None, **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
+    torch.manual_seed(seed)
+    env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed,
+                              coordinator=coordinator, **env_cfg)
+    cfg = ppo_config(seed=seed)
+    meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
+            "subgoals": "random" if coordinator is None else "coordinator",
+            "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
+            "segment_obs": task.SEGMENT_LAYOUT}
+    return SegarmRunner(env, cfg, log_dir, device, meta), env
+
+
+def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
+          log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
+          demonstrations: int = 0, progress: bool = True, also: dict | None = None, **env_cfg) -> dict:
+    """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
+
+    ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
+    DAgger rounds (:func:`~agents.algorithms.dagger.dagger`), then run ``iterations`` of PPO (0: the cloned policy
+    as it is).
+    Training uses a tighter tolerance (``TRAIN_TOLERANCE``) than the 0.05 the policy is evaluated at: the reward
+    pays for being inside the ball, so the policy settles just inside its edge; training on a smaller ball puts
+    that edge well inside the evaluation one. ``also`` (N -> coordinator callable): DAgger on arms of these sizes
+    too, under their coordinators, with as many segment rows each as the main env.
+    """
+    env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
+    env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
+    if demonstrations:
+        env_cfg.setdefault("subgoal_hold", DEMO_HOLD)  # more states on a reached sub-goal: learn to hold still
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, **env_cfg)
+    start = time.time()
+    result = {}
+    if resume:
+        trained_n = load_checkpoint(resume)["infos"].get("num_segments_trained")  # clear error if bad
+        # the critic sees the arm's global state, sized by N: on another N only the actor carries over
+        runner.load(resume, None if trained_n == num_segments else {"actor": True, "iteration": True})
+    if demonstrations:
+        expert = SegmentIKExpert(env.cfg.arm.segment, env.cfg.max_joint_step, device=device, seed=seed)
+        writer = summary_writer(log_dir)
+        envs = [env, *[LocalSegmentsVecEnv(max(1, num_envs * num_segments // n), num_segments=n, device=device,
+                                           seed=seed + 1 + k, coordinator=c, **env_cfg)
+                       for k, (n, c) in enumerate((also or {}).items())]]
+        result["dagger_losses"] = dagger(runner.alg.actor, envs, expert, demonstrations, DEMO_STEPS,
+                                         writer=writer, progress=progress)
+        if writer is not None:
+            writer.close()
+        with torch.no_grad():  # PPO explores around the cloned mean, not with the initial (large) noise
+            runner.alg.actor.distribution.std_param.fill_(DEMO_STD)
+        result["dagger_wall_time_s"] = time.time() - start
+        runner.meta = {**runner.meta, "demonstrations": demonstrations, "ppo_iterations": iterations,
+                       "demonstration_arm_steps": demonstrations * DEMO_STEPS * sum(e.num_arms for e in envs),
+                       "demonstration_segments": [e.num_segments for e in envs]}
+    if iterations:
+        runner.learn(iterations)
+    wall = time.time() - start
+    samples = iterations * TRAIN_CFG["num_steps_per_env"] * env.num_envs
+    path = None
+    if log_dir is not None:
+        path = str(Path(log_dir) / f"model_{runner.current_learning_iteration}.pt")
+        if not iterations:
+            Path(log_dir).mkdir(parents=True, exist_ok=True)
+            runner.save(path)
+    return {"checkpoint": path, "wall_time_s": wall, "segment_samples": samples,
+            "segment_samples_per_s": samples / wall, "iterations": iterations, **result}
