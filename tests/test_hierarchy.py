@@ -230,3 +230,29 @@ def test_coordinator_of_another_action_table_is_refused(coordinator_checkpoint, 
     torch.save(data, path)
     with pytest.raises(ValueError, match="retrain"):
         DQNCoordinator(path, 2)
+
+
+def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeypatch, capsys):
+    """--ship of a coordinator trained for one N installs hierarchical_default_n{N}.pt; only an N-agnostic one
+    replaces hierarchical_default_any.pt (in a scratch copy of the shipped folder)."""
+    import shutil
+
+    from agents import checkpoints
+
+    shipped = tmp_path / "shipped"
+    shutil.copytree(SHIPPED, shipped)
+    before = (shipped / "hierarchical_default_any.pt").read_bytes()
+    monkeypatch.setattr(checkpoints, "SHIPPED", shipped)
+    assert main(["train", "hierarchical", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
+                 "--demonstrations", "1", "--log-dir", str(tmp_path / "h"), "--threads", "1", "--ship"]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{\n") :])
+    assert result["shipped"] == str(shipped / "hierarchical_default_n2.pt")
+    assert (shipped / "hierarchical_default_any.pt").read_bytes() == before
+    assert not agents.load("default", kind="hierarchical", num_segments=2).coordinator.agnostic  # the new one
+    for n in (1, 3, 4):  # every other N: the N-agnostic default, untouched
+        assert agents.load("default", kind="hierarchical", num_segments=n).coordinator.agnostic
+    assert main(["train", "coordinator", "--agnostic", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
+                 "--log-dir", str(tmp_path / "c"), "--threads", "1", "--ship"]) == 0
+    assert (shipped / "hierarchical_default_any.pt").read_bytes() != before
+    assert agents.load("default", kind="hierarchical", num_segments=3).coordinator.agnostic
