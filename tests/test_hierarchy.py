@@ -256,3 +256,17 @@ def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeyp
                  "--log-dir", str(tmp_path / "c"), "--threads", "1", "--ship"]) == 0
     assert (shipped / "hierarchical_default_any.pt").read_bytes() != before
     assert agents.load("default", kind="hierarchical", num_segments=3).coordinator.agnostic
+
+
+def test_coordinator_fields_name_the_env_observation():
+    from agents.policies.fields import coordinator_fields
+
+    env = sae.parallel_env(num_segments=3)
+    obs, _ = env.reset(seed=2)
+    f, coord = coordinator_fields(3), obs[COORDINATOR]
+    assert coord.shape == (max(s.stop for s in f.values()),)
+    np.testing.assert_allclose(coord[f["tips"]], env.tip_positions.reshape(-1), atol=1e-6)
+    np.testing.assert_allclose(coord[f["ee"]], env.tip_positions[-1], atol=1e-6)
+    np.testing.assert_allclose(coord[f["goal"]], env.goal, atol=1e-6)
+    np.testing.assert_allclose(coord[f["subgoals"]], env.subgoals.reshape(-1), atol=1e-6)
+    assert coord[f["acting"]][0] == 1.0  # the coordinator acts at reset

@@ -73,9 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", default="cpu")
     t.add_argument("--threads", type=POSITIVE, default=2, help="torch CPU threads")
     t.add_argument("--ship", action="store_true",
-                   help="copy the final checkpoint into the package as 'default' (coordinator: for this "
-                        "--num-segments, or for every N with --agnostic; hierarchical: for every N; flat: PPO, "
-                        "for its N)")
+                   help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
+                        "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N)")
     e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
     # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
     e.add_argument("checkpoint", help="a checkpoint file, 'default' for the one shipped in the package, or "
@@ -139,7 +138,3 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # bad input (a checkpoint, a size, a path): said in one line, exit status 2
         print(f"segarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
