@@ -9,11 +9,14 @@ import torch
 
 import agents
 import segmented_arm_env as sae
+from agents.algorithms.dqn import DQNConfig, epsilon
 from agents.checkpoints import SHIPPED, load_checkpoint
 from agents.cli import main
-from agents.coordinator import STEPS, DQNConfig, DQNCoordinator, epsilon, train
 from agents.experiments import extend
-from agents.planning import IKPlanner, fabrik, span_range, waypoint
+from agents.experts.fabrik import fabrik, span_range, waypoint
+from agents.experts.ik import IKPlanner
+from agents.policies.coordinators import STEPS, DQNCoordinator
+from agents.train.coordinator import train
 from segmented_arm_env.multiagent import COORDINATOR
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv, TorchArm
 
@@ -184,7 +187,7 @@ def test_n_agnostic_coordinator_runs_on_any_n(tmp_path):
 
 def test_with_subgoals_rebuilds_the_env_observation():
     """The controller's relabelling equals what a subgoal_frame="base" env shows for the same sub-goals."""
-    from agents.hierarchy import with_subgoals
+    from agents.policies.hierarchical import with_subgoals
 
     n = 3
     world = sae.parallel_env(num_segments=n, neighbor_depth=2)
@@ -227,3 +230,43 @@ def test_coordinator_of_another_action_table_is_refused(coordinator_checkpoint, 
     torch.save(data, path)
     with pytest.raises(ValueError, match="retrain"):
         DQNCoordinator(path, 2)
+
+
+def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeypatch, capsys):
+    """--ship of a coordinator trained for one N installs hierarchical_default_n{N}.pt; only an N-agnostic one
+    replaces hierarchical_default_any.pt (in a scratch copy of the shipped folder)."""
+    import shutil
+
+    from agents import checkpoints
+
+    shipped = tmp_path / "shipped"
+    shutil.copytree(SHIPPED, shipped)
+    before = (shipped / "hierarchical_default_any.pt").read_bytes()
+    monkeypatch.setattr(checkpoints, "SHIPPED", shipped)
+    assert main(["train", "hierarchical", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
+                 "--demonstrations", "1", "--log-dir", str(tmp_path / "h"), "--threads", "1", "--ship"]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{\n") :])
+    assert result["shipped"] == str(shipped / "hierarchical_default_n2.pt")
+    assert (shipped / "hierarchical_default_any.pt").read_bytes() == before
+    assert not agents.load("default", kind="hierarchical", num_segments=2).coordinator.agnostic  # the new one
+    for n in (1, 3, 4):  # every other N: the N-agnostic default, untouched
+        assert agents.load("default", kind="hierarchical", num_segments=n).coordinator.agnostic
+    assert main(["train", "coordinator", "--agnostic", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
+                 "--log-dir", str(tmp_path / "c"), "--threads", "1", "--ship"]) == 0
+    assert (shipped / "hierarchical_default_any.pt").read_bytes() != before
+    assert agents.load("default", kind="hierarchical", num_segments=3).coordinator.agnostic
+
+
+def test_coordinator_fields_name_the_env_observation():
+    from agents.policies.fields import coordinator_fields
+
+    env = sae.parallel_env(num_segments=3)
+    obs, _ = env.reset(seed=2)
+    f, coord = coordinator_fields(3), obs[COORDINATOR]
+    assert coord.shape == (max(s.stop for s in f.values()),)
+    np.testing.assert_allclose(coord[f["tips"]], env.tip_positions.reshape(-1), atol=1e-6)
+    np.testing.assert_allclose(coord[f["ee"]], env.tip_positions[-1], atol=1e-6)
+    np.testing.assert_allclose(coord[f["goal"]], env.goal, atol=1e-6)
+    np.testing.assert_allclose(coord[f["subgoals"]], env.subgoals.reshape(-1), atol=1e-6)
+    assert coord[f["acting"]][0] == 1.0  # the coordinator acts at reset
