@@ -10,7 +10,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
-from segmented_arm_env import task
+from segmented_arm_env import record
 
 SHIPPED = Path(__file__).parent / "shipped"
 RSL_RL_KINDS = ("local", "flat", "coordinator_ppo")  # rsl-rl's checkpoint format
@@ -73,10 +73,10 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
     if kind not in RSL_RL_KINDS:
         data = data["local"]
     meta = data["infos"]
-    if meta.get("kind", kind) == "local" and meta.get("segment_obs") != task.SEGMENT_LAYOUT:
+    if meta.get("kind", kind) == "local" and meta.get("segment_obs") != record.SEGMENT_LAYOUT:
         raise ValueError(f"checkpoint {resolve(checkpoint, kind, num_segments)}: a local policy trained on segment "
                          f"observations laid out as {meta.get('segment_obs', 'q,error,tip,subgoal')!r}, not as this "
-                         f"version's {task.SEGMENT_LAYOUT!r}: retrain it (segarm train local)")
+                         f"version's {record.SEGMENT_LAYOUT!r}: retrain it (segarm train local)")
     cls, cfg = resolve_class(meta["actor_cfg"])
     dim = int(meta["obs_dim"])
     dummy = TensorDict({"policy": torch.zeros(1, dim)}, batch_size=[1])

@@ -16,6 +16,8 @@ _CHOICES = {
     "reward_mode": ("dense", "sparse", "progress"),
     "action_mode": ("delta", "absolute"),
     "render_mode": (None, "rgb_array", "human"),
+    "obstacle_placement": ("path", "workspace"),
+    "failure_mode": ("stuck", "limp"),
 }
 
 
@@ -54,6 +56,20 @@ class EnvConfig:
     render_width: int = 480
     render_height: int = 480
     arm_kwargs: dict = field(default_factory=dict)
+    # obstacles: random spheres drawn at each reset (after ArmSpec.obstacles, which are always there)
+    num_obstacles: int = 0
+    obstacle_radius: tuple[float, float] = (0.15, 0.35)  # uniform range (m)
+    obstacle_placement: str = "path"  # "path": near the line from the start end effector to the goal; "workspace"
+    max_obstacles: int = 4  # obstacle slots of the coordinator and the state (fixed + random at most this many)
+    obstacle_slots: int = 2  # the nearest obstacles each segment observes
+    collision_penalty: float = 1.0  # reward -= collision_penalty on a step with a collision
+    terminate_on_collision: bool = False
+    self_collision: bool = False  # non-adjacent links count as collisions too
+    # joint failures: random joints failing in each episode
+    joint_failures: int = 0
+    failure_mode: str = "stuck"  # "stuck": keeps its angle; "limp" (MuJoCo only): no actuation
+    failure_step: int = 0  # 0: at reset; k > 0: at a step drawn uniformly in [1, k]
+    observe_failures: bool = False  # segments observe their joints' health flags (1 healthy, 0 failed)
 
     def __post_init__(self) -> None:
         arm = self.arm if self.arm is not None else ArmSpec(num_segments=self.num_segments, **self.arm_kwargs)
@@ -69,7 +85,8 @@ class EnvConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
-        for name in ("neighbor_depth", "subgoal_hold"):
+        for name in ("neighbor_depth", "subgoal_hold", "num_obstacles", "max_obstacles", "obstacle_slots",
+                     "joint_failures", "failure_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
@@ -77,11 +94,42 @@ class EnvConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-        for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty",
-                     "hold_penalty"):
+        for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty", "hold_penalty",
+                     "collision_penalty"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+        for name in ("terminate_on_collision", "self_collision", "observe_failures"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
+        radius = self.obstacle_radius
+        try:
+            lo, hi = (float(x) for x in radius)
+        except (TypeError, ValueError):
+            lo = hi = math.nan
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            raise ValueError(f"obstacle_radius: expected (low, high) with 0 < low <= high (m), got {radius!r}")
+        object.__setattr__(self, "obstacle_radius", (lo, hi))
+        fixed = len(arm.obstacles)
+        if fixed + self.num_obstacles > self.max_obstacles:
+            raise ValueError(f"num_obstacles: {fixed} fixed (ArmSpec.obstacles) + {self.num_obstacles} random "
+                             f"obstacles exceed max_obstacles={self.max_obstacles}")
+        if self.joint_failures > arm.dof:
+            raise ValueError(f"joint_failures: expected at most {arm.dof} (the arm's joints), "
+                             f"got {self.joint_failures}")
+        if self.failure_mode == "limp" and self.backend != "mujoco":
+            raise ValueError("failure_mode: 'limp' (the joint moves under gravity) needs backend='mujoco'; the "
+                             "kinematic backend has only 'stuck'")
+
+    @property
+    def obstacle_slots_exist(self) -> bool:
+        """Whether observations and the state carry obstacle slots (random or fixed obstacles configured)."""
+        return self.num_obstacles > 0 or len(self.arm.obstacles) > 0
+
+    @property
+    def health_in_state(self) -> bool:
+        """Whether the state carries the joints' health flags."""
+        return self.joint_failures > 0 or self.observe_failures
 
     def to_dict(self) -> dict:
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("arm", "arm_kwargs")}

@@ -13,14 +13,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import maths
+from . import hazards, maths
 from .config import EnvConfig
-from .record import record_layout
+from .record import Shape, record_layout
 from .tasks import base as terms
 from .tasks import local as random_subgoals
 from .tasks import task_class
 
 Array = Any
+_INF = float("inf")
 
 
 @dataclass
@@ -38,6 +39,8 @@ class StepResult:
     truncated: Array
     unstable: Array
     decided: Array  # the coordinator's action was applied this step
+    collision: Array  # (B,) a link touched an obstacle, the floor or (self_collision) another link this step
+    min_clearance: Array  # (B,) smallest link surface to obstacle surface distance (inf: no obstacle)
 
     def first(self, engine: ArmEngine) -> OneStep:
         """Arm 0's outcome in Python values (what the single envs report)."""
@@ -46,7 +49,8 @@ class StepResult:
         return OneStep(s_reward, float(self.coordinator_reward[0]), float(self.global_reward[0]),
                        float(self.distance[0]), bool(self.success[0]), sub_d, sub_r, bool(self.terminated[0]),
                        bool(self.truncated[0]), bool(self.unstable[0]), bool(self.decided[0]),
-                       engine.coordinated and bool(engine.decision[0]))
+                       engine.coordinated and bool(engine.decision[0]), bool(self.collision[0]),
+                       float(self.min_clearance[0]), engine.failed_joints)
 
 
 class OneStep(NamedTuple):
@@ -64,6 +68,9 @@ class OneStep(NamedTuple):
     unstable: bool
     decided: bool  # the coordinator's action was applied this step
     acting: bool  # ... and its next one will be
+    collision: bool
+    min_clearance: float
+    failed_joints: tuple
 
 
 class ArmEngine:
@@ -105,7 +112,7 @@ class ArmEngine:
         lo, hi = arm.segment.lower, arm.segment.upper
         uniform = bool(np.all(lo == lo[0]) and np.all(hi == hi[0]))
         self.limits = (float(lo[0]), float(hi[0])) if uniform else (self.lower, self.upper)
-        self.layout = record_layout(self.n, config.neighbor_depth)
+        self.layout = record_layout(*Shape.of(config))
         # every observation as a gather from the record ("world": tips and world sub-goals, for one transform)
         self.tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
             ("segment", self.layout.segment.reshape(-1)), ("coordinator", self.layout.coordinator),
@@ -138,6 +145,7 @@ class ArmEngine:
         self.prev_dist = zeros(b, n + 1)
         self._false = zeros(b, dtype=xp.bool)  # shared, never written: "no arm"
         self._chain = None
+        hazards.init(self)
         self.refresh()
 
     def _views(self) -> None:
@@ -151,6 +159,7 @@ class ArmEngine:
         self._both_local = rec[:, sl["tip_local"].start : sl["subgoal_local"].stop].reshape(self.b, 2, n, 3)
         self._errors = rec[:, self.layout.distances].reshape(self.b, n + 1, 3) if self.subgoals \
             else self.goal_error[:, None]
+        hazards.views(self)
         if self.xp is np:  # scratch for the world -> base frame transform (rows: (B, 2, N, 1, 3) views)
             rel = np.empty((self.b, 2, n, 3))
             self._numpy_buffers = (np.empty((self.b, 6 * n)), rel, rel[..., None, :], self._both_local[..., None, :])
@@ -159,7 +168,11 @@ class ArmEngine:
         return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
 
     def __getstate__(self):  # the views are rebuilt on load, so they keep sharing the record's memory
-        return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names)}
+        shape = self.layout.shape
+        record_views = [name for name, inside in (("spheres", shape.max_obstacles), ("sphere_present",
+                        shape.max_obstacles), ("seg_obstacles", shape.max_obstacles), ("health", shape.health))
+                        if inside]
+        return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names, *record_views)}
 
     _view_names = ("q", "tips", "goal", "subgoal_world", "subgoal_local", "tip_local", "error", "goal_error",
                    "_errors", "_both_local", "frames", "bases", "_chain", "_chain_tips", "_base_rt",
@@ -187,7 +200,10 @@ class ArmEngine:
             self.tips[ids] = chain[:, 1:, :3, 3]
             self.tip_local[ids] = maths.to_local(self.bases[ids], self.tips[ids]) if local is None else local
             return
-        chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
+        if self.checks:
+            chain, local, self.points = self.chain_frames_fn(q.reshape(self.b, 6 * self.n), joints=True)
+        else:
+            chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
         if chain is not self._chain:  # (the single env's FK returns the same live view every time)
             self._chain, self.frames, self.bases = chain, chain[:, 1:], chain[:, :-1]
             self._chain_tips = chain[:, 1:, :3, 3]
@@ -204,6 +220,8 @@ class ArmEngine:
         """Recompute everything derived from the angles and sub-goals after editing them in place."""
         self._kinematics(self.q)
         self._frame_subgoals()
+        if self.checks:
+            hazards.check(self, self.points, count=False)
 
     def _frame_subgoals(self, ids: Array | None = None) -> None:
         """Tips and sub-goals into the frames they are not held in; the errors (sub-goal - tip, goal - end effector);
@@ -238,12 +256,19 @@ class ArmEngine:
         lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
         return lo + self.uniform((k, dof)) * (hi - lo)
 
+    def start_angles(self, k: int) -> Array:
+        """(k, N, 6) initial joint angles: uniform within ``init_noise`` of straight, clipped to the range."""
+        noise = self.cfg.init_noise
+        return maths.clip(self.xp, (self.uniform((k, self.n, 6)) * 2.0 - 1.0) * noise, *self.limits)
+
     def end_effectors(self, q: Array) -> Array:
         """(k, 3) end-effector positions of the configurations ``q`` (k, 6N)."""
         return self.chain_frames_fn(q)[0][:, -1, :3, 3]
 
-    def reset(self, ids: Array | None = None, goal: Array | None = None, q: Array | None = None) -> None:
-        """Start new episodes in rows ``ids`` (all rows when None); optional fixed goal (k, 3) / angles (k, N, 6)."""
+    def reset(self, ids: Array | None = None, goal: Array | None = None, q: Array | None = None,
+              spheres: Array | None = None, failed: Array | None = None) -> None:
+        """Start new episodes in rows ``ids`` (all rows when None); optional fixed goal (k, 3), angles (k, N, 6),
+        obstacles (k, M, 4) in place of the random ones, failed joints (k, 6N) mask in place of the random ones."""
         xp, n = self.xp, self.n
         if ids is None:
             ids = xp.arange(self.b, device=self.device)
@@ -251,8 +276,7 @@ class ArmEngine:
         if k == 0:
             return
         if q is None:
-            noise = self.cfg.init_noise
-            q = maths.clip(xp, (self.uniform((k, n, 6)) * 2.0 - 1.0) * noise, *self.limits)
+            q = self.start_angles(k)
         self.q_cmd[ids] = q
         self.q[ids] = q
         if self.backend is not None:
@@ -279,6 +303,17 @@ class ArmEngine:
             else:
                 self.subgoal_world[ids] = self.tips[ids]
         self._frame_subgoals(rows)
+        cfg = self.cfg
+        if cfg.max_obstacles or cfg.joint_failures or failed is not None or self.any_failed:
+            start = None
+            if spheres is None and cfg.num_obstacles:  # (the start pose's links, to place obstacles clear of them)
+                start = self.chain_frames_fn(q.reshape(k, 6 * n), joints=True)[2]
+            if failed is None and not cfg.joint_failures:
+                hazards.clear_failures(self, ids)
+            hazards.reset(self, ids, start, spheres, failed)
+            if self.checks:
+                self._kinematics(self.q)
+                hazards.check(self, self.points, count=False)
         if self.progress:
             self._measure_targets(rows)
 
@@ -309,11 +344,17 @@ class ArmEngine:
         clipped actions, the (B,) unstable flags, and the (B, N + 1) distances, reached flags and rewards."""
         cfg = self.cfg
         action = maths.clip(self.xp, segment_actions, -1.0, 1.0)
+        if self.failures_pending:
+            hazards.activate(self)
         self.q_cmd = maths.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
+        if self.any_failed:
+            self.q_cmd = hazards.hold_failed(self, self.q_cmd)
         q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
         self.q[...] = q
         self._kinematics(q)
         self._frame_subgoals()
+        if self.checks:
+            hazards.check(self, self.points)
         dists = self.target_distances()
         reached = dists < cfg.goal_tolerance
         rewards = self._rewards(dists, reached, action)
@@ -325,8 +366,11 @@ class ArmEngine:
         """(B, N + 1) rewards: the task's target terms for every sub-goal and the goal, then its segment terms added
         to the segments' columns."""
         log = self.reward_log if self.log_terms else None
-        rewards = terms.total(self.target_terms, terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance),
-                              None, log)
+        collision = None
+        if self.checks:  # (per segment its own links, for the goal any link)
+            collision = self.xp.concat([self.segment_collision, self.collision[:, None]], axis=1)[:, -dists.shape[1]:]
+        rewards = terms.total(self.target_terms, terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance,
+                                                              None, collision), None, log)
         if self.segment_terms:
             n = self.n
             x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1))
@@ -334,14 +378,14 @@ class ArmEngine:
             rewards = self.xp.concat([segments, rewards[:, n:]], axis=1)
         return rewards
 
-    def _bookkeeping(self, steps, since, acc, decision, success, all_reached, g_reward, unstable):
+    def _bookkeeping(self, steps, since, acc, decision, success, all_reached, g_reward, unstable, collision):
         """One step of an arm's episode and decision counters, for arrays (:meth:`step`) and Python values
         (:meth:`step_one`) alike: returns steps, steps since the decision, whether the coordinator decides next, its
         accumulated and paid reward (the global reward summed over its window, paid when the window closes), and
         the termination and truncation flags."""
         cfg = self.cfg
         steps = steps + 1
-        terminated = self.task.terminated(success)
+        terminated = self.task.terminated(success, collision)
         truncated = (steps >= cfg.max_cycles) | unstable
         if self.coordinated:
             since = since + 1
@@ -360,7 +404,9 @@ class ArmEngine:
             self._apply_subgoals(self.coordinator_subgoals(coordinator_action), decided)
             self.since_decision = self.since_decision * ~decided
         action, unstable, dists, reached, rewards = self._advance(segment_actions)
-        dist, success, g_reward = dists[:, -1], self.task.success(reached[:, -1]), rewards[:, -1]
+        collision = self.collision if self.checks else self._false
+        clean = ~self.collided if self.checks else True
+        dist, success, g_reward = dists[:, -1], self.task.success(reached[:, -1], clean), rewards[:, -1]
         sub_dist = sub_reached = s_reward = None
         if self.subgoals:
             sub_dist, sub_reached, s_reward = dists[:, :n], reached[:, :n], rewards[:, :n]
@@ -369,9 +415,9 @@ class ArmEngine:
         all_reached = sub_reached.all(-1) if self.coordinated else None
         (self.steps, self.since_decision, self.decision, self.coord_acc, c_reward, terminated,
          truncated) = self._bookkeeping(self.steps, self.since_decision, self.coord_acc, self.decision, success,
-                                        all_reached, g_reward, unstable)
+                                        all_reached, g_reward, unstable, collision)
         return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
-                          unstable, decided)
+                          unstable, decided, collision, self.min_clearance)
 
     @property
     def one_step_ok(self) -> bool:
@@ -390,13 +436,14 @@ class ArmEngine:
             self._apply_subgoals(self.coordinator_subgoals(coordinator_action))
         unstable, dists, reached, rewards = self._advance(segment_actions)[1:]
         d, r, hit = dists[0].tolist(), rewards[0].tolist(), reached[0].tolist()
-        success = self.task.success(hit[n])
+        collision, clearance = (bool(self.collision[0]), float(self.min_clearance[0])) if self.checks else (False, _INF)
+        success = self.task.success(hit[n], not (self.checks and self.collided[0]))
         unstable = bool(unstable[0])
         steps, since, decision, acc, c_reward, terminated, truncated = self._bookkeeping(
-            int(self.steps[0]), since, float(self.coord_acc[0]), True, success, all(hit[:n]), r[n], unstable)
+            int(self.steps[0]), since, float(self.coord_acc[0]), True, success, all(hit[:n]), r[n], unstable, collision)
         self.steps[0], self.since_decision[0], self.decision[0], self.coord_acc[0] = steps, since, decision, acc
         return OneStep(r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated, unstable, decided,
-                       decision)
+                       decision, collision, clearance, self.failed_joints)
 
     def target_distances(self) -> Array:
         """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
@@ -458,5 +505,5 @@ class ArmEngine:
 
     def states(self) -> Array:
         """(B, 12N + 4) the centralised state: a view of the record (copy it to keep it)."""
-        self.record[:, self.layout.state_size - 1] = self.steps * (1.0 / self.cfg.max_cycles)
+        self.record[:, self.layout.slices["progress"].start] = self.steps * (1.0 / self.cfg.max_cycles)
         return self.record[:, : self.layout.state_size]

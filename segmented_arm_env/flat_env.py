@@ -18,7 +18,8 @@ from .validation import as_action
 class SegmentedArmReachEnv(gym.Env):
     """Reach a random goal with the whole arm. GoalEnv-style dict observation, for HER.
 
-    ``observation``: joint angles (6N) then every tip position (3N, world frame); ``achieved_goal``: the end
+    ``observation``: joint angles (6N), every tip position (3N, world frame), then the obstacle slots and health
+    flags where the env has them (:meth:`segmented_arm_env.record.Shape.flat`); ``achieved_goal``: the end
     effector; ``desired_goal``: the global goal. Rewards are the task's reward terms on the goal, as in the
     multi-agent env.
     """
@@ -36,31 +37,45 @@ class SegmentedArmReachEnv(gym.Env):
         self._engine = self._arm.engine
         limits = record.bounds(cfg.arm)
         goal = record.box(record.FLAT[1:2], 1, limits)
-        self.observation_space = spaces.Dict(
-            {"observation": record.box(record.FLAT, n, limits), "achieved_goal": goal, "desired_goal": goal}
-        )
+        self.observation_space = spaces.Dict({"observation": record.space(record.Shape.of(cfg).flat(), n, limits),
+                                              "achieved_goal": goal, "desired_goal": goal})
         self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), dtype=np.float32)
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray | float:
-        """Vectorised reward of (..., 3) achieved/desired goals (GoalEnv convention, for HER relabelling)."""
+        """Vectorised reward of (..., 3) achieved/desired goals (GoalEnv convention, for HER relabelling); the
+        collision penalty too where ``info`` (a dict, or an array of them) has ``collision``."""
         d = maths.distance(np.asarray(achieved_goal, dtype=float), np.asarray(desired_goal, dtype=float))
         tol = self.cfg.goal_tolerance
-        return terms.total(self._engine.target_terms, terms.Inputs(d, d < tol, None, tol))
+        collision = None
+        if isinstance(info, dict) and "collision" in info:
+            collision = np.asarray(info["collision"])
+        elif isinstance(info, (list, tuple, np.ndarray)) and len(info) and isinstance(np.ravel(info)[0], dict):
+            collision = np.array([i.get("collision", False) for i in np.ravel(info)]).reshape(np.shape(info))
+        return terms.total(self._engine.target_terms, terms.Inputs(d, d < tol, None, tol, None, collision))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        goal, q = self._arm.parse_options(options)  # (checked before anything changes, the generator included)
+        opts = self._arm.parse_options(options)  # (checked before anything changes, the generator included)
+        saved = self._np_random, self._np_random_seed
         super().reset(seed=seed)
         self._arm.np_random = self.np_random  # one generator: gymnasium's
-        self._engine.reset(goal=goal, q=q)
-        d = float(self._engine.target_distances()[0, -1])
+        try:
+            self._arm.start(opts)
+        except ValueError:
+            self._np_random, self._np_random_seed = saved
+            self._arm.np_random = self._np_random
+            raise
+        e = self._engine
+        d = float(e.target_distances()[0, -1])
         return self._obs(), {"is_success": d < self.cfg.goal_tolerance, "distance_to_goal": d,
-                             "physics_unstable": False}
+                             "physics_unstable": False, "collision": False, "min_clearance": float(e.min_clearance[0]),
+                             "failed_joints": e.failed_joints}
 
     def step(self, action):
         a = as_action(action, self.action_space.shape, "action")
         out = self._engine.step(a.reshape(1, self.cfg.num_segments, 6))
         info = {"is_success": bool(out.success[0]), "distance_to_goal": float(out.distance[0]),
-                "physics_unstable": bool(out.unstable[0])}
+                "physics_unstable": bool(out.unstable[0]), "collision": bool(out.collision[0]),
+                "min_clearance": float(out.min_clearance[0]), "failed_joints": self._engine.failed_joints}
         if out.unstable[0]:
             warnings.warn("MuJoCo became unstable; the episode is truncated (info['physics_unstable'])",
                           RuntimeWarning, stacklevel=2)
@@ -69,7 +84,7 @@ class SegmentedArmReachEnv(gym.Env):
     def _obs(self) -> dict:
         e = self._engine
         return {
-            "observation": np.concatenate([e.q[0].reshape(-1), e.tips[0].reshape(-1)]).astype(np.float32),
+            "observation": e.record[0].take(e.layout.flat_obs).astype(np.float32),
             "achieved_goal": e.tips[0, -1].astype(np.float32),
             "desired_goal": e.goal[0].astype(np.float32),
         }

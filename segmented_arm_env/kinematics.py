@@ -52,6 +52,17 @@ class ArmKinematics:
         """(N + 1, 4, 4): the base (identity), then the tip frames of the last :meth:`update`."""
         return np.array([_EYE, *[f.homogeneous for f in self._frames]])
 
+    def current_joint_points(self) -> np.ndarray:
+        """(6N + 1, 3) every joint origin, then the end effector, of the last :meth:`update`: the ends of the link
+        capsules (link j runs from point j to point j + 1)."""
+        return np.array([*(self.data.oMi[i].translation for i in range(1, self.model.njoints)),
+                         self._frames[-1].translation])
+
+    def joint_points(self, q) -> np.ndarray:
+        """(6N + 1, 3) every joint origin, then the end effector, world frame."""
+        self.update(self._q(q))
+        return self.current_joint_points()
+
     def current_tip_frames(self) -> np.ndarray:
         """(N, 4, 4) tip frames of the last :meth:`update`."""
         return np.array([f.homogeneous for f in self._frames])

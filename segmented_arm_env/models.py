@@ -62,8 +62,13 @@ def build_pinocchio(arm: ArmSpec) -> tuple[pin.Model, list[int]]:
     return model, tips
 
 
-def build_mjspec(arm: ArmSpec) -> mujoco.MjSpec:
-    """The arm as a ``mujoco.MjSpec``: capsule links, hinge joints, position actuators, a site at every tip."""
+OBSTACLE_RGBA = (0.55, 0.3, 0.65, 1.0)
+
+
+def build_mjspec(arm: ArmSpec, obstacle_slots: int = 0) -> mujoco.MjSpec:
+    """The arm as a ``mujoco.MjSpec``: capsule links, hinge joints, position actuators, a site at every tip; the fixed
+    obstacles, and ``obstacle_slots`` more sphere geoms (``obstacle_slot_k``, no contacts until placed) for the
+    obstacles of an episode."""
     seg = arm.segment
     spec = mujoco.MjSpec()
     spec.modelname = f"segmented_arm_{arm.num_segments}"
@@ -82,7 +87,11 @@ def build_mjspec(arm: ArmSpec) -> mujoco.MjSpec:
                        rgba=[0.85, 0.85, 0.8, 1], contype=1, conaffinity=2)
     for k, (x, y, z, r) in enumerate(arm.obstacles):
         world.add_geom(name=f"obstacle_{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[x, y, z], size=[r, 0, 0],
-                       rgba=[0.6, 0.3, 0.3, 1], contype=1, conaffinity=2)
+                       rgba=OBSTACLE_RGBA, contype=1, conaffinity=2)
+    for k in range(obstacle_slots):  # (mocap bodies: moved per episode; a geom of the world would be in its BVH)
+        slot = world.add_body(name=f"obstacle_slot_{k}", mocap=True, pos=[0, 0, -100])
+        slot.add_geom(name=f"obstacle_slot_{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.1, 0, 0],
+                      rgba=[*OBSTACLE_RGBA[:3], 0.0], contype=0, conaffinity=0)
     axes, lo, hi = seg.axis_vectors, seg.lower, seg.upper
     palette = np.array([[0.2, 0.45, 0.8, 1], [0.9, 0.55, 0.15, 1]])
     parent = world
@@ -135,5 +144,5 @@ def _bandwidth_gains(spec: mujoco.MjSpec, bandwidth: float) -> None:
         act.biasprm[:3] = [0.0, -kp, -kv]
 
 
-def build_mujoco(arm: ArmSpec) -> mujoco.MjModel:
-    return build_mjspec(arm).compile()
+def build_mujoco(arm: ArmSpec, obstacle_slots: int = 0) -> mujoco.MjModel:
+    return build_mjspec(arm, obstacle_slots).compile()

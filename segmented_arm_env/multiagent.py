@@ -47,9 +47,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._arm = NumpyArm(cfg)
         self._engine = self._arm.engine
-        limits = record.bounds(cfg.arm, cfg.subgoal_frame)
-        segment_obs = record.segment_space(cfg.arm, cfg.neighbor_depth, limits)
-        self.observation_spaces = {COORDINATOR: record.box(record.COORDINATOR, n, limits)}
+        limits, shape = record.bounds(cfg.arm, cfg.subgoal_frame), record.Shape.of(cfg)
+        segment_obs = record.space(shape.segment(), 1, limits)
+        self.observation_spaces = {COORDINATOR: record.space(shape.coordinator(), n, limits)}
         segment_action = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self.action_spaces = {
             COORDINATOR: spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
@@ -59,7 +59,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         for a in self.segment_agents:
             self.observation_spaces[a] = segment_obs
             self.action_spaces[a] = segment_action
-        self.state_space = record.box(record.STATE, n, limits)
+        self.state_space = record.space(shape.state(), n, limits)
 
     # PettingZoo API --------------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Space:
@@ -150,18 +150,22 @@ class SegmentedArmParallelEnv(ParallelEnv):
         e = self._engine
         if out is None:  # after reset
             dists = e.target_distances()[0]
-            dist, unstable, decided = float(dists[-1]), False, False
+            dist, unstable, decided, collision = float(dists[-1]), False, False, False
             success = dist < self.cfg.goal_tolerance
             sub_d = dists[:-1].tolist()
             sub_r = [d < self.cfg.goal_tolerance for d in sub_d]
             acting = e.coordinated and bool(e.decision[0])
+            clearance, failed = float(e.min_clearance[0]), e.failed_joints
         else:
             dist, success, unstable, decided, acting = out.distance, out.success, out.unstable, out.decided, out.acting
             sub_d, sub_r = out.subgoal_distance, out.subgoal_reached
+            collision, clearance, failed = out.collision, out.min_clearance, out.failed_joints
         infos = {COORDINATOR: {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
+                               "collision": collision, "min_clearance": clearance, "failed_joints": failed,
                                "acting": acting, "decided": decided}}
         for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=True):
             infos[a] = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
+                        "collision": collision, "min_clearance": clearance, "failed_joints": failed,
                         "subgoal_distance": d, "subgoal_reached": r}
         return infos
 

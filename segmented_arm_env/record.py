@@ -60,6 +60,26 @@ STATE = (
     Field("progress", 1, "unit", "steps / max_cycles"),
 )
 """``state()``: a prefix of the record (q, tips and goal first, as centralised critics expect)."""
+OBSTACLE_SLOT = (
+    Field("present", 1, "unit", "1 if the slot holds an obstacle", "seg_obstacles"),
+    Field("centre", 3, "free", "the obstacle's centre, in the segment's base frame", "seg_obstacles"),
+    Field("radius", 1, "positive", "its radius (m)", "seg_obstacles"),
+    Field("clearance", 1, "free", "its surface to the segment's nearest link surface (m)", "seg_obstacles"),
+)
+"""An obstacle slot of a segment (``obstacle_slots`` of them, nearest first, zeros when absent), after its
+neighbour slots."""
+HEALTH = (Field("health", 6, "unit", "its joints' health flags: 1 healthy, 0 failed", "health"),)
+"""With ``observe_failures``, the last field of a segment's observation."""
+COORDINATOR_OBSTACLE = (
+    Field("present", 1, "unit", "1 if the slot holds an obstacle", "obstacle_present"),
+    Field("centre", 3, "free", "the obstacle's centre, world frame", "obstacles"),
+    Field("radius", 1, "positive", "its radius (m)", "obstacles"),
+)
+"""An obstacle slot of the coordinator (``max_obstacles`` of them when the env has obstacle slots)."""
+STATE_OBSTACLE = (Field("obstacle", 4, "free", "x, y, z, r (world frame; zeros when absent)", "obstacles"),)
+STATE_HEALTH = (Field("health", 6, "unit", "every joint's health flag (1 healthy, 0 failed)", "health", True),)
+"""``state()`` appends ``max_obstacles`` :data:`STATE_OBSTACLE` slots when the env has obstacle slots, then
+:data:`STATE_HEALTH` when ``joint_failures > 0`` or ``observe_failures``."""
 FLAT = (
     Field("q", 6, "joint", "joint angles, segment-major", per_segment=True),
     Field("tips", 3, "reach", "every segment tip, world frame", per_segment=True),
@@ -93,16 +113,57 @@ def field_slices(fields: tuple[Field, ...], num_segments: int) -> dict[str, slic
     return out
 
 
-def segment_obs_size(neighbor_depth: int) -> int:
-    return SEGMENT_CORE + 2 * neighbor_depth * SLOT_SIZE
+class Shape(NamedTuple):
+    """What sizes an env's observations: N, the neighbour depth, each segment's obstacle slots, the coordinator's
+    and the state's obstacle slots, whether the state carries health flags, and whether the segments do."""
+
+    num_segments: int
+    depth: int = 1
+    obstacle_slots: int = 0
+    max_obstacles: int = 0
+    health: bool = False
+    observe_health: bool = False
+
+    @classmethod
+    def of(cls, cfg) -> Shape:
+        """The shape of an :class:`~segmented_arm_env.config.EnvConfig` (observed health implies health in the
+        state)."""
+        slots = cfg.obstacle_slots_exist
+        return cls(cfg.num_segments, cfg.neighbor_depth, cfg.obstacle_slots if slots else 0,
+                   cfg.max_obstacles if slots else 0, cfg.health_in_state, cfg.observe_failures)
+
+    def segment(self) -> tuple[tuple[tuple[Field, ...], int], ...]:
+        """A segment's observation as (fields, repeats) groups."""
+        return ((SEGMENT, 1), (SLOT, 2 * self.depth), (OBSTACLE_SLOT, self.obstacle_slots),
+                (HEALTH, int(self.observe_health)))
+
+    def coordinator(self) -> tuple[tuple[tuple[Field, ...], int], ...]:
+        return (COORDINATOR, 1), (COORDINATOR_OBSTACLE, self.max_obstacles)
+
+    def state(self) -> tuple[tuple[tuple[Field, ...], int], ...]:
+        return (STATE, 1), (STATE_OBSTACLE, self.max_obstacles), (STATE_HEALTH, int(self.health))
+
+    def flat(self, vec: bool = False) -> tuple[tuple[tuple[Field, ...], int], ...]:
+        """The Gymnasium env's ``observation`` (``vec``: ``FlatArmVecEnv``'s): its fields, then the obstacle slots and
+        health flags the state has."""
+        return (FLAT_VEC if vec else FLAT, 1), (COORDINATOR_OBSTACLE, self.max_obstacles), \
+            (STATE_HEALTH, int(self.health))
 
 
-def coordinator_obs_size(num_segments: int) -> int:
-    return size(COORDINATOR, num_segments)
+def _groups_size(groups, num_segments: int) -> int:
+    return sum(size(fields, num_segments) * k for fields, k in groups)
 
 
-def state_size(num_segments: int) -> int:
-    return size(STATE, num_segments)
+def segment_obs_size(neighbor_depth: int, obstacle_slots: int = 0, observe_health: bool = False) -> int:
+    return _groups_size(Shape(1, neighbor_depth, obstacle_slots, 0, False, observe_health).segment(), 1)
+
+
+def coordinator_obs_size(num_segments: int, max_obstacles: int = 0) -> int:
+    return _groups_size(Shape(num_segments, max_obstacles=max_obstacles).coordinator(), num_segments)
+
+
+def state_size(num_segments: int, max_obstacles: int = 0, health: bool = False) -> int:
+    return _groups_size(Shape(num_segments, max_obstacles=max_obstacles, health=health).state(), num_segments)
 
 
 def bounds(arm, subgoal_frame: str = "world") -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -113,6 +174,7 @@ def bounds(arm, subgoal_frame: str = "world") -> dict[str, tuple[np.ndarray, np.
     g = r + (np.sqrt(3.0) - 1.0) * seg.reach if subgoal_frame == "base" else r
     return {"joint": (seg.lower - 0.5, seg.upper + 0.5), "reach": (np.array([-r]), np.array([r])),
             "subgoal_world": (np.array([-g]), np.array([g])), "unit": (np.zeros(1), np.ones(1)),
+            "positive": (np.zeros(1), np.array([np.inf])),
             "free": (np.array([-np.inf]), np.array([np.inf]))}
 
 
@@ -128,9 +190,11 @@ def box(fields: tuple[Field, ...], num_segments: int, limits: dict, repeat: int 
     return spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
 
 
-def segment_space(arm, depth: int, limits: dict) -> spaces.Box:
-    own, slots = box(SEGMENT, 1, limits), box(SLOT, 1, limits, 2 * depth)
-    return spaces.Box(np.concatenate([own.low, slots.low]), np.concatenate([own.high, slots.high]), dtype=np.float32)
+def space(groups, num_segments: int, limits: dict) -> spaces.Box:
+    """The float32 ``Box`` of an observation's (fields, repeats) groups (a :class:`Shape`'s)."""
+    boxes = [box(fields, num_segments, limits, k) for fields, k in groups if k]
+    return spaces.Box(np.concatenate([b.low for b in boxes]), np.concatenate([b.high for b in boxes]),
+                      dtype=np.float32)
 
 
 def neighbour_tables(num_segments: int, depth: int) -> tuple[list[int], list[float]]:
@@ -156,17 +220,20 @@ class Record:
     each one gather from the record.
     """
 
-    def __init__(self, num_segments: int, depth: int):
-        n = self.n = num_segments
-        sizes = {"q": 6 * n, "tips": 3 * n, "goal": 3, "subgoal_world": 3 * n, "progress": 1, "tip_local": 3 * n,
-                 "subgoal_local": 3 * n, "error": 3 * n, "goal_error": 3, "acting": 1, "window": 1, "zero": 1,
-                 "one": 1}
+    def __init__(self, shape: Shape):
+        self.shape = shape
+        n, depth, slots, m = shape[:4]
+        self.n = n
+        sizes = {"q": 6 * n, "tips": 3 * n, "goal": 3, "subgoal_world": 3 * n, "progress": 1,
+                 "obstacles": 4 * m, "health": 6 * n * shape.health, "tip_local": 3 * n, "subgoal_local": 3 * n,
+                 "error": 3 * n, "goal_error": 3, "acting": 1, "window": 1, "obstacle_present": m,
+                 "seg_obstacles": n * slots * 6, "zero": 1, "one": 1}
         self.slices, start = {}, 0
         for name, k in sizes.items():
             self.slices[name] = slice(start, start + k)
             start += k
-        self.size, self.state_size = start, self.slices["progress"].stop
-        assert [self.source(f) for f in STATE] == list(sizes)[: len(STATE)] and self.state_size == state_size(n)
+        self.size, self.state_size = start, self.slices["health"].stop
+        assert self.state_size == _groups_size(shape.state(), n)
         self.distances = slice(self.slices["error"].start, self.slices["goal_error"].stop)  # (N + 1) x 3
         zero = start - 2
         index, present = neighbour_tables(n, depth)
@@ -177,10 +244,19 @@ class Record:
             for j, ok in zip(index[i * s : (i + 1) * s], present[i * s : (i + 1) * s], strict=True):
                 row += [c for f in SLOT for c in self._at(self.source(f), f.size * j, f.size)] if ok \
                     else [zero] * SLOT_SIZE
+            row += self._at("seg_obstacles", 6 * slots * i, 6 * slots)
+            if shape.observe_health:
+                row += self._at("health", 6 * i, 6)
             rows.append(row)
-        self.segment = np.array(rows, dtype=np.int64).reshape(n, segment_obs_size(depth))
-        self.coordinator = np.array([c for f in COORDINATOR for c in self._columns(f)], dtype=np.int64)
-        self.flat = np.array([c for f in FLAT_VEC for c in self._columns(f)], dtype=np.int64)
+        self.segment = np.array(rows, dtype=np.int64).reshape(n, _groups_size(shape.segment(), 1))
+        obstacles = [c for k in range(m) for c in (*self._at("obstacle_present", k, 1),
+                                                    *self._at("obstacles", 4 * k, 4))]
+        health = list(self._at("health", 0, 6 * n * shape.health))
+        self.coordinator = np.array([c for f in COORDINATOR for c in self._columns(f)] + obstacles, dtype=np.int64)
+        self.flat_obs = np.array([c for f in FLAT for c in self._columns(f)] + obstacles + health, dtype=np.int64)
+        self.flat = np.array([c for f in FLAT_VEC for c in self._columns(f)] + obstacles + health, dtype=np.int64)
+        assert self.coordinator.shape[0] == _groups_size(shape.coordinator(), n)
+        assert self.flat.shape[0] == _groups_size(shape.flat(True), n)
 
     @staticmethod
     def source(f: Field) -> str:
@@ -210,14 +286,15 @@ class Record:
 
 
 @functools.cache
-def record_layout(num_segments: int, depth: int) -> Record:
-    """The (shared, read-only) :class:`Record` of N segments and a neighbour depth."""
-    return Record(num_segments, depth)
+def record_layout(num_segments: int, depth: int = 1, *shape) -> Record:
+    """The (shared, read-only) :class:`Record` of a :class:`Shape` (N segments, a neighbour depth, ...)."""
+    return Record(Shape(num_segments, depth, *shape))
 
 
 def segment_observations(q: Array, tip_local: Array, sub_local: Array, depth: int) -> Array:
     """(N, D) float32 observations of one arm's segments from their joint angles (N, 6), tips and sub-goals (N, 3)
-    in their own base frames (the layout of :class:`Record`; for code that rewrites observations outside an env)."""
+    in their own base frames (the layout of :class:`Record` with no obstacle or health fields; for code that
+    rewrites observations outside an env)."""
     n = q.shape[0]
     rec = record_layout(n, depth)
     row = rec.empty(np, 1, np.float64, "cpu")

@@ -8,18 +8,24 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .models import build_mjspec
+from .models import OBSTACLE_RGBA, build_mjspec
 from .spec import ArmSpec
 
 GOAL_RGBA = np.array([0.1, 0.8, 0.2, 0.9], dtype=np.float32)
 SUBGOAL_RGBA = np.array([0.9, 0.2, 0.2, 0.6], dtype=np.float32)
+OBSTACLE_RGBA = np.array(OBSTACLE_RGBA, dtype=np.float32)
+COLLISION_RGBA = np.array([1.0, 0.1, 0.05, 1.0], dtype=np.float32)
 
 
-def add_markers(scene: mujoco.MjvScene, goal: np.ndarray, subgoals: np.ndarray | None, radius: float) -> None:
-    """Append a goal sphere and one small sphere per sub-goal to a scene."""
+def add_markers(scene: mujoco.MjvScene, goal: np.ndarray, subgoals: np.ndarray | None, radius: float,
+                obstacles: np.ndarray | None = None, collision: bool = False) -> None:
+    """Append a goal sphere, one small sphere per sub-goal and the obstacles (M, 4) (red on a collision) to a
+    scene."""
     points = [(goal, GOAL_RGBA, 1.5 * radius)]
     if subgoals is not None:
         points += [(p, SUBGOAL_RGBA, radius) for p in subgoals]
+    if obstacles is not None:
+        points += [(o[:3], COLLISION_RGBA if collision else OBSTACLE_RGBA, float(o[3])) for o in obstacles]
     eye = np.eye(3).flatten()
     for pos, rgba, size in points:
         if scene.ngeom >= scene.maxgeom:
@@ -69,17 +75,21 @@ class ArmRenderer:
         self.data.qpos[:] = np.asarray(q, dtype=float).reshape(-1)
         mujoco.mj_kinematics(self.model, self.data)
 
-    def render(self, q: np.ndarray, goal: np.ndarray, subgoals: np.ndarray | None = None) -> np.ndarray | None:
+    def render(self, q: np.ndarray, goal: np.ndarray, subgoals: np.ndarray | None = None,
+               obstacles: np.ndarray | None = None, collision: bool = False) -> np.ndarray | None:
+        """A frame of the pose ``q`` with the goal, the sub-goals and the obstacles (M, 4) present (red while
+        ``collision``)."""
         self._pose(q)
+        markers = (goal, subgoals, self.marker_radius, obstacles, collision)
         if self.render_mode == "human":
-            return self._render_human(goal, subgoals)
+            return self._render_human(markers)
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
         self._renderer.update_scene(self.data, camera=self.camera)
-        add_markers(self._renderer.scene, goal, subgoals, self.marker_radius)
+        add_markers(self._renderer.scene, *markers)
         return self._renderer.render()
 
-    def _render_human(self, goal, subgoals) -> None:
+    def _render_human(self, markers: tuple) -> None:
         """Draw in MuJoCo's passive viewer; without a display, warn once and draw nothing (so that headless tools
         such as gymnasium's ``check_env``, which try every render mode, still run)."""
         if self._viewer is None:
@@ -107,7 +117,7 @@ class ArmRenderer:
                 return None
         with self._viewer.lock():
             self._viewer.user_scn.ngeom = 0
-            add_markers(self._viewer.user_scn, goal, subgoals, self.marker_radius)
+            add_markers(self._viewer.user_scn, *markers)
         self._viewer.sync()
         return None
 

@@ -4,14 +4,25 @@ PettingZoo and Gymnasium views) share."""
 from __future__ import annotations
 
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 
+from . import geometry
 from .backends import MujocoBackend, PinocchioFK
 from .config import EnvConfig
 from .engine import ArmEngine
 from .kinematics import ArmKinematics
 from .validation import as_action, as_point
+
+
+class ResetOptions(NamedTuple):
+    """The checked options of a reset, each None when not given."""
+
+    goal: np.ndarray | None = None  # (1, 3)
+    q: np.ndarray | None = None  # (1, N, 6)
+    obstacles: np.ndarray | None = None  # (1, M, 4)
+    failed: np.ndarray | None = None  # (1, 6N) bool
 
 
 class NumpyArm:
@@ -21,7 +32,8 @@ class NumpyArm:
         self.cfg = cfg
         self.fk = PinocchioFK(cfg.arm)
         self.np_random = np.random.default_rng()
-        backend = MujocoBackend(cfg.arm, cfg.frame_skip) if cfg.backend == "mujoco" else None
+        slots = cfg.max_obstacles - len(cfg.arm.obstacles)
+        backend = MujocoBackend(cfg.arm, cfg.frame_skip, slots) if cfg.backend == "mujoco" else None
         self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.frames_and_local, self.fk.segment_frames,
                                 self.uniform, backend, subgoals=subgoals)
         self.renderer = None
@@ -31,16 +43,52 @@ class NumpyArm:
         return self.np_random.random(shape)
 
     def reset(self, seed: int | None, options: dict | None) -> None:
-        """Reset; ``options`` may fix ``goal`` (3,) and/or initial joint angles ``q`` (6N,); other keys are ignored."""
-        goal, q = self.parse_options(options)
+        """Reset; ``options`` may fix ``goal`` (3,), the initial joint angles ``q`` (6N,), the episode's ``obstacles``
+        (M, 4) in place of the random ones, and ``failed_joints`` (indices 0..6N-1); other keys are ignored."""
+        opts = self.parse_options(options)
+        old = self.np_random
         if seed is not None:
             self.np_random = np.random.default_rng(seed)
-        self.engine.reset(goal=goal, q=q)
+        try:
+            self.start(opts)
+        except ValueError:
+            self.np_random = old
+            raise
 
-    def parse_options(self, options: dict | None) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The reset options' goal (1, 3) and angles (1, N, 6), checked (a ``ValueError`` naming the field)."""
+    def start(self, opts: ResetOptions) -> None:
+        """Reset the engine with checked options. Obstacles given are checked against the start pose and the goal
+        first, drawn as the reset would draw them; a ``ValueError`` leaves the env and its generator as they were."""
+        goal, q = opts.goal, opts.q
+        if opts.obstacles is not None:
+            e, state = self.engine, self.np_random.bit_generator.state
+            try:
+                if q is None:
+                    q = e.start_angles(1)
+                if goal is None:
+                    goal = e.end_effectors(e.task.goal_angles(e, 1)).copy()
+                points = e.chain_frames_fn(q.reshape(1, -1), joints=True)[2].copy()
+                self._check_obstacles(opts.obstacles, points, goal)
+            except ValueError:
+                self.np_random.bit_generator.state = state
+                raise
+        self.engine.reset(goal=goal, q=q, spheres=opts.obstacles, failed=opts.failed)
+
+    def _check_obstacles(self, spheres: np.ndarray, points: np.ndarray, goal: np.ndarray) -> None:
+        r = self.cfg.arm.segment.radius
+        who = "reset options['obstacles']"
+        clear = geometry.link_obstacle_clearance(points, r, spheres)[0].min(axis=0)  # (M,)
+        for k, (sphere, c) in enumerate(zip(spheres[0], clear, strict=True)):
+            if c <= 0.0:
+                raise ValueError(f"{who}[{k}]: {sphere.tolist()} intersects the arm's start pose (clearance {c:.3f})")
+            if np.linalg.norm(sphere[:3]) - sphere[3] <= r:
+                raise ValueError(f"{who}[{k}]: {sphere.tolist()} intersects the arm's base (the origin)")
+            if np.linalg.norm(sphere[:3] - goal[0]) - sphere[3] <= r:
+                raise ValueError(f"{who}[{k}]: {sphere.tolist()} intersects the goal {goal[0].tolist()}")
+
+    def parse_options(self, options: dict | None) -> ResetOptions:
+        """The reset options, checked (a ``ValueError`` naming the field): see :meth:`reset`."""
         options = options or {}
-        goal = q = None
+        goal = q = obstacles = failed = None
         if options.get("goal") is not None:
             goal = as_point(options["goal"], "reset options['goal']", self.cfg.arm.reach)
             tol = self.cfg.goal_tolerance
@@ -58,7 +106,42 @@ class NumpyArm:
             lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper
             if (q < lo).any() or (q > hi).any():
                 raise ValueError("reset options['q']: joint angles outside the joint range")
-        return goal, q
+        if options.get("obstacles") is not None:
+            obstacles = self._parse_obstacles(options["obstacles"])
+        if options.get("failed_joints") is not None:
+            failed = self._parse_failed(options["failed_joints"])
+        return ResetOptions(goal, q, obstacles, failed)
+
+    def _parse_obstacles(self, value) -> np.ndarray:
+        who, room = "reset options['obstacles']", self.cfg.max_obstacles - len(self.cfg.arm.obstacles)
+        arr = np.asarray(value, dtype=object if isinstance(value, str) else None)
+        if arr.dtype.kind not in "biuf":
+            raise ValueError(f"{who}: expected real spheres (x, y, z, r) of shape (M, 4), got {type(value).__name__}")
+        arr = arr.astype(np.float64).reshape(-1, 4) if arr.size == 0 else arr.astype(np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 4:
+            raise ValueError(f"{who}: expected spheres (x, y, z, r) of shape (M, 4), got shape {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{who}: must be finite, got {arr.tolist()}")
+        if (arr[:, 3] <= 0).any():
+            raise ValueError(f"{who}: every radius must be > 0, got {arr[:, 3].tolist()}")
+        if len(arr) > room:
+            raise ValueError(f"{who}: {len(arr)} obstacles, but max_obstacles={self.cfg.max_obstacles} leaves room "
+                             f"for {room} beside the {len(self.cfg.arm.obstacles)} fixed ones")
+        return arr[None]
+
+    def _parse_failed(self, value) -> np.ndarray:
+        who, dof = "reset options['failed_joints']", self.cfg.arm.dof
+        arr = np.asarray(value)
+        if arr.ndim > 1 or arr.dtype.kind not in "biuf" or (arr.size and not np.all(arr == np.round(arr))):
+            raise ValueError(f"{who}: expected a list of joint indices in 0..{dof - 1}, got {value!r}")
+        index = arr.reshape(-1).astype(np.int64)
+        if ((index < 0) | (index >= dof)).any():
+            raise ValueError(f"{who}: joint indices must be in 0..{dof - 1} (6N, segment-major), got {index.tolist()}")
+        if len(set(index.tolist())) != len(index):
+            raise ValueError(f"{who}: a joint is listed twice: {index.tolist()}")
+        mask = np.zeros((1, dof), dtype=bool)
+        mask[0, index] = True
+        return mask
 
     def render(self):
         if self.cfg.render_mode is None:
@@ -70,7 +153,9 @@ class NumpyArm:
             self.renderer = ArmRenderer(self.cfg.arm, self.cfg.render_width, self.cfg.render_height,
                                         self.cfg.render_mode)
         e = self.engine
-        return self.renderer.render(e.q[0], e.goal[0], e.subgoal_world[0] if e.subgoals else None)
+        obstacles = e.spheres[0][e.sphere_present[0] > 0] if e.cfg.max_obstacles else None
+        return self.renderer.render(e.q[0], e.goal[0], e.subgoal_world[0] if e.subgoals else None, obstacles,
+                                    bool(e.collision[0]))
 
     def close(self) -> None:
         if self.renderer is not None:

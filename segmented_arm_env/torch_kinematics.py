@@ -63,14 +63,17 @@ class TorchSegmentFK:
         cols, pos = self.columns(q.T.contiguous())
         return _matrix(cols), pos.T
 
-    def columns(self, q: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
-        """Component-major (6, M) joint angles -> the tip rotation's three columns and its position, each (3, M)."""
+    def columns(self, q: torch.Tensor, joints: list | None = None) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Component-major (6, M) joint angles -> the tip rotation's three columns and its position, each (3, M);
+        every joint's origin (3, M) is appended to ``joints`` when given."""
         m = q.shape[1]
         sin, cos = torch.sin(q), torch.cos(q)
         cols = [self.eye[:, j, None].expand(3, m) for j in range(3)]
         pos = torch.zeros(3, m, dtype=q.dtype, device=q.device)
         for k in range(NUM_JOINTS):
             pos = _translate(pos, cols, self.offsets[k])
+            if joints is not None:
+                joints.append(pos)
             if self.rotations[k] is not None:
                 cols = _columns(_matrix(cols) @ self.rotations[k])
             s, c = sin[k], cos[k]
@@ -135,12 +138,15 @@ class TorchArmFK:
         bottom[..., 3] = 1.0
         return torch.cat([top, bottom], dim=2)
 
-    def frames_and_local(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def frames_and_local(self, q: torch.Tensor, joints: bool = False) -> tuple:
         """(B, 6N) -> the chain's top rows ``[R | t]`` (B, N + 1, 3, 4) (the bottom row of a frame is constant: it is
-        neither stored nor multiplied) and every tip in its segment's base frame (B, N, 3), a by-product."""
+        neither stored nor multiplied) and every tip in its segment's base frame (B, N, 3), a by-product; with
+        ``joints``, also every joint origin then the end effector (B, 6N + 1, 3): the link capsules' end points."""
         b, n = q.shape[0], self.n
         # every segment of every arm at once, component-major and segment-major: column i * B + b
-        cols, pos = self.segment.columns(q.reshape(b, n, NUM_JOINTS).permute(2, 1, 0).reshape(NUM_JOINTS, n * b))
+        local_joints = [] if joints else None
+        cols, pos = self.segment.columns(q.reshape(b, n, NUM_JOINTS).permute(2, 1, 0).reshape(NUM_JOINTS, n * b),
+                                         local_joints)
         # world and local frames, component-major: acc[i, row, col] and local[row, col, i] are (B,) vectors
         acc = torch.empty(n + 1, 3, 4, b, dtype=q.dtype, device=q.device)
         acc[0] = self._base.to(q.dtype)
@@ -151,7 +157,16 @@ class TorchArmFK:
             w, m, top = acc[i], local[..., i, :], acc[i + 1]
             torch.addcmul(torch.addcmul(w[:, 0:1] * m[0:1], w[:, 1:2], m[1:2]), w[:, 2:3], m[2:3], out=top)
             top[:, 3] += w[:, 3]
-        return acc.permute(3, 0, 1, 2), pos.reshape(3, n, b).permute(2, 1, 0)
+        chain, local = acc.permute(3, 0, 1, 2), pos.reshape(3, n, b).permute(2, 1, 0)
+        if not joints:
+            return chain, local
+        # joint k of segment i in the world: R_i p + t_i, with the segment's base frame acc[i] (component-major)
+        p = torch.stack(local_joints).reshape(NUM_JOINTS, 3, n, b)  # (joint, xyz, segment, arm)
+        w = acc[:n]  # (segment, row, col, arm)
+        world = (w[None, :, :, 0] * p[:, 0, :, None] + w[None, :, :, 1] * p[:, 1, :, None]
+                 + w[None, :, :, 2] * p[:, 2, :, None] + w[None, :, :, 3])  # (joint, segment, xyz, arm)
+        points = torch.cat([world.permute(3, 1, 0, 2).reshape(b, n * NUM_JOINTS, 3), chain[:, -1:, :, 3]], dim=1)
+        return chain, local, points
 
     def tip_positions(self, q: torch.Tensor) -> torch.Tensor:
         """(B, 6N) -> (B, N, 3) world tip positions."""

@@ -121,6 +121,8 @@ class ArmVecEnv(VecEnv):
         self.last_success, self.last_distance = out.success, out.distance  # the outcome before the resets
         time_outs = out.truncated & ~out.terminated
         log = {"/distance_to_goal": out.distance.mean()}
+        if self.engine.checks:
+            log["/collision"] = out.collision.float().mean()
         for name, value in self.engine.reward_log.items():  # (the rewards this view pays: segments', or the goal's)
             log[f"/reward/{name}"] = (value[:, : self.num_segments] if self.engine.subgoals and value.shape[1] > 1
                                       else value[:, -1:]).float().mean()
@@ -213,13 +215,13 @@ class FlatArmVecEnv(ArmVecEnv):
     """rsl-rl ``VecEnv`` with one row per arm and 6N actions (the flat baseline on the same task).
 
     Observation ``policy`` (and ``critic``): :data:`segmented_arm_env.record.FLAT_VEC` (joint angles (6N), tips (3N),
-    goal (3), goal - end effector (3)).
+    goal (3), goal - end effector (3)), then the obstacle slots and health flags where the env has them.
     """
 
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):
         super().__init__(num_envs, num_segments, device, seed, subgoals=False, **cfg)
         self.num_actions = 6 * self.num_segments
-        self._table = torch.as_tensor(self.engine.layout.flat, device=self.device)  # record.FLAT_VEC's columns
+        self._table = torch.as_tensor(self.engine.layout.flat, device=self.device)  # record.Shape.flat(vec=True)
         self._buffers = Buffers(self.device)
 
     def get_observations(self) -> TensorDict:

@@ -88,7 +88,7 @@ def test_obstacles_and_floor_collide():
     arm = ArmSpec(num_segments=1, floor=True, obstacles=((0.0, 0.5, 0.9, 0.2),))
     env = sae.parallel_env(arm=arm, backend="mujoco", max_cycles=100)
     backend = env._arm.engine.backend
-    assert backend.model.ngeom == 6 + 2  # links, floor, obstacle
+    assert backend.model.ngeom == 6 + 2 + 3  # links, floor, obstacle, the episode obstacles' slots (4 - 1 fixed)
     env.reset(seed=0, options={"q": np.zeros(6)})
     assert backend.data.ncon == 0, "the straight arm misses the obstacle; its base is mounted on the floor"
     q = np.zeros(6)

@@ -111,9 +111,12 @@ def _size(field) -> str:
 def test_segment_observation_table_is_the_declaration():
     section = _section(README, "### Segment observation")
     rows = _declared_rows(section)
-    assert rows[:-1] == [(f.name, _size(f)) for f in record.SEGMENT], "segment fields as record.SEGMENT declares"
-    name, size = rows[-1]
-    assert name == "neighbour" and size.startswith(str(record.SLOT_SIZE)), rows[-1]
+    assert rows[:-3] == [(f.name, _size(f)) for f in record.SEGMENT], "segment fields as record.SEGMENT declares"
+    (name, size), obstacle, health = rows[-3:]
+    assert name == "neighbour" and size.startswith(str(record.SLOT_SIZE)), rows[-3]
+    assert obstacle == ("obstacle", f"{record.size(record.OBSTACLE_SLOT, 1)} per slot") and health == ("health", "6")
+    line = next(line for line in section.splitlines() if line.startswith("| `obstacle`"))
+    assert re.findall(r"`(\w+)` \((\d+)", line) == [(f.name, str(f.size)) for f in record.OBSTACLE_SLOT], line
     slot = next(line for line in section.splitlines() if line.startswith("| `neighbour`"))
     assert re.findall(r"`(\w+)` \((\d+)", slot) == [(f.name, str(f.size)) for f in record.SLOT], slot
     assert f"{record.SEGMENT_CORE} + {2 * record.SLOT_SIZE} * neighbor_depth" in section
@@ -129,8 +132,10 @@ def test_coordinator_and_state_tables_are_the_declarations():
         elif tables[-1]:
             tables.append([])
     coordinator, state = (_declared_rows("\n".join(t)) for t in tables if t)
-    assert coordinator == [(f.name, _size(f)) for f in record.COORDINATOR]
-    assert state == [(f.name, _size(f)) for f in record.STATE]
+    assert coordinator[:-1] == [(f.name, _size(f)) for f in record.COORDINATOR]
+    assert coordinator[-1] == ("obstacle", f"{record.size(record.COORDINATOR_OBSTACLE, 1)} per slot")
+    assert state[:-2] == [(f.name, _size(f)) for f in record.STATE]
+    assert state[-2:] == [("obstacle", f"{record.size(record.STATE_OBSTACLE, 1)} per slot"), ("health", "6N")]
     for n in (1, 4, 7):
         assert record.coordinator_obs_size(n) == 6 * n + 8 and record.state_size(n) == 12 * n + 4
     assert "`6N + 8`" in README and "`12N + 4`" in README

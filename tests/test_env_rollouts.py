@@ -16,6 +16,8 @@ import torch
 import segmented_arm_env as sae
 
 DATA = Path(__file__).parent / "data" / "env_rollouts.npz"
+INFO_KEYS = {"distance_to_goal", "is_success", "physics_unstable", "acting", "decided", "subgoal_distance",
+             "subgoal_reached"}  # (the keys of the recording; later ones are checked by their own tests)
 STEPS = 40
 PARALLEL = {
     "default": {},
@@ -52,7 +54,7 @@ def _parallel(cfg: dict) -> dict[str, np.ndarray]:
         out["obs"].append(np.concatenate([obs[a].reshape(-1) for a in agents]))
         out["reward"].append([rewards[a] for a in agents])
         out["done"].append([term[a] for a in agents] + [trunc[a] for a in agents])
-        out["info"].append([float(v) for a in agents for k, v in sorted(infos[a].items())])
+        out["info"].append([float(v) for a in agents for k, v in sorted(infos[a].items()) if k in INFO_KEYS])
         out["state"].append(env.state())
     return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
 
@@ -67,7 +69,7 @@ def _flat(cfg: dict) -> dict[str, np.ndarray]:
         out["obs"].append(np.concatenate([obs[k].reshape(-1) for k in sorted(obs)]))
         out["reward"].append([reward])
         out["done"].append([term, trunc])
-        out["info"].append([float(v) for _, v in sorted(info.items())])
+        out["info"].append([float(v) for k, v in sorted(info.items()) if k in INFO_KEYS])
         if term or trunc:
             obs, _ = env.reset(seed=200 + t)
     return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}

@@ -266,7 +266,7 @@ def test_coordinator_fields_name_the_env_observation():
     f, coord = coordinator_fields(3), obs[COORDINATOR]
     assert coord.shape == (max(s.stop for s in f.values()),)
     np.testing.assert_allclose(coord[f["tips"]], env.tip_positions.reshape(-1), atol=1e-6)
-    np.testing.assert_allclose(coord[f["ee"]], env.tip_positions[-1], atol=1e-6)
+    np.testing.assert_allclose(coord[f["end_effector"]], env.tip_positions[-1], atol=1e-6)
     np.testing.assert_allclose(coord[f["goal"]], env.goal, atol=1e-6)
     np.testing.assert_allclose(coord[f["subgoals"]], env.subgoals.reshape(-1), atol=1e-6)
     assert coord[f["acting"]][0] == 1.0  # the coordinator acts at reset

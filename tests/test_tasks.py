@@ -32,7 +32,9 @@ class NearReach(ReachTask):
 
 
 def test_registry_and_defaults():
-    assert {"reach", "local", "reach_near"} <= set(TASKS) and task_class("reach_near") is NearReach
+    assert {"reach", "local", "obstacles", "failures", "reach_near"} <= set(TASKS)
+    assert task_class("reach_near") is NearReach
+    assert sae.make_config(task="obstacles").num_obstacles == 1 and sae.make_config(task="failures").joint_failures == 4
     cfg = sae.make_config(task="reach_near", reward_mode="dense")
     assert (cfg.task, cfg.max_cycles, cfg.reward_mode) == ("reach_near", 25, "dense")  # given options win
     local = sae.make_config(task="local")
@@ -90,7 +92,10 @@ def test_reward_terms_by_mode():
     cfg = sae.make_config(action_penalty=0.1, success_bonus=2.0)
     names = {mode: [t.name for t in ReachTask(cfg.replace(reward_mode=mode)).target_terms()]
              for mode in ("dense", "sparse", "progress")}
-    assert names == {"dense": ["distance", "success"], "sparse": ["sparse"], "progress": ["progress", "success"]}
+    assert names == {"dense": ["distance", "success", "collision"], "sparse": ["sparse", "collision"],
+                     "progress": ["progress", "success", "collision"]}
+    no_penalty = cfg.replace(collision_penalty=0.0)
+    assert [t.name for t in ReachTask(no_penalty).target_terms()] == ["distance", "success"]
     assert [t.name for t in ReachTask(cfg).segment_terms()] == ["action"]  # a zero scale leaves a term out
     d = np.array([[0.01, 0.5]])
     log = {}

@@ -17,9 +17,10 @@ import torch
 from segmented_arm_env import ArmKinematics, ArmSpec
 from segmented_arm_env.config import EnvConfig
 from segmented_arm_env.kinematics import dls_step
+from segmented_arm_env.maths import to_local
 from segmented_arm_env.multiagent import segment_agent
+from segmented_arm_env.record import SEGMENT_FIELDS
 from segmented_arm_env.spec import SegmentSpec
-from segmented_arm_env.task import SEGMENT_FIELDS, to_local
 from segmented_arm_env.torch_kinematics import TorchSegmentFK
 
 

@@ -78,7 +78,7 @@ class FlatController:
                              f"got {coord.shape}")
         q = [np.asarray(observations[a], dtype=np.float32).reshape(-1)[SEGMENT_FIELDS["q"]] for a in self.agents]
         f = coordinator_fields(n)
-        tips, ee, goal = coord[f["tips"]], coord[f["ee"]], coord[f["goal"]]
+        tips, ee, goal = coord[f["tips"]], coord[f["end_effector"]], coord[f["goal"]]
         obs = np.concatenate([*q, tips, goal, goal - ee])
         if obs.shape != (9 * n + 6,) or not np.isfinite(obs).all():
             raise ValueError(f"observations: expected finite segment observations starting with 6 joint angles, "

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from segmented_arm_env import task
+from segmented_arm_env import record
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
 from ..experts.ik import DLSSegmentController, IKCoordinator
@@ -26,9 +26,9 @@ FRAMES = ("world", "base")
 def with_subgoals(obs: np.ndarray, sub_local: np.ndarray) -> np.ndarray:
     """One arm's segment observations (N, D) with every sub-goal replaced by ``sub_local`` (N, 3), each in its
     segment's base frame: the error, the sub-goal and the neighbour slots are recomputed, the rest is kept."""
-    depth = (obs.shape[1] - task.SEGMENT_CORE) // (2 * task.SLOT_SIZE)
+    depth = (obs.shape[1] - record.SEGMENT_CORE) // (2 * record.SLOT_SIZE)
     f = SEGMENT_FIELDS
-    return task.segment_observations(obs[:, f["q"]], obs[:, f["tip"]], sub_local, depth)
+    return record.segment_observations(obs[:, f["q"]], obs[:, f["tip"]], sub_local, depth)
 
 
 class Relay:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from segmented_arm_env import task
+from segmented_arm_env import record
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import dagger
@@ -36,7 +36,7 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
     meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
             "subgoals": "random" if coordinator is None else "coordinator",
             "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
-            "segment_obs": task.SEGMENT_LAYOUT}
+            "segment_obs": record.SEGMENT_LAYOUT}
     return SegarmRunner(env, cfg, log_dir, device, meta), env
 
 

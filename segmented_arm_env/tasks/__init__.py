@@ -10,7 +10,9 @@ file with a class decorated ``@register("name")``, imported here.
 from __future__ import annotations
 
 from .base import TASKS, Task, Term, register, task_class
+from .failures import FailureTask
 from .local import LocalTask
+from .obstacles import ObstacleTask
 from .reach import ReachTask
 
-__all__ = ["TASKS", "LocalTask", "ReachTask", "Task", "Term", "register", "task_class"]
+__all__ = ["TASKS", "FailureTask", "LocalTask", "ObstacleTask", "ReachTask", "Task", "Term", "register", "task_class"]

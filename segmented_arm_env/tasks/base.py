@@ -13,15 +13,17 @@ Array = Any
 
 class Inputs(NamedTuple):
     """What a reward term sees: distances (B, T) to the targets and whether each is reached, the distances of the
-    step before (progress rewards; None where unknown), the goal tolerance, and each segment's effort
-    ``mean(action^2)`` (B, N) (segment terms only). Target terms get T = N + 1 columns: every segment's sub-goal,
-    then the global goal (T = 1 without sub-goals); segment terms the first N."""
+    step before (progress rewards; None where unknown), the goal tolerance, each segment's effort
+    ``mean(action^2)`` (B, N) (segment terms only), and the collisions (None while nothing is checked). Target
+    terms get T = N + 1 columns: every segment's sub-goal, then the global goal (T = 1 without sub-goals); segment
+    terms the first N."""
 
     dist: Array
     reached: Array
     prev_dist: Array | None
     tolerance: float
     effort: Array | None = None
+    collision: Array | None = None  # (B, T): a collision this step (a segment's own links; any for the goal)
 
 
 class Term(NamedTuple):
@@ -62,6 +64,11 @@ def progress(x: Inputs) -> Array:
     return progress_potential(x.prev_dist, x.tolerance) - progress_potential(x.dist, x.tolerance)
 
 
+def collided(x: Inputs) -> Array | None:
+    """1 on a step with a collision (None while nothing is checked: the term is left out)."""
+    return x.collision
+
+
 def effort(x: Inputs) -> Array:
     """``mean(action^2)`` of the segment's commands."""
     return x.effort
@@ -73,10 +80,15 @@ def effort_at_target(x: Inputs) -> Array:
 
 
 def total(terms: tuple[Term, ...], x: Inputs, start: Array | None = None, log: dict | None = None) -> Array:
-    """``start + sum(scale * fn(x))`` in the terms' order (``log``: each scaled term, by name)."""
+    """``start + sum(scale * fn(x))`` in the terms' order, leaving out terms that return None (``log``: each scaled
+    term, by name)."""
     out = start
     for name, scale, fn, _ in terms:
-        value = fn(x) if scale == 1.0 else fn(x) * scale
+        value = fn(x)
+        if value is None:
+            continue
+        if scale != 1.0:
+            value = value * scale
         if log is not None:
             log[name] = value
         out = value if out is None else out + value
@@ -106,6 +118,7 @@ class Task:
             terms = (Term("progress", cfg.progress_scale, progress), Term("success", cfg.success_bonus, reached))
         else:
             terms = (Term("distance", -1.0, distance), Term("success", cfg.success_bonus, reached))
+        terms += (Term("collision", -cfg.collision_penalty, collided),)
         return tuple(t for t in terms if t.scale != 0.0)
 
     def segment_terms(self) -> tuple[Term, ...]:
@@ -118,11 +131,12 @@ class Task:
         """Random valid configurations: their end effectors are always reachable goals."""
         return engine.sample_q(k, 6 * engine.n)
 
-    def success(self, goal_reached):
-        return goal_reached
+    def success(self, goal_reached, clean):
+        """The goal reached with no collision in the episode so far (``clean``)."""
+        return goal_reached & clean
 
-    def terminated(self, success):
-        return success & self.cfg.terminate_on_success
+    def terminated(self, success, collision):
+        return (success & self.cfg.terminate_on_success) | (collision & self.cfg.terminate_on_collision)
 
 
 TASKS: dict[str, type[Task]] = {}

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from .base import Task, register
 
+__all__ = ["ReachTask", "register"]
+
 
 @register("reach")
 class ReachTask(Task):

@@ -1,0 +1,241 @@
+"""Obstacles and joint failures on the engine (any task, every view): placement at reset, collision checks and
+the segments' obstacle slots each step, failures activated and held.
+
+Obstacles are spheres ``(x, y, z, r)``: first the fixed ones of ``ArmSpec.obstacles``, then ``num_obstacles``
+random ones per episode (or those given to ``reset``), in ``max_obstacles`` slots with presence flags. Links are
+capsules between consecutive joint origins (the last ending at the end effector) with the model's link radius. A
+collision is a link within 0 of an obstacle, of the floor (``ArmSpec.floor``; the base link excepted: it stands on
+it) or, with ``self_collision``, of a non-adjacent link. Failed joints keep their angle (``"stuck"``) or go limp
+(``"limp"``, MuJoCo: the backend removes their actuation).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import geometry, maths
+
+Array = Any
+MARGIN = 0.05  # a placed obstacle keeps this far (surface to surface) from the start pose, the base and the goal
+CANDIDATES = 32  # placements tried per obstacle (vectorised); the first valid one is kept
+
+
+def init(engine) -> None:
+    """The obstacle and failure state of ``engine`` (arrays of B rows; record views where the record has slots)."""
+    xp, b, cfg, arm = engine.xp, engine.b, engine.cfg, engine.cfg.arm
+    m, dof = cfg.max_obstacles, arm.dof
+    engine.fixed_obstacles = engine.asarray(np.asarray(arm.obstacles, dtype=float).reshape(-1, 4))
+    if engine.layout.shape.max_obstacles == 0:  # (no slots in the record: obstacles given at reset live here)
+        engine.spheres = xp.zeros((b, m, 4), dtype=engine.dtype, device=engine.device)
+        engine.sphere_present = xp.zeros((b, m), dtype=engine.dtype, device=engine.device)
+    if not engine.layout.shape.health:
+        engine.health = xp.ones((b, dof), dtype=engine.dtype, device=engine.device)
+    engine.frozen = xp.zeros((b, dof), dtype=engine.dtype, device=engine.device)
+    engine.fail_pending = xp.zeros((b, dof), dtype=xp.bool, device=engine.device)
+    engine.fail_at = xp.zeros((b,), dtype=xp.int64, device=engine.device)
+    engine.collided = xp.zeros((b,), dtype=xp.bool, device=engine.device)
+    engine.link_radius = float(arm.segment.radius)
+    engine.pairs = engine.pair_links = None
+    if cfg.self_collision:
+        pi, pj = (np.asarray(p, dtype=np.int64) for p in geometry.link_pairs(dof))
+        engine.pairs = (engine.asarray(pi, dtype=xp.int64), engine.asarray(pj, dtype=xp.int64))
+        incidence = np.zeros((len(pi), dof))  # which links a pair involves: colliding pairs -> colliding links
+        incidence[np.arange(len(pi)), pi] = incidence[np.arange(len(pj)), pj] = 1.0
+        engine.pair_links = engine.asarray(incidence)
+    engine.static_checks = bool(arm.floor or cfg.self_collision)
+    engine.checks = engine.static_checks or len(arm.obstacles) > 0
+    engine.failures_pending = engine.any_failed = False
+    engine.failed_joints = ()
+    no = xp.zeros((b,), dtype=xp.bool, device=engine.device)
+    engine.collision, engine.segment_collision = no, xp.zeros((b, engine.n), dtype=xp.bool, device=engine.device)
+    engine.min_clearance = xp.full((b,), float("inf"), dtype=engine.dtype, device=engine.device)
+
+
+def views(engine) -> None:
+    """The obstacle and health fields of the record, as views (when the record has them)."""
+    shape, view, rec = engine.layout.shape, engine.layout.view, engine.record
+    if shape.max_obstacles:
+        engine.spheres = view(rec, "obstacles", shape.max_obstacles, 4)
+        engine.sphere_present = view(rec, "obstacle_present", shape.max_obstacles)
+        engine.seg_obstacles = view(rec, "seg_obstacles", engine.n, shape.obstacle_slots, 6)
+    if shape.health:
+        engine.health = view(rec, "health", 6 * engine.n)
+
+
+VIEW_NAMES = ("spheres", "sphere_present", "seg_obstacles", "health")
+
+
+# ---------------------------------------------------------------------------------------------------------- reset
+def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None = None,
+          failed: Array | None = None) -> None:
+    """New obstacles (fixed, then random or the ``spheres`` (k, M', 4) given) and failures (random or the ``failed``
+    (k, 6N) mask given) for the arms ``ids``, whose start pose's link points are ``start_points`` (k, 6N + 1, 3)."""
+    xp, cfg = engine.xp, engine.cfg
+    k, f, m = ids.shape[0], engine.fixed_obstacles.shape[0], cfg.max_obstacles
+    if m:
+        new = xp.zeros((k, m, 4), dtype=engine.dtype, device=engine.device)
+        present = xp.zeros((k, m), dtype=engine.dtype, device=engine.device)
+        if f:
+            new[:, :f] = engine.fixed_obstacles
+            present[:, :f] = 1.0
+        if spheres is not None:
+            given = spheres.shape[1]
+            new[:, f : f + given] = spheres
+            present[:, f : f + given] = 1.0
+        elif cfg.num_obstacles:
+            r = cfg.num_obstacles
+            placed, ok = place(engine, start_points, engine.goal[ids], r)
+            new[:, f : f + r] = placed
+            present[:, f : f + r] = ok * 1.0
+        engine.spheres[ids] = new
+        engine.sphere_present[ids] = present
+        engine.checks = engine.static_checks or bool((engine.sphere_present > 0).any())
+        if engine.backend is not None:  # (MuJoCo: the episode's obstacles in the model's slots)
+            engine.backend.set_obstacles(np.asarray(new[0, f:]), np.asarray(present[0, f:]))
+    engine.collided[ids] = False
+    if cfg.joint_failures or failed is not None:
+        _draw_failures(engine, ids, failed)
+
+
+def place(engine, start_points: Array, goal: Array, count: int) -> tuple[Array, Array]:
+    """``count`` random spheres (k, count, 4) for k arms and whether each was placed (k, count): centres near the
+    straight line from the start end effector to the goal (``obstacle_placement="path"``) or anywhere within reach
+    (``"workspace"``), radii uniform in ``obstacle_radius``; each keeps ``MARGIN`` from the start pose's links, the
+    base and the goal (and from the floor, when there is one). Of ``CANDIDATES`` draws the first valid is kept (a
+    path with no valid draw, as when the goal lies along the start pose, takes a valid workspace draw); none valid
+    leaves the obstacle out (its flag 0)."""
+    xp, cfg = engine.xp, engine.cfg
+    k, c = start_points.shape[0], CANDIDATES
+    lo, hi = cfg.obstacle_radius
+    radius = lo + engine.uniform((k, count, 2 * c)) * (hi - lo)
+    direction = engine.uniform((k, count, c, 3)) * 2.0 - 1.0
+    direction = direction / xp.clip(maths.norm(direction)[..., None], 1e-9, None)
+    centre = direction * (engine.uniform((k, count, c)) ** (1.0 / 3.0) * engine.reach)[..., None]
+    if cfg.obstacle_placement == "path":
+        start = start_points[:, -1]
+        along = 0.25 + 0.5 * engine.uniform((k, count, c))
+        jitter = (engine.uniform((k, count, c, 3)) * 2.0 - 1.0) * 0.1
+        path = start[:, None, None] + along[..., None] * (goal - start)[:, None, None] + jitter
+        centre = xp.concat([path, centre], axis=2)  # (the path draws first, the workspace ones as a fallback)
+    else:
+        radius = radius[..., :c]
+    n_cand = centre.shape[2]
+    cand = xp.concat([centre, radius[..., None]], axis=-1).reshape(k, count * n_cand, 4)
+    clear = geometry.link_obstacle_clearance(start_points, engine.link_radius, cand)  # (k, L, count * n_cand)
+    ok = (xp.min(clear, axis=1) > MARGIN) & (maths.norm(cand[..., :3]) - cand[..., 3] > MARGIN)
+    ok = ok & (maths.norm(cand[..., :3] - goal[:, None]) - cand[..., 3] > MARGIN + engine.link_radius)
+    if cfg.arm.floor:
+        ok = ok & (cand[..., 2] - cand[..., 3] > MARGIN)
+    ok = ok.reshape(k, count, n_cand)
+    first = xp.argmax(ok * 1, axis=-1)  # (the first valid draw; 0 when none is)
+    index = xp.broadcast_to(first[..., None, None], (k, count, 1, 4))
+    chosen = xp.take_along_axis(cand.reshape(k, count, n_cand, 4), index, axis=2)[:, :, 0]
+    return chosen, xp.any(ok, axis=-1)
+
+
+def _draw_failures(engine, ids: Array, failed: Array | None) -> None:
+    xp, cfg, dof = engine.xp, engine.cfg, engine.cfg.arm.dof
+    k = ids.shape[0]
+    if failed is None:  # k random joints per arm: the k smallest of uniform draws
+        draws = engine.uniform((k, dof))
+        ranks = xp.argsort(xp.argsort(draws, axis=-1), axis=-1)
+        failed = ranks < cfg.joint_failures
+    at = (xp.zeros((k,), dtype=xp.int64, device=engine.device) if cfg.failure_step == 0 else
+          xp.clip(xp.astype(engine.uniform((k,)) * cfg.failure_step, xp.int64) + 1, 1, cfg.failure_step))
+    engine.health[ids] = 1.0
+    engine.fail_pending[ids] = failed
+    engine.fail_at[ids] = at
+    engine.failures_pending = bool(xp.any(engine.fail_pending))
+    engine.any_failed = bool(xp.any(engine.health < 0.5))
+    if engine.b == 1:
+        engine.failed_joints = ()
+    if engine.backend is not None and engine.cfg.failure_mode == "limp":
+        engine.backend.set_limp(np.zeros(dof, dtype=bool))
+    activate(engine, at=0)
+
+
+def activate(engine, at: int | None = None) -> None:
+    """Fail the pending joints whose step has come (``at``: that step; default the step about to run): they keep
+    the angle they have now (or go limp on MuJoCo)."""
+    xp = engine.xp
+    step = engine.steps + 1 if at is None else at
+    due = engine.fail_pending & (engine.fail_at == step)[:, None]
+    if not bool(xp.any(due)):
+        return
+    q = engine.q.reshape(engine.b, -1)
+    engine.frozen = xp.where(due, q, engine.frozen)
+    engine.health[...] = engine.health * ~due
+    engine.fail_pending = engine.fail_pending & ~due
+    engine.failures_pending = bool(xp.any(engine.fail_pending))
+    engine.any_failed = True
+    failed = engine.health < 0.5
+    if engine.b == 1:
+        engine.failed_joints = tuple(int(j) for j in xp.nonzero(failed[0])[0].tolist())
+    if engine.backend is not None and engine.cfg.failure_mode == "limp":
+        engine.backend.set_limp(np.asarray(failed[0]))
+
+
+def clear_failures(engine, ids: Array) -> None:
+    """No failure in the arms ``ids`` (a reset without failures)."""
+    if engine.any_failed or engine.failures_pending:
+        engine.health[ids] = 1.0
+        engine.fail_pending[ids] = False
+        engine.any_failed = bool(engine.xp.any(engine.health < 0.5))
+        engine.failures_pending = bool(engine.xp.any(engine.fail_pending))
+        engine.failed_joints = ()
+        if engine.backend is not None and engine.cfg.failure_mode == "limp":
+            engine.backend.set_limp(np.zeros(engine.cfg.arm.dof, dtype=bool))
+
+
+def hold_failed(engine, q_cmd: Array) -> Array:
+    """Commands with every failed joint held at the angle it failed at."""
+    failed = engine.health < 0.5
+    return engine.xp.where(failed, engine.frozen, q_cmd.reshape(engine.b, -1)).reshape(q_cmd.shape)
+
+
+# ---------------------------------------------------------------------------------------------------------- step
+def check(engine, points: Array, count: bool = True) -> None:
+    """Collisions and clearances of the pose whose link points are ``points`` (B, 6N + 1, 3): this step's
+    ``collision`` (B,) and per segment (B, N), ``min_clearance`` (B,) to the obstacles (inf: none), the episode's
+    ``collided`` (unless not ``count``: the pose of a reset), and every segment's nearest obstacles in its obstacle
+    slots of the record."""
+    xp, b, n = engine.xp, engine.b, engine.n
+    r = engine.link_radius
+    present = engine.sphere_present > 0
+    clear = geometry.link_obstacle_clearance(points, r, engine.spheres, present)  # (B, L, M)
+    hit = xp.min(clear, axis=-1) < 0.0  # (B, L)
+    if engine.cfg.arm.floor:
+        floor = geometry.link_floor_clearance(points, r)
+        hit = hit | (floor < 0.0)
+        hit[:, 0] = xp.min(clear[:, 0], axis=-1) < 0.0  # (the base link stands on the floor)
+    if engine.pairs is not None:
+        pairs = geometry.link_link_clearance(points, r, engine.pairs) < 0.0  # (B, P)
+        hit = hit | (xp.astype(pairs, engine.dtype) @ engine.pair_links > 0.0)
+    seg_clear = xp.min(clear.reshape(b, n, 6, -1), axis=2)  # (B, N, M): each segment's nearest link
+    engine.segment_collision = xp.any(hit.reshape(b, n, 6), axis=-1)
+    engine.collision = xp.any(engine.segment_collision, axis=-1)
+    if count:
+        engine.collided = engine.collided | engine.collision
+    engine.min_clearance = xp.min(xp.min(clear, axis=-1), axis=-1)
+    if engine.layout.shape.obstacle_slots:
+        _slots(engine, seg_clear)
+
+
+def _slots(engine, seg_clear: Array) -> None:
+    """Each segment's ``obstacle_slots`` nearest obstacles: [present, centre (its base frame), radius, clearance]."""
+    xp, b, n = engine.xp, engine.b, engine.n
+    slots, m = engine.layout.shape.obstacle_slots, seg_clear.shape[-1]
+    order = xp.argsort(seg_clear, axis=-1)[..., :slots]  # (B, N, min(slots, M)), nearest first
+    k = order.shape[-1]
+    dist = xp.take_along_axis(seg_clear, order, axis=-1)
+    spheres = xp.take_along_axis(xp.broadcast_to(engine.spheres[:, None], (b, n, m, 4)),
+                                 xp.broadcast_to(order[..., None], (b, n, k, 4)), axis=2)
+    here = dist < float("inf")
+    centre = maths.to_local(engine.bases[:, :, None], spheres[..., :3])
+    out = engine.seg_obstacles
+    out[..., :k, 0] = here * 1.0
+    out[..., :k, 1:4] = xp.where(here[..., None], centre, 0.0)
+    out[..., :k, 4] = xp.where(here, spheres[..., 3], 0.0)
+    out[..., :k, 5] = xp.where(here, dist, 0.0)
