@@ -311,9 +311,13 @@ class ArmEngine:
             if failed is None and not cfg.joint_failures:
                 hazards.clear_failures(self, ids)
             hazards.reset(self, ids, start, spheres, failed)
-            if self.checks:
-                self._kinematics(self.q)
-                hazards.check(self, self.points, count=False)
+            if self.checks:  # (the new episodes' clearances and obstacle slots)
+                if rows is None:
+                    self._kinematics(self.q)
+                    hazards.check(self, self.points, count=False)
+                else:
+                    points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
+                    hazards.check(self, points, count=False, rows=ids)
         if self.progress:
             self._measure_targets(rows)
 

@@ -19,7 +19,7 @@ from . import geometry, maths
 
 Array = Any
 MARGIN = 0.05  # a placed obstacle keeps this far (surface to surface) from the start pose, the base and the goal
-CANDIDATES = 32  # placements tried per obstacle (vectorised); the first valid one is kept
+CANDIDATES = 32  # placements tried per obstacle and placement (vectorised); the first valid one is kept
 
 
 def init(engine) -> None:
@@ -36,6 +36,11 @@ def init(engine) -> None:
     engine.fail_pending = xp.zeros((b, dof), dtype=xp.bool, device=engine.device)
     engine.fail_at = xp.zeros((b,), dtype=xp.int64, device=engine.device)
     engine.collided = xp.zeros((b,), dtype=xp.bool, device=engine.device)
+    # the spheres the checks see: absent ones have radius -inf, so every clearance to them is +inf
+    engine.geom_spheres = xp.zeros((b, m, 4), dtype=engine.dtype, device=engine.device)
+    engine.geom_spheres[..., 3] = -float("inf")
+    engine.slot_index = (xp.arange(b, device=engine.device)[:, None, None],
+                         xp.arange(engine.n, device=engine.device)[None, :, None])
     engine.link_radius = float(arm.segment.radius)
     engine.pairs = engine.pair_links = None
     if cfg.self_collision:
@@ -91,6 +96,8 @@ def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None 
             present[:, f : f + r] = ok * 1.0
         engine.spheres[ids] = new
         engine.sphere_present[ids] = present
+        new[..., 3] = xp.where(present > 0, new[..., 3], -float("inf"))
+        engine.geom_spheres[ids] = new
         engine.checks = engine.static_checks or bool((engine.sphere_present > 0).any())
         if engine.backend is not None:  # (MuJoCo: the episode's obstacles in the model's slots)
             engine.backend.set_obstacles(np.asarray(new[0, f:]), np.asarray(present[0, f:]))
@@ -196,46 +203,58 @@ def hold_failed(engine, q_cmd: Array) -> Array:
 
 
 # ---------------------------------------------------------------------------------------------------------- step
-def check(engine, points: Array, count: bool = True) -> None:
-    """Collisions and clearances of the pose whose link points are ``points`` (B, 6N + 1, 3): this step's
-    ``collision`` (B,) and per segment (B, N), ``min_clearance`` (B,) to the obstacles (inf: none), the episode's
-    ``collided`` (unless not ``count``: the pose of a reset), and every segment's nearest obstacles in its obstacle
-    slots of the record."""
-    xp, b, n = engine.xp, engine.b, engine.n
+def check(engine, points: Array, count: bool = True, rows: Array | None = None) -> None:
+    """Collisions and clearances of the pose whose link points are ``points`` (B, 6N + 1, 3) (with ``rows``: of
+    those arms only, ``points`` (k, 6N + 1, 3)): this step's ``collision`` (B,) and per segment (B, N),
+    ``min_clearance`` (B,) to the obstacles (inf: none), the episode's ``collided`` (unless not ``count``: the pose
+    of a reset), and every segment's nearest obstacles in its obstacle slots of the record."""
+    xp, n = engine.xp, engine.n
     r = engine.link_radius
-    present = engine.sphere_present > 0
-    clear = geometry.link_obstacle_clearance(points, r, engine.spheres, present)  # (B, L, M)
-    hit = xp.min(clear, axis=-1) < 0.0  # (B, L)
-    if engine.cfg.arm.floor:
-        floor = geometry.link_floor_clearance(points, r)
-        hit = hit | (floor < 0.0)
-        hit[:, 0] = xp.min(clear[:, 0], axis=-1) < 0.0  # (the base link stands on the floor)
-    if engine.pairs is not None:
-        pairs = geometry.link_link_clearance(points, r, engine.pairs) < 0.0  # (B, P)
-        hit = hit | (xp.astype(pairs, engine.dtype) @ engine.pair_links > 0.0)
-    seg_clear = xp.min(clear.reshape(b, n, 6, -1), axis=2)  # (B, N, M): each segment's nearest link
-    engine.segment_collision = xp.any(hit.reshape(b, n, 6), axis=-1)
-    engine.collision = xp.any(engine.segment_collision, axis=-1)
+    spheres = engine.geom_spheres if rows is None else engine.geom_spheres[rows]
+    b = points.shape[0]
+    clear = geometry.link_obstacle_clearance(points, r, spheres)  # (B, L, M): absent spheres are at +inf
+    seg_clear = clear.reshape(b, n, 6, -1).min(2) if xp is np else xp.min(clear.reshape(b, n, 6, -1), axis=2)
+    nearest = seg_clear.min(-1) if xp is np else xp.min(seg_clear, axis=-1)  # (B, N)
+    segment_hit = nearest < 0.0
+    if engine.cfg.arm.floor or engine.pairs is not None:
+        hit = xp.min(clear, axis=-1) < 0.0  # (B, L)
+        if engine.cfg.arm.floor:  # (the base link stands on the floor: not a collision)
+            floor = geometry.link_floor_clearance(points, r) < 0.0
+            floor[:, 0] = False
+            hit = hit | floor
+        if engine.pairs is not None:
+            pairs = geometry.link_link_clearance(points, r, engine.pairs) < 0.0  # (B, P)
+            hit = hit | (xp.astype(pairs, engine.dtype) @ engine.pair_links > 0.0)
+        segment_hit = xp.any(hit.reshape(b, n, 6), axis=-1)
+    collision = xp.any(segment_hit, axis=-1)
+    clearance = nearest.min(-1) if xp is np else xp.min(nearest, axis=-1)
+    if rows is None:
+        engine.segment_collision, engine.collision, engine.min_clearance = segment_hit, collision, clearance
+    else:
+        engine.segment_collision[rows], engine.collision[rows], engine.min_clearance[rows] = (segment_hit, collision,
+                                                                                              clearance)
     if count:
         engine.collided = engine.collided | engine.collision
-    engine.min_clearance = xp.min(xp.min(clear, axis=-1), axis=-1)
-    if engine.layout.shape.obstacle_slots:
-        _slots(engine, seg_clear)
+    if engine.layout.shape.obstacle_slots and engine.subgoals:
+        _slots(engine, seg_clear, spheres, rows)
 
 
-def _slots(engine, seg_clear: Array) -> None:
+def _slots(engine, seg_clear: Array, spheres: Array, rows: Array | None) -> None:
     """Each segment's ``obstacle_slots`` nearest obstacles: [present, centre (its base frame), radius, clearance]."""
-    xp, b, n = engine.xp, engine.b, engine.n
-    slots, m = engine.layout.shape.obstacle_slots, seg_clear.shape[-1]
-    order = xp.argsort(seg_clear, axis=-1)[..., :slots]  # (B, N, min(slots, M)), nearest first
-    k = order.shape[-1]
-    dist = xp.take_along_axis(seg_clear, order, axis=-1)
-    spheres = xp.take_along_axis(xp.broadcast_to(engine.spheres[:, None], (b, n, m, 4)),
-                                 xp.broadcast_to(order[..., None], (b, n, k, 4)), axis=2)
+    xp = engine.xp
+    k = min(engine.layout.shape.obstacle_slots, seg_clear.shape[-1])
+    order = xp.argsort(seg_clear, axis=-1)[..., :k]  # (B, N, k), nearest first
+    arms, segs = engine.slot_index
+    if rows is not None:
+        arms = xp.arange(rows.shape[0], device=engine.device)[:, None, None]
+    dist = seg_clear[arms, segs, order]
+    nearest = spheres[arms, order]  # (B, N, k, 4)
+    bases = engine.bases if rows is None else engine.bases[rows]
+    centre = maths.to_local(bases[:, :, None], nearest[..., :3])
     here = dist < float("inf")
-    centre = maths.to_local(engine.bases[:, :, None], spheres[..., :3])
-    out = engine.seg_obstacles
-    out[..., :k, 0] = here * 1.0
-    out[..., :k, 1:4] = xp.where(here[..., None], centre, 0.0)
-    out[..., :k, 4] = xp.where(here, spheres[..., 3], 0.0)
-    out[..., :k, 5] = xp.where(here, dist, 0.0)
+    block = xp.concat([xp.astype(here[..., None], engine.dtype), centre, nearest[..., 3:], dist[..., None]], axis=-1)
+    block = xp.where(here[..., None], block, 0.0)
+    if rows is None:
+        engine.seg_obstacles[:, :, :k] = block
+    else:
+        engine.seg_obstacles[rows, :, :k] = block

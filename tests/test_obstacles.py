@@ -151,8 +151,8 @@ def test_single_env_and_batch_agree_on_collisions():
             e.q[...] = q
             e.refresh()
             batch.record[...] = torch.as_tensor(e.record)
-            batch.spheres[...], batch.sphere_present[...] = torch.as_tensor(e.spheres), torch.as_tensor(
-                e.sphere_present)
+            for name in ("spheres", "sphere_present", "geom_spheres"):
+                getattr(batch, name)[...] = torch.as_tensor(getattr(e, name))
             batch.checks = True
             batch.refresh()
             assert bool(e.collision[0]) == bool(batch.collision[0])
@@ -258,7 +258,7 @@ def test_bad_reset_options_leave_the_env_as_it_was(options, match):
     twin = sae.parallel_env(num_segments=2, num_obstacles=1)
     env.reset(seed=3)
     twin.reset(seed=3)
-    if "goal" in options:
+    if "obstacles" in options:  # (from the straight pose)
         options = {**options, "q": np.zeros(12)}
     with pytest.raises(ValueError, match=r"reset options\['(obstacles|failed_joints)'\].*(" + match + ")"):
         env.reset(options=options)
