@@ -198,3 +198,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
     def subgoals(self) -> np.ndarray:
         """(N, 3) current world-frame sub-goals."""
         return self._engine.subgoal_world[0].copy()
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        """(M, 4) the episode's obstacles (fixed, then random or given), world frame: x, y, z, r."""
+        e = self._engine
+        return e.spheres[0][e.sphere_present[0] > 0].copy()

@@ -29,13 +29,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="segarm", description="Hyper-redundant segmented arm: envs, agents, benchmarks.")
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="rollouts of the shipped hierarchical policy: success table and a GIF")
-    d.add_argument("--controller", choices=["hierarchical", "scripted"], default="hierarchical",
-                   help="hierarchical: shipped DQN coordinator + local policy; scripted: the classical IK reference")
+    d.add_argument("--controller", choices=["hierarchical", "scripted", "avoid"], default="hierarchical",
+                   help="hierarchical: shipped DQN coordinator + local policy; scripted: the classical IK reference; "
+                        "avoid: its obstacle-aware variant")
     d.add_argument("--num-segments", type=POSITIVE, default=4)
     d.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic")
     d.add_argument("--episodes", type=POSITIVE, default=5)
     d.add_argument("--seed", type=NON_NEGATIVE, default=0)
     d.add_argument("--gif", default="demo.gif", help="output GIF/MP4 path ('' to skip)")
+    d.add_argument("--num-obstacles", type=NON_NEGATIVE, default=0,
+                   help="random spheres in the way of every episode (the controllers do not observe them)")
     t = sub.add_parser("train", help="train a policy (rsl-rl PPO; TensorBoard logs, checkpoints, learning curve)")
     t.add_argument("what", choices=["local", "coordinator", "hierarchical", "flat"],
                    help="local: the shared segment policy on random sub-goals (rsl-rl PPO); coordinator: the DQN "
@@ -78,11 +81,16 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
     # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
     e.add_argument("checkpoint", help="a checkpoint file, 'default' for the one shipped in the package, or "
-                                      "'scripted' (--task reach) for the classical IK reference")
-    e.add_argument("--task", choices=["local", "reach", "hold"], default="local",
+                                      "'scripted' / 'avoid' (--task reach, obstacles, failures) for the classical IK "
+                                      "reference and its obstacle-aware variant")
+    e.add_argument("--task", choices=["local", "reach", "hold", "obstacles", "failures"], default="local",
                    help="local: random sub-goals per segment; hold: move the last sub-goal, hold the others; "
                         "reach: global goals; a hierarchical checkpoint ('default' included) plays every agent, "
-                        "a local one runs under the IK-oracle coordinator")
+                        "a local one runs under the IK-oracle coordinator; obstacles: reach past --num-obstacles "
+                        "spheres in the way (unobserved; success = no collision; adds collision_rate); failures: "
+                        "reach with --joint-failures stuck joints (unobserved)")
+    e.add_argument("--num-obstacles", type=POSITIVE, default=1, help="obstacles: random spheres per episode")
+    e.add_argument("--joint-failures", type=POSITIVE, default=4, help="failures: stuck joints per episode")
     e.add_argument("--num-segments", type=POSITIVE, default=4)
     e.add_argument("--episodes", type=POSITIVE, default=100)
     e.add_argument("--seed", type=NON_NEGATIVE, default=1000)

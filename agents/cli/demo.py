@@ -9,24 +9,36 @@ import segmented_arm_env as sae
 from ..evaluation.protocols import reach_controller
 from ..evaluation.rollout import evaluate, run_episode, summary, table, video_path, write_video
 
+WHAT = {"hierarchical": "shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK, each in its "
+                        "segment's base frame) + the shared local policy in every segment",
+        "scripted": "scripted reference: Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning)",
+        "avoid": "obstacle-aware scripted reference: clearance-keeping DLS-IK oracle + per-segment DLS tracking (no "
+                 "learning)"}
+
 
 def run(args) -> int:
     if args.gif:
         video_path(args.gif)  # (a bad path fails before the rollouts)
-    env = sae.parallel_env(num_segments=args.num_segments, backend=args.backend, render_mode="rgb_array")
     n = args.num_segments
-    scripted = args.controller == "scripted"
-    controller = reach_controller("scripted" if scripted else "default", n)[0](env)
-    what = ("scripted reference: Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning)"
-            if scripted else "shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK, each in its "
-            "segment's base frame) + the shared local policy in every segment")
-    print(f"{what}; {6 * n}-DOF arm ({n} segments, {args.backend} backend)")
-    stats = evaluate(env, controller, args.episodes, seed=args.seed)
+    env = sae.parallel_env(num_segments=n, backend=args.backend, render_mode="rgb_array")
+    scene = sae.parallel_env(num_segments=n, num_obstacles=args.num_obstacles) if args.num_obstacles else None
+    checkpoint = "default" if args.controller == "hierarchical" else args.controller
+    controller = reach_controller(checkpoint, n)[0](env)
+    hazards = f", {args.num_obstacles} obstacle(s) in the way, unobserved" if scene is not None else ""
+    print(f"{WHAT[args.controller]}; {6 * n}-DOF arm ({n} segments, {args.backend} backend{hazards})")
+    stats = evaluate(env, controller, args.episodes, seed=args.seed, scene=scene)
     print(table(stats))
-    print(json.dumps(summary(stats, n)))
+    result = summary(stats, n)
+    if scene is None:
+        del result["collision_rate"]
+    print(json.dumps(result))
     if args.gif:
         frames: list = []
-        run_episode(env, controller, args.seed, frames)
+        options = None
+        if scene is not None:
+            scene.reset(seed=args.seed)
+            options = {"obstacles": scene.obstacles}
+        run_episode(env, controller, args.seed, frames, options)
         print(f"wrote {write_video(frames, args.gif)} ({len(frames)} frames)")
     env.close()
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from ..evaluation.batched import evaluate_batched
-from ..evaluation.protocols import hold_and_move_last, local_subgoals, reach, reach_controller
+from ..evaluation.protocols import hazard_reach, hold_and_move_last, local_subgoals, reach, reach_controller
 from ..policies.local import LocalController
 
 
@@ -20,9 +20,15 @@ def run(args) -> int:
     elif args.task == "hold":
         result = hold_and_move_last(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
                                     progress=progress, **backend)
-    else:  # reach: see reach_controller for who plays which agent
+    elif args.task == "reach":  # see reach_controller for who plays which agent
         make, env_cfg, info = reach_controller(args.checkpoint, n)
         result = {**reach(make, n, args.episodes, args.seed, progress=progress, **env_cfg, **backend), **info}
+    else:  # obstacles, failures: reach with them (the controllers as they are: blind)
+        make, env_cfg, info = reach_controller(args.checkpoint, n)
+        hazard = {"num_obstacles": args.num_obstacles} if args.task == "obstacles" else \
+            {"joint_failures": args.joint_failures}
+        result = {**hazard_reach(make, n, args.episodes, args.task, args.seed, progress=progress, **hazard, **env_cfg,
+                                 **backend), **info}
     result.update(checkpoint=str(args.checkpoint), backend=args.backend)
     if args.json:
         print(json.dumps(result))

@@ -10,11 +10,11 @@ from segmented_arm_env.multiagent import COORDINATOR
 
 from .. import load
 from ..checkpoints import checkpoint_kind
-from ..policies.hierarchical import ik_hierarchy, scripted
+from ..policies.hierarchical import avoiding, ik_hierarchy, scripted
 from ..policies.local import LocalController
 from .rollout import evaluate, summary
 
-__all__ = ["hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
+__all__ = ["HAZARDS", "hazard_reach", "hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
 
 
 def _check_episodes(episodes) -> None:
@@ -87,19 +87,49 @@ def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, prog
     _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, **env_cfg)
     stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress)
-    return {"task": "reach", "seed": seed, **summary(stats, num_segments)}
+    result = {"task": "reach", "seed": seed, **summary(stats, num_segments)}
+    del result["collision_rate"]  # (free space)
+    return result
+
+
+HAZARDS = {"obstacles": {"num_obstacles": 1, "obstacle_placement": "path"},
+           "failures": {"joint_failures": 4, "failure_mode": "stuck"}}
+"""The protocols' defaults: reach past one sphere in the way; reach with four unobserved stuck joints."""
+
+
+def hazard_reach(make_controller, num_segments: int, episodes: int, task: str = "obstacles", seed: int = 0,
+                 observe: bool = False, progress: bool = True, **hazard_cfg) -> dict:
+    """Reach with obstacles or joint failures (``task``, options over :data:`HAZARDS`): success = the goal reached
+    with no collision in the episode. A scene env draws each seed's obstacles and failures, and the controller's
+    env gets them at reset: without obstacle slots (the controller blind to them, as the shipped policies and the
+    scripted reference are), or with them (``observe``). The JSON adds ``collision_rate`` where obstacles exist."""
+    _check_episodes(episodes)
+    cfg = {**HAZARDS[task], **hazard_cfg}
+    scene = sae.parallel_env(num_segments=num_segments, **cfg)
+    play = {k: v for k, v in cfg.items() if k not in ("num_obstacles", "obstacle_placement", "joint_failures")}
+    if observe and cfg.get("num_obstacles"):
+        play["num_obstacles"] = cfg["num_obstacles"]  # (the slots; the obstacles themselves are the scene's)
+    env = sae.parallel_env(num_segments=num_segments, **play)
+    stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress, scene=scene)
+    result = {"task": task, "seed": seed, **summary(stats, num_segments), **{k: cfg[k] for k in HAZARDS[task]}}
+    if not cfg.get("num_obstacles"):
+        del result["collision_rate"]
+    return result
 
 
 def reach_controller(checkpoint: str, num_segments: int) -> tuple:
     """How a checkpoint plays the reach task: ``(make_controller(env), env settings, description)``.
 
-    ``"scripted"``: the classical reference (IK-oracle coordinator + DLS in every segment); a hierarchical
+    ``"scripted"``: the classical reference (IK-oracle coordinator + DLS in every segment); ``"avoid"``: its
+    obstacle-aware variant (:mod:`agents.experts.avoid`); a hierarchical
     checkpoint (``"default"`` included) or a flat one plays every agent (a flat one on its training episode
     length); a local one drives the segments under the IK-oracle coordinator.
     """
     n = num_segments
     if checkpoint == "scripted":
         return scripted, {}, {"coordinator": "ik-oracle", "controller": "scripted"}
+    if checkpoint == "avoid":
+        return avoiding, {}, {"coordinator": "clearance-ik-oracle", "controller": "avoid"}
     kind = checkpoint_kind(checkpoint)
     if kind == "hierarchical":
         controller = load(checkpoint, "hierarchical", n)

@@ -9,6 +9,7 @@ import numpy as np
 from tqdm import tqdm
 
 from segmented_arm_env.bench import markdown_table
+from segmented_arm_env.multiagent import COORDINATOR
 
 
 @dataclass
@@ -18,27 +19,39 @@ class EpisodeStats:
     final_error: float
     steps: int
     subgoals_reached: float  # fraction of segments within tolerance of their sub-goal at the end
+    collided: bool = False  # a collision happened in the episode
 
 
-def run_episode(env, controller, seed: int, frames: list | None = None) -> EpisodeStats:
-    obs, _ = env.reset(seed=seed)
+def run_episode(env, controller, seed: int, frames: list | None = None, options: dict | None = None) -> EpisodeStats:
+    obs, _ = env.reset(seed=seed, options=options)
     controller.reset()
-    steps, infos = 0, {}
+    steps, infos, collided = 0, {}, False
     if frames is not None:
         frames.append(env.render())
     while env.agents:
         obs, _, _, _, infos = env.step(controller.act(obs))
         steps += 1
+        collided = collided or bool(infos[COORDINATOR]["collision"])
         if frames is not None:
             frames.append(env.render())
     segs = [infos[a] for a in infos if a.startswith("segment_")]
     return EpisodeStats(seed, bool(segs[0]["is_success"]), float(segs[0]["distance_to_goal"]), steps,
-                        float(np.mean([s["subgoal_reached"] for s in segs])))
+                        float(np.mean([s["subgoal_reached"] for s in segs])), collided)
 
 
-def evaluate(env, controller, episodes: int, seed: int = 0, progress: bool = True) -> list[EpisodeStats]:
-    return [run_episode(env, controller, seed + k) for k in tqdm(range(episodes), disable=not progress,
-                                                                 desc="episodes", leave=False)]
+def evaluate(env, controller, episodes: int, seed: int = 0, progress: bool = True, scene=None) -> list[EpisodeStats]:
+    """``episodes`` episodes of seeds ``seed, seed + 1, ...``; with ``scene`` (a ``parallel_env`` with obstacles
+    and/or failures), each episode gets the obstacles and failed joints the scene draws for its seed, given to
+    ``env``'s reset (so an env without obstacle slots simulates them unobserved, and every controller meets the
+    same episodes)."""
+    def options(seed_k: int) -> dict | None:
+        if scene is None:
+            return None
+        _, infos = scene.reset(seed=seed_k)
+        return {"obstacles": scene.obstacles, "failed_joints": list(infos[COORDINATOR]["failed_joints"])}
+
+    return [run_episode(env, controller, seed + k, options=options(seed + k))
+            for k in tqdm(range(episodes), disable=not progress, desc="episodes", leave=False)]
 
 
 def summary(stats: list[EpisodeStats], num_segments: int) -> dict:
@@ -48,6 +61,7 @@ def summary(stats: list[EpisodeStats], num_segments: int) -> dict:
         "success_rate": float(np.mean([s.success for s in stats])),
         "mean_final_error": float(np.mean([s.final_error for s in stats])),
         "mean_steps": float(np.mean([s.steps for s in stats])),
+        "collision_rate": float(np.mean([s.collided for s in stats])),
     }
 
 

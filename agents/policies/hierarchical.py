@@ -15,12 +15,14 @@ import numpy as np
 from segmented_arm_env import record
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
+from ..experts.avoid import ClearanceCoordinator
 from ..experts.ik import DLSSegmentController, IKCoordinator
 from .coordinators import DQNCoordinator
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 from .local import LocalController
 
 FRAMES = ("world", "base")
+OBSTACLE_SLOT = record.size(record.COORDINATOR_OBSTACLE, 1)  # (the coordinator's obstacle slots follow its fields)
 
 
 def with_subgoals(obs: np.ndarray, sub_local: np.ndarray) -> np.ndarray:
@@ -118,8 +120,9 @@ class HierarchicalController:
         if COORDINATOR not in observations:
             raise ValueError(f"observations: missing {COORDINATOR!r}")
         obs, size = np.asarray(observations[COORDINATOR]), coordinator_obs_size(self.n)
-        if obs.shape != (size,):
-            raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({size},), got {obs.shape}")
+        if obs.ndim != 1 or obs.shape[0] < size or (obs.shape[0] - size) % OBSTACLE_SLOT:
+            raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({size} + {OBSTACLE_SLOT} per obstacle "
+                             f"slot,) for {self.n} segments, got {obs.shape}")
         if self.relay is not None:
             segments, due = self.relay.step(segments)
         else:
@@ -166,3 +169,11 @@ def ik_hierarchy(env, segments: Segments, subgoal_frame: str = "base") -> Hierar
 def scripted(env, subgoal_frame: str = "base") -> HierarchicalController:
     """The classical reference: IK-oracle coordinator + DLS tracking in every segment (no learning)."""
     return ik_hierarchy(env, DLSSegmentController(env.cfg), subgoal_frame)
+
+
+def avoiding(env) -> HierarchicalController:
+    """The obstacle-aware classical reference: the clearance-keeping IK oracle (it reads the env's obstacles) + DLS
+    tracking in every segment, base-frame sub-goals (no learning)."""
+    cfg = env.cfg
+    return HierarchicalController(ClearanceCoordinator(env), DLSSegmentController(cfg), cfg.num_segments, "base",
+                                  cfg.subgoal_frame, cfg.subgoal_period, cfg.goal_tolerance)

@@ -1,0 +1,66 @@
+"""The obstacle and failure protocols: segarm evaluate --task obstacles|failures, demo --num-obstacles, and the
+obstacle-aware classical reference against the blind one on the same episodes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+import segmented_arm_env as sae
+from agents.cli import main
+from agents.evaluation.protocols import hazard_reach, reach_controller
+from agents.evaluation.rollout import evaluate
+
+
+def _json(capsys, argv: list[str]) -> dict:
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_evaluate_obstacles_and_failures_json(capsys):
+    out = _json(capsys, ["evaluate", "scripted", "--task", "obstacles", "--num-obstacles", "2", "--num-segments",
+                         "2", "--episodes", "3", "--seed", "7", "--json"])
+    assert {"success_rate", "mean_final_error", "episodes", "num_segments", "collision_rate"} <= set(out)
+    assert (out["task"], out["num_obstacles"], out["episodes"], out["num_segments"]) == ("obstacles", 2, 3, 2)
+    out = _json(capsys, ["evaluate", "default", "--task", "failures", "--joint-failures", "2", "--num-segments",
+                         "2", "--episodes", "2", "--json"])
+    assert out["task"] == "failures" and out["joint_failures"] == 2 and "collision_rate" not in out
+
+
+def test_demo_with_an_obstacle(tmp_path, capsys):
+    gif = tmp_path / "d.gif"
+    assert main(["demo", "--num-obstacles", "1", "--episodes", "2", "--num-segments", "2", "--gif", str(gif)]) == 0
+    out = capsys.readouterr().out
+    assert "obstacle(s) in the way" in out and '"collision_rate"' in out and gif.stat().st_size > 0
+
+
+def test_every_controller_meets_the_same_episodes():
+    """The scene draws each seed's obstacles; the blind controllers' env (no obstacle slots) gets them at reset."""
+    scene = sae.parallel_env(num_segments=2, num_obstacles=2)
+    env = sae.parallel_env(num_segments=2)
+    seen = []
+
+    class Record:
+        def reset(self):
+            seen.append((env.goal.copy(), env.obstacles.copy(), env.joint_angles.copy()))
+
+        def act(self, obs):
+            return {a: np.zeros(6, np.float32) for a in env.segment_agents} | {sae.COORDINATOR: env.tip_positions}
+
+    evaluate(env, Record(), 3, seed=20, progress=False, scene=scene)
+    assert env.observation_space("segment_0").shape == (35,)  # blind
+    for k, (goal, obstacles, q) in enumerate(seen):
+        scene.reset(seed=20 + k)
+        assert np.array_equal(goal, scene.goal) and np.array_equal(obstacles, scene.obstacles)
+        assert np.array_equal(q, scene.joint_angles) and len(obstacles) == 2
+
+
+def test_the_obstacle_aware_reference_avoids_what_the_blind_one_hits():
+    results = {}
+    for name in ("scripted", "avoid"):
+        make, cfg, _ = reach_controller(name, 4)
+        results[name] = hazard_reach(make, 4, 30, "obstacles", seed=300, progress=False, **cfg)
+    blind, aware = results["scripted"], results["avoid"]
+    assert blind["collision_rate"] >= 0.2 and aware["collision_rate"] <= 0.1
+    assert aware["success_rate"] >= blind["success_rate"] + 0.15
