@@ -22,6 +22,7 @@ from .tasks import task_class
 
 Array = Any
 _INF = float("inf")
+_tuple_new = tuple.__new__
 
 
 @dataclass
@@ -101,6 +102,8 @@ class ArmEngine:
         self.obs_dtype = xp.float32
         self.task = task_class(config.task)(config)
         self.target_terms = self.task.target_terms()
+        # (the terms without collisions while nothing is checked: the free-space step skips that term entirely)
+        self._free_terms = tuple(t for t in self.target_terms if t.fn is not terms.collided)
         self.segment_terms = self.task.segment_terms() if subgoals else ()
         self.log_terms, self.reward_log = False, {}
         arm = config.arm
@@ -238,6 +241,7 @@ class ArmEngine:
                 self.error[ids] = self.subgoal_local[ids] - self.tip_local[ids]
             self.goal_error[ids] = self.goal[ids] - self.tips[ids, -1]
             return
+        subtract = np.subtract if self.xp is np else maths.subtract  # (numpy's ufunc itself on the hot path)
         if self.subgoals:
             if self.local_subgoals:
                 self.subgoal_world[...] = maths.to_world(self.bases, self.subgoal_local)
@@ -248,8 +252,8 @@ class ArmEngine:
                 self.record.take(self.tables["world"], axis=1, out=world)
                 np.subtract(world.reshape(rel.shape), trans, out=rel)
                 np.matmul(rel_rows, rot, out=local_rows)
-            maths.subtract(self.subgoal_local, self.tip_local, out=self.error)
-        maths.subtract(self.goal, self.tips[:, -1], out=self.goal_error)
+            subtract(self.subgoal_local, self.tip_local, out=self.error)
+        subtract(self.goal, self.tips[:, -1], out=self.goal_error)
 
     def sample_q(self, k: int, dof: int) -> Array:
         """(k, dof) joint angles uniform in the joint range (dof a multiple of 6)."""
@@ -370,11 +374,13 @@ class ArmEngine:
         """(B, N + 1) rewards: the task's target terms for every sub-goal and the goal, then its segment terms added
         to the segments' columns."""
         log = self.reward_log if self.log_terms else None
-        collision = None
         if self.checks:  # (per segment its own links, for the goal any link)
             collision = self.xp.concat([self.segment_collision, self.collision[:, None]], axis=1)[:, -dists.shape[1]:]
-        rewards = terms.total(self.target_terms, terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance,
-                                                              None, collision), None, log)
+            x = terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, collision)
+            rewards = terms.total(self.target_terms, x, None, log)
+        else:  # (tuple.__new__: the hot path skips the named tuple's Python-level constructor)
+            x = _tuple_new(terms.Inputs, (dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, None))
+            rewards = terms.total(self._free_terms, x, None, log)
         if self.segment_terms:
             n = self.n
             x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1))

@@ -109,9 +109,10 @@ class SegmentedArmParallelEnv(ParallelEnv):
                 coord = np.asarray(actions[COORDINATOR])
                 if seg.dtype.kind in _REAL and coord.dtype.kind in _REAL:  # (complex, text...: the slow path says so)
                     seg, coord = seg.astype(np.float64), coord.astype(np.float64, copy=False)
-                    # (one sum for the finiteness of both: a NaN, an inf or an overflow of huge values: the slow path)
+                    # (the finiteness of both from two dot products: a NaN, an inf or an overflow of huge values
+                    # takes the slow path, which says which or accepts them)
                     if seg.shape == self._seg_shape and coord.shape == self._coord_shape \
-                            and math.isfinite(seg.sum() + coord.sum()) and self._coord_ok(coord):
+                            and math.isfinite(np.vdot(seg, seg) + np.vdot(coord, coord)) and self._coord_ok(coord):
                         return seg[None], (coord.astype(np.int64) if self._discrete else coord)[None]
         except (KeyError, TypeError, ValueError):
             pass
@@ -160,13 +161,12 @@ class SegmentedArmParallelEnv(ParallelEnv):
             dist, success, unstable, decided, acting = out.distance, out.success, out.unstable, out.decided, out.acting
             sub_d, sub_r = out.subgoal_distance, out.subgoal_reached
             collision, clearance, failed = out.collision, out.min_clearance, out.failed_joints
-        infos = {COORDINATOR: {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
-                               "collision": collision, "min_clearance": clearance, "failed_joints": failed,
-                               "acting": acting, "decided": decided}}
+        common = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
+                  "collision": collision, "min_clearance": clearance, "failed_joints": failed}
+        infos = {COORDINATOR: {**common, "acting": acting, "decided": decided}}
         for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=True):
-            infos[a] = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
-                        "collision": collision, "min_clearance": clearance, "failed_joints": failed,
-                        "subgoal_distance": d, "subgoal_reached": r}
+            info = infos[a] = common.copy()  # (a copy and two items: half the cost of a literal)
+            info["subgoal_distance"], info["subgoal_reached"] = d, r
         return infos
 
     def state(self) -> np.ndarray:

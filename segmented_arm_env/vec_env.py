@@ -102,6 +102,9 @@ def _usable_device(device) -> torch.device:
     return out
 
 
+LOG_TERMS_EVERY = 8
+
+
 class ArmVecEnv(VecEnv):
     """What the rsl-rl views share: config, engine, episode bookkeeping (one episode length per arm)."""
 
@@ -112,7 +115,7 @@ class ArmVecEnv(VecEnv):
         self.device = _usable_device(device)
         self._arm = TorchArm(self.cfg, num_envs, self.device, seed=seed, subgoals=subgoals)
         self.engine = self._arm.engine
-        self.engine.log_terms = True
+        self._steps, self.engine.log_terms = 0, True  # (reward terms are logged every LOG_TERMS_EVERY-th step)
         self.max_episode_length = self.cfg.max_cycles
 
     def _finish(self, out) -> tuple[torch.Tensor, torch.Tensor, dict]:
@@ -123,9 +126,12 @@ class ArmVecEnv(VecEnv):
         log = {"/distance_to_goal": out.distance.mean()}
         if self.engine.checks:
             log["/collision"] = out.collision.float().mean()
-        for name, value in self.engine.reward_log.items():  # (the rewards this view pays: segments', or the goal's)
-            log[f"/reward/{name}"] = (value[:, : self.num_segments] if self.engine.subgoals and value.shape[1] > 1
-                                      else value[:, -1:]).float().mean()
+        if self.engine.log_terms:  # (the rewards this view pays: the segments', or the goal's)
+            for name, value in self.engine.reward_log.items():
+                log[f"/reward/{name}"] = (value[:, : self.num_segments] if self.engine.subgoals and value.shape[1] > 1
+                                          else value[:, -1:]).float().mean()
+        self._steps += 1
+        self.engine.log_terms = self._steps % LOG_TERMS_EVERY == 0
         if done.any():
             log["/episode_success"] = out.success[done].float().mean()
         self.engine.reset(torch.nonzero(done)[:, 0])
