@@ -6,6 +6,12 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
+if sys.platform.startswith("linux") and not any(os.environ.get(k) for k in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")):
+    os.environ["MUJOCO_GL"] = "egl"  # headless: MuJoCo's offscreen rendering through EGL (set before mujoco loads)
+
 import gymnasium
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper

@@ -12,7 +12,7 @@ _CHOICES = {
     "backend": ("kinematic", "mujoco"),
     "subgoal_source": ("coordinator", "random"),
     "subgoal_frame": ("world", "base"),
-    "coordinator_action": ("continuous", "discrete"),
+    "coordinator_action": ("continuous", "continuous_flat", "discrete"),
     "reward_mode": ("dense", "sparse", "progress"),
     "action_mode": ("delta", "absolute"),
     "render_mode": (None, "rgb_array", "human"),
@@ -147,10 +147,12 @@ _FIELDS = {f.name for f in fields(EnvConfig)}
 
 def make_config(config: EnvConfig | None = None, **kwargs) -> EnvConfig:
     """An :class:`EnvConfig` from keyword arguments over the named task's defaults (``task``, default ``"reach"``),
-    or ``config`` with the given fields replaced; unknown names raise a ``TypeError`` that lists the known ones."""
+    or ``config`` with the given fields replaced; an unknown name raises a ``TypeError`` in Python's own wording
+    (``got an unexpected keyword argument 'x'``), then the known options."""
     unknown = sorted(set(kwargs) - _FIELDS)
     if unknown:
-        raise TypeError(f"unknown config option(s) {unknown}; known: {sorted(_FIELDS)}")
+        raise TypeError(f"make_config() got an unexpected keyword argument {unknown[0]!r} (unknown option(s) "
+                        f"{unknown}); known options: {sorted(_FIELDS)}")
     if config is None:
         return EnvConfig(**{**task_class(kwargs.get("task", "reach")).defaults, **kwargs})
     return config.replace(**kwargs) if kwargs else config

@@ -79,7 +79,10 @@ class SegmentedArmReachEnv(gym.Env):
         if out.unstable[0]:
             warnings.warn("MuJoCo became unstable; the episode is truncated (info['physics_unstable'])",
                           RuntimeWarning, stacklevel=2)
-        return (self._obs(), float(out.global_reward[0]), bool(out.terminated[0]), bool(out.truncated[0]), info)
+        obs = self._obs()
+        # the GoalEnv contract, bit for bit: the reward is compute_reward of the observation's own (float32) goals
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        return obs, reward, bool(out.terminated[0]), bool(out.truncated[0]), info
 
     def _obs(self) -> dict:
         e = self._engine

@@ -243,14 +243,22 @@ def _slots(engine, seg_clear: Array, spheres: Array, rows: Array | None) -> None
     """Each segment's ``obstacle_slots`` nearest obstacles: [present, centre (its base frame), radius, clearance]."""
     xp = engine.xp
     k = min(engine.layout.shape.obstacle_slots, seg_clear.shape[-1])
-    order = xp.argsort(seg_clear, axis=-1)[..., :k]  # (B, N, k), nearest first
     arms, segs = engine.slot_index
     if rows is not None:
         arms = xp.arange(rows.shape[0], device=engine.device)[:, None, None]
-    dist = seg_clear[arms, segs, order]
+    if xp is np:
+        order = seg_clear.argsort(axis=-1)[..., :k]  # (B, N, k), nearest first
+        dist = seg_clear[arms, segs, order]
+    else:  # (torch: the k smallest, sorted, in one call)
+        dist, order = seg_clear.topk(k, dim=-1, largest=False, sorted=True)
     nearest = spheres[arms, order]  # (B, N, k, 4)
     bases = engine.bases if rows is None else engine.bases[rows]
-    centre = maths.to_local(bases[:, :, None], nearest[..., :3])
+    if xp is np:
+        centre = maths.to_local(bases[:, :, None], nearest[..., :3])
+    else:  # (R^T (c - t) on contiguous copies of the frames: the FK's are strided, which broadcasting pays for)
+        rot, rel = bases[..., :3, :3].contiguous(), nearest[..., :3] - bases[:, :, None, :3, 3]
+        centre = (rel[..., 0:1] * rot[:, :, None, 0] + rel[..., 1:2] * rot[:, :, None, 1]
+                  + rel[..., 2:3] * rot[:, :, None, 2])
     here = dist < float("inf")
     block = xp.concat([xp.astype(here[..., None], engine.dtype), centre, nearest[..., 3:], dist[..., None]], axis=-1)
     block = xp.where(here[..., None], block, 0.0)

@@ -43,7 +43,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self._coord_bounds = (f"tip targets in each segment's base frame within +-{self._coord_reach:g}" if base
                               else f"world-frame tip targets within +-{self._coord_reach:g}")
         self._discrete = cfg.coordinator_action == "discrete"
-        self._seg_shape, self._coord_shape = (n, 6), (() if self._discrete else (n, 3))
+        # the continuous action: (N, 3) tip targets, or the same flattened row-major ("continuous_flat")
+        self._coord_shape = {"discrete": (), "continuous": (n, 3), "continuous_flat": (3 * n,)}[cfg.coordinator_action]
+        self._seg_shape = (n, 6)
         self.agents: list[str] = []
         self._arm = NumpyArm(cfg)
         self._engine = self._arm.engine
@@ -53,7 +55,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         segment_action = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self.action_spaces = {
             COORDINATOR: spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
-            else spaces.Box(-self._coord_reach, self._coord_reach, (n, 3), dtype=np.float32)
+            else spaces.Box(-self._coord_reach, self._coord_reach, self._coord_shape, dtype=np.float32)
         }
         self._n_discrete = len(self._engine.directions)
         for a in self.segment_agents:
@@ -113,7 +115,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
                     # takes the slow path, which says which or accepts them)
                     if seg.shape == self._seg_shape and coord.shape == self._coord_shape \
                             and math.isfinite(np.vdot(seg, seg) + np.vdot(coord, coord)) and self._coord_ok(coord):
-                        return seg[None], (coord.astype(np.int64) if self._discrete else coord)[None]
+                        coord = coord.astype(np.int64) if self._discrete else coord.reshape(self.num_segments, 3)
+                        return seg[None], coord[None]
         except (KeyError, TypeError, ValueError):
             pass
         return self._parse_slowly(actions)
@@ -138,7 +141,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         if self.cfg.coordinator_action == "discrete":
             coord = np.array([as_discrete(raw, self.action_spaces[COORDINATOR].n, COORDINATOR)])
         else:
-            coord = as_action(raw, (self.num_segments, 3), COORDINATOR, bounds=self._coord_bounds)[None]
+            coord = as_action(raw, self._coord_shape, COORDINATOR, bounds=self._coord_bounds).reshape(1, -1, 3)
         return seg, coord
 
     def _observations(self) -> dict:

@@ -1,0 +1,64 @@
+"""What client libraries trip on, fixed at the root: the flat coordinator action, Python's wording for unknown
+keywords, the GoalEnv reward from its own observation, and headless rendering by default."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import segmented_arm_env as sae
+
+
+def test_continuous_flat_coordinator_action_is_the_same_action_flattened():
+    flat, box = (sae.parallel_env(num_segments=3, coordinator_action=a) for a in ("continuous_flat", "continuous"))
+    assert flat.action_space(sae.COORDINATOR).shape == (9,) and box.action_space(sae.COORDINATOR).shape == (3, 3)
+    assert np.array_equal(flat.action_space(sae.COORDINATOR).high, box.action_space(sae.COORDINATOR).high.ravel())
+    rng = np.random.default_rng(0)
+    flat.reset(seed=1)
+    box.reset(seed=1)
+    for _ in range(15):
+        seg = {a: rng.uniform(-1, 1, 6).astype(np.float32) for a in flat.segment_agents}
+        target = (box.tip_positions + rng.uniform(-0.2, 0.2, (3, 3))).astype(np.float32)
+        a = flat.step({**seg, sae.COORDINATOR: target.reshape(-1)})
+        b = box.step({**seg, sae.COORDINATOR: target})
+        assert all(np.array_equal(a[0][k], b[0][k]) for k in b[0]) and a[1] == b[1]
+    with pytest.raises(ValueError, match=r"coordinator_0.*\(9,\)"):
+        flat.step({**seg, sae.COORDINATOR: target})
+
+
+@pytest.mark.parametrize("make", [lambda **kw: sae.parallel_env(**kw),
+                                  lambda **kw: gym.make("SegmentedArmReach-v0", **kw),
+                                  lambda **kw: sae.FlatArmVecEnv(2, **kw)])
+def test_unknown_keywords_in_pythons_wording(make):
+    with pytest.raises(TypeError, match="got an unexpected keyword argument 'frameskip'") as err:
+        make(frameskip=4)
+    assert "known options" in str(err.value) and "frame_skip" in str(err.value)
+
+
+@pytest.mark.parametrize("cfg", [{}, {"reward_mode": "sparse"}, {"num_obstacles": 2, "success_bonus": 3.0}])
+def test_goal_env_reward_is_compute_reward_of_its_observation(cfg):
+    env = gym.make("SegmentedArmReach-v0", num_segments=2, **cfg)
+    env.reset(seed=0)
+    for _ in range(40):
+        obs, reward, term, trunc, info = env.step(env.action_space.sample())
+        assert reward == env.unwrapped.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)  # bit for bit
+        if term or trunc:
+            env.reset()
+
+
+def test_headless_rendering_needs_no_mujoco_gl():
+    code = ("import os, segmented_arm_env as sae\n"
+            "assert os.environ['MUJOCO_GL'] == 'egl'\n"
+            "for _ in range(2):\n"
+            "    env = sae.parallel_env(num_segments=1, render_mode='rgb_array', render_width=64, render_height=64)\n"
+            "    env.reset(seed=0)\n"
+            "    assert env.render().shape == (64, 64, 3)\n"
+            "    env.close()\n")
+    environ = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    out = subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
