@@ -44,7 +44,7 @@ def detour(ee: np.ndarray, goal: np.ndarray, spheres: np.ndarray, margin: float)
 class ClearancePlanner(IKPlanner):
     """DLS IK with a null-space clearance term (see the module); ``plan_angles`` also takes the obstacles."""
 
-    def __init__(self, arm: ArmSpec, max_step: float = 0.2, influence: float = 0.5, margin: float = 0.25,
+    def __init__(self, arm: ArmSpec, max_step: float = 0.1, influence: float = 0.5, margin: float = 0.25,
                  gain: float = 16.0, damping: float = 0.05, iters: int = 60, step: float = 0.05):
         super().__init__(arm, max_step)
         self.influence, self.margin, self.gain, self.damping, self.iters, self.step = (
