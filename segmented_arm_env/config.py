@@ -10,7 +10,7 @@ from .tasks import task_class
 
 _CHOICES = {
     "backend": ("kinematic", "mujoco"),
-    "subgoal_source": ("coordinator", "random"),
+    "subgoal_source": ("coordinator", "random", "ik"),
     "subgoal_frame": ("world", "base"),
     "coordinator_action": ("continuous", "continuous_flat", "discrete"),
     "reward_mode": ("dense", "sparse", "progress"),

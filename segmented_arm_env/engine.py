@@ -13,8 +13,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import hazards, maths
+from . import hazards, maths, oracle
 from .config import EnvConfig
+from .kinematics import ArmKinematics
 from .record import Shape, record_layout
 from .tasks import base as terms
 from .tasks import local as random_subgoals
@@ -95,9 +96,12 @@ class ArmEngine:
             chain_frames, segment_frames, uniform, backend)
         self.subgoals = subgoals
         self.random_subgoals = config.subgoal_source == "random"
+        # "ik": the built-in oracle sets the sub-goals at the coordinator's decisions (no coordinator agent)
+        self.oracle = ArmKinematics(config.arm) if subgoals and config.subgoal_source == "ik" else None
         self.coordinated = subgoals and not self.random_subgoals
         # sub-goals held in each segment's base frame (random ones, or the coordinator's with subgoal_frame="base")
-        self.local_subgoals = self.random_subgoals or (self.coordinated and config.subgoal_frame == "base")
+        self.local_subgoals = (self.random_subgoals or self.oracle is not None
+                               or (self.coordinated and config.subgoal_frame == "base"))
         self.progress = config.reward_mode == "progress"  # rewards need the distances of the step before
         self.obs_dtype = xp.float32
         self.task = task_class(config.task)(config)
@@ -337,6 +341,12 @@ class ArmEngine:
         reach = self.segment_reach if base else self.reach
         return maths.clip(self.xp, action, -reach, reach)  # targets stay inside the reach box
 
+    def _decided_subgoals(self, coordinator_action: Array | None) -> Array:
+        """The sub-goals of a decision: the coordinator's action's, or the IK oracle's (``subgoal_source="ik"``)."""
+        if self.oracle is not None:
+            return oracle.subgoals(self, self.oracle)
+        return self.coordinator_subgoals(coordinator_action)
+
     def _apply_subgoals(self, new: Array, arms: Array | None = None) -> None:
         """Hold the coordinator's new sub-goals (in the arms where the mask ``arms`` is set; all when None)."""
         held = self.subgoal_local if self.local_subgoals else self.subgoal_world
@@ -409,9 +419,10 @@ class ArmEngine:
         xp, n = self.xp, self.n
         decided = self._false
         # (on numpy, skip the sub-goal update between decisions; a device array is never synchronised for that)
-        if self.coordinated and coordinator_action is not None and (xp is not np or self.decision.any()):
+        if self.coordinated and (coordinator_action is not None or self.oracle is not None) and (
+                xp is not np or self.decision.any()):
             decided = self.decision
-            self._apply_subgoals(self.coordinator_subgoals(coordinator_action), decided)
+            self._apply_subgoals(self._decided_subgoals(coordinator_action), decided)
             self.since_decision = self.since_decision * ~decided
         action, unstable, dists, reached, rewards = self._advance(segment_actions)
         collision = self.collision if self.checks else self._false
@@ -441,9 +452,9 @@ class ArmEngine:
         written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
         n = self.n
         since, decided = int(self.since_decision[0]), False
-        if coordinator_action is not None and self.decision[0]:
+        if (coordinator_action is not None or self.oracle is not None) and self.decision[0]:
             decided, since = True, 0
-            self._apply_subgoals(self.coordinator_subgoals(coordinator_action))
+            self._apply_subgoals(self._decided_subgoals(coordinator_action))
         unstable, dists, reached, rewards = self._advance(segment_actions)[1:]
         d, r, hit = dists[0].tolist(), rewards[0].tolist(), reached[0].tolist()
         collision, clearance = (bool(self.collision[0]), float(self.min_clearance[0])) if self.checks else (False, _INF)

@@ -24,7 +24,9 @@ def segment_agent(i: int) -> str:
 
 
 class SegmentedArmParallelEnv(ParallelEnv):
-    """N segment agents with identical spaces, and ``coordinator_0`` that sets their sub-goals.
+    """N segment agents with identical spaces, and ``coordinator_0`` that sets their sub-goals (with
+    ``subgoal_source="coordinator"``; with ``"random"`` or ``"ik"`` the env sets them and the segments are all the
+    agents).
 
     Build it with :func:`segmented_arm_env.parallel_env`; every keyword is an :class:`EnvConfig` field.
     """
@@ -37,7 +39,9 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self.render_mode = cfg.render_mode
         n = self.num_segments = cfg.num_segments
         self.segment_agents = [segment_agent(i) for i in range(n)]
-        self.possible_agents = [COORDINATOR, *self.segment_agents]
+        # a coordinator agent only where it sets the sub-goals ("random", "ik": the segments alone, homogeneous)
+        self._coordinator = cfg.subgoal_source == "coordinator"
+        self.possible_agents = [COORDINATOR, *self.segment_agents] if self._coordinator else list(self.segment_agents)
         base = cfg.subgoal_frame == "base"
         self._coord_reach = np.float32(cfg.arm.segment.reach if base else cfg.arm.reach)
         self._coord_bounds = (f"tip targets in each segment's base frame within +-{self._coord_reach:g}" if base
@@ -51,12 +55,13 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self._engine = self._arm.engine
         limits, shape = record.bounds(cfg.arm, cfg.subgoal_frame), record.Shape.of(cfg)
         segment_obs = record.space(shape.segment(), 1, limits)
-        self.observation_spaces = {COORDINATOR: record.space(shape.coordinator(), n, limits)}
+        self.observation_spaces, self.action_spaces = {}, {}
+        if self._coordinator:
+            self.observation_spaces[COORDINATOR] = record.space(shape.coordinator(), n, limits)
+            self.action_spaces[COORDINATOR] = (
+                spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
+                else spaces.Box(-self._coord_reach, self._coord_reach, self._coord_shape, dtype=np.float32))
         segment_action = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
-        self.action_spaces = {
-            COORDINATOR: spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
-            else spaces.Box(-self._coord_reach, self._coord_reach, self._coord_shape, dtype=np.float32)
-        }
         self._n_discrete = len(self._engine.directions)
         for a in self.segment_agents:
             self.observation_spaces[a] = segment_obs
@@ -90,7 +95,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
         e = self._engine
         out = e.step_one(seg, coord) if e.one_step_ok else e.step(seg, coord).first(e)
         obs = self._observations()
-        rewards = {COORDINATOR: out.coordinator_reward}
+        rewards = {COORDINATOR: out.coordinator_reward} if self._coordinator else {}
         rewards.update(zip(self.segment_agents, out.segment_reward, strict=True))
         term, trunc = out.terminated, out.truncated
         terminations = dict.fromkeys(self.agents, term)
@@ -106,7 +111,14 @@ class SegmentedArmParallelEnv(ParallelEnv):
     def _parse(self, actions: dict):
         """Validate every action before anything changes; return (1, N, 6) segment and coordinator arrays."""
         try:  # fast path: everything well formed (one array, one finiteness check)
-            if isinstance(actions, dict) and len(actions) == len(self.agents) == len(self.possible_agents):
+            if not self._coordinator and isinstance(actions, dict) and len(actions) == len(self.agents) \
+                    == len(self.possible_agents):
+                seg = np.array([actions[a] for a in self.segment_agents])
+                if seg.dtype.kind in _REAL and seg.shape == self._seg_shape:
+                    seg = seg.astype(np.float64)
+                    if math.isfinite(np.vdot(seg, seg)):
+                        return seg[None], None
+            elif isinstance(actions, dict) and len(actions) == len(self.agents) == len(self.possible_agents):
                 seg = np.array([actions[a] for a in self.segment_agents])
                 coord = np.asarray(actions[COORDINATOR])
                 if seg.dtype.kind in _REAL and coord.dtype.kind in _REAL:  # (complex, text...: the slow path says so)
@@ -137,6 +149,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
         if missing:
             raise ValueError(f"actions: missing action for agent(s) {missing}")
         seg = np.stack([as_action(actions[a], (6,), a) for a in self.segment_agents])[None]
+        if not self._coordinator:
+            return seg, None
         raw = actions[COORDINATOR]
         if self.cfg.coordinator_action == "discrete":
             coord = np.array([as_discrete(raw, self.action_spaces[COORDINATOR].n, COORDINATOR)])
@@ -147,7 +161,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
     def _observations(self) -> dict:
         segments, coordinator = self._engine.observations_one()
         obs = dict(zip(self.segment_agents, segments, strict=True))
-        obs[COORDINATOR] = coordinator
+        if self._coordinator:
+            obs[COORDINATOR] = coordinator
         return obs
 
     def _infos(self, out: OneStep | None) -> dict:
@@ -166,7 +181,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
             collision, clearance, failed = out.collision, out.min_clearance, out.failed_joints
         common = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
                   "collision": collision, "min_clearance": clearance, "failed_joints": failed}
-        infos = {COORDINATOR: {**common, "acting": acting, "decided": decided}}
+        infos = {COORDINATOR: {**common, "acting": acting, "decided": decided}} if self._coordinator else {}
         for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=True):
             info = infos[a] = common.copy()  # (a copy and two items: half the cost of a literal)
             info["subgoal_distance"], info["subgoal_reached"] = d, r

@@ -62,3 +62,46 @@ def test_headless_rendering_needs_no_mujoco_gl():
     environ = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
     out = subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("source", ["random", "ik"])
+def test_segments_only_envs_have_homogeneous_agents(source):
+    from pettingzoo.test import parallel_api_test
+
+    env = sae.parallel_env(num_segments=3, subgoal_source=source)
+    assert env.possible_agents == ["segment_0", "segment_1", "segment_2"]
+    for a in env.possible_agents:
+        assert env.observation_space(a) == env.observation_space("segment_0")
+        assert env.action_space(a) == env.action_space("segment_0")
+    parallel_api_test(env, num_cycles=30)
+    with pytest.raises(ValueError, match="unknown agent"):
+        env.reset(seed=0)
+        env.step({a: np.zeros(6, np.float32) for a in env.agents} | {sae.COORDINATOR: np.zeros((3, 3))})
+
+
+def test_ik_source_hands_out_the_oracle_plan_and_a_dls_arm_reaches_the_goal():
+    from agents.experts.ik import DLSSegmentController
+    from segmented_arm_env import oracle
+
+    env = sae.parallel_env(num_segments=3, subgoal_source="ik")
+    kin = sae.ArmKinematics(env.cfg.arm)
+    obs, _ = env.reset(seed=2)
+    q, goal = env.joint_angles, env.goal
+    obs, *_ = env.step({a: np.zeros(6, np.float32) for a in env.agents})  # (zero actions: the pose stays)
+    planned = oracle.plan(kin, q, goal)[1]
+    for i, a in enumerate(env.segment_agents):
+        np.testing.assert_allclose(obs[a][9:12], planned[i], atol=1e-5)  # its sub-goal, in its base frame
+    segments, wins = DLSSegmentController(env.cfg), 0
+    for ep in range(5):
+        obs, _ = env.reset(seed=100 + ep)
+        while env.agents:
+            obs, _, _, _, infos = env.step(segments.act(obs))
+        wins += infos["segment_0"]["is_success"]
+    assert wins >= 4
+    import torch
+
+    torch.set_num_threads(1)
+    vec = sae.LocalSegmentsVecEnv(4, num_segments=2, subgoal_source="ik")
+    with torch.inference_mode():
+        obs, *_ = vec.step(torch.zeros(vec.num_envs, 6))
+    assert torch.isfinite(obs["policy"]).all()

@@ -49,6 +49,8 @@ def _parallel(cfg: dict) -> dict[str, np.ndarray]:
             actions[sae.COORDINATOR] = (env.tip_positions + rng.uniform(-0.3, 0.3, (env.num_segments, 3))
                                         ).astype(np.float32) if cfg.get("subgoal_frame") != "base" else \
                 rng.uniform(-0.5, 0.5, (env.num_segments, 3)).astype(np.float32)
+        if sae.COORDINATOR not in env.possible_agents:  # (random sub-goals: the segments alone; the draw stays)
+            del actions[sae.COORDINATOR]
         obs, rewards, term, trunc, infos = env.step(actions)
         agents = env.possible_agents
         out["obs"].append(np.concatenate([obs[a].reshape(-1) for a in agents]))
@@ -115,9 +117,26 @@ def _check(recorded: dict, prefix: str, got: dict[str, np.ndarray]) -> None:
         np.testing.assert_allclose(value, want, rtol=0, atol=1e-6, err_msg=f"{prefix}/{key}")
 
 
+def _segments_only(recorded: dict, prefix: str, n: int) -> dict:
+    """The recording of an env that had a coordinator agent (recorded first), without it: random sub-goals now
+    make the segments all the agents."""
+    agents = n + 1
+    cut = {"obs": np.s_[:, 6 * n + 8:], "reward": np.s_[:, 1:], "info": np.s_[:, 5:]}
+    out = {k: v for k, v in recorded.items() if not k.startswith(prefix)}
+    for key in ("obs", "reward", "info", "state"):
+        out[f"{prefix}/{key}"] = recorded[f"{prefix}/{key}"][cut[key]] if key in cut else recorded[f"{prefix}/{key}"]
+    done = recorded[f"{prefix}/done"]
+    out[f"{prefix}/done"] = np.delete(done, [0, agents], axis=1)
+    return out
+
+
 @pytest.mark.parametrize("case", PARALLEL)
 def test_parallel_env_replays_recorded_rollout(recorded, case):
-    _check(recorded, f"parallel/{case}", _parallel(PARALLEL[case]))
+    cfg, prefix = PARALLEL[case], f"parallel/{case}"
+    got = _parallel(cfg)
+    if recorded[f"{prefix}/obs"].shape[1] > got["obs"].shape[1]:  # (recorded with the coordinator agent)
+        recorded = _segments_only(recorded, prefix, cfg.get("num_segments", 4))
+    _check(recorded, prefix, got)
 
 
 @pytest.mark.parametrize("case", FLAT)

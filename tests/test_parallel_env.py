@@ -227,7 +227,8 @@ def test_random_subgoals_are_held_in_the_segment_base_frame():
             np.testing.assert_allclose(obs[a][9:12], before[a], atol=1e-5)  # fixed in its own base frame
         # every random sub-goal is a reachable tip of that segment alone
         assert np.linalg.norm(obs[a][9:12]) <= env.cfg.arm.segment.reach + 1e-6
-    assert not obs[COORDINATOR][6 * 3 + 6], "in random mode the coordinator never acts"
+    # random sub-goals: the env sets them, the segments are all the agents (one space)
+    assert COORDINATOR not in obs and env.possible_agents == env.segment_agents
 
 
 def test_base_frame_subgoals_are_held_in_the_segment_base_frame():
@@ -344,7 +345,7 @@ def test_random_subgoal_is_redrawn_after_being_held():
     e = env._engine
     e.subgoal_local[...] = e.tip_local  # put the sub-goal exactly at the tip: reached at once
     e.refresh()
-    zero = {COORDINATOR: np.zeros((1, 3), np.float32), "segment_0": np.zeros(6, np.float32)}
+    zero = {"segment_0": np.zeros(6, np.float32)}  # (random sub-goals: no coordinator agent)
     goals = []
     for _ in range(5):
         obs, *_, infos = env.step(zero)

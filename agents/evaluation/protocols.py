@@ -30,14 +30,11 @@ def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, 
                            max_cycles=timeout, terminate_on_success=False, **env_cfg)
     reached = np.zeros((episodes, num_segments), dtype=bool)
     final = np.zeros((episodes, num_segments))
-    hold = np.zeros((num_segments, 3), np.float32)
     for ep in tqdm(range(episodes), disable=not progress, desc="local episodes", leave=False):
         obs, _ = env.reset(seed=seed + ep)
         controller.reset()
         while env.agents and not reached[ep].all():
-            actions = controller.act(obs)
-            actions[COORDINATOR] = hold  # ignored: random sub-goals
-            obs, _, _, _, infos = env.step(actions)
+            obs, _, _, _, infos = env.step(controller.act(obs))  # (random sub-goals: the segments alone)
             for i in range(num_segments):
                 info = infos[f"segment_{i}"]
                 if not reached[ep, i]:

@@ -14,10 +14,9 @@ import math
 import numpy as np
 import torch
 
-from segmented_arm_env import ArmKinematics, ArmSpec
+from segmented_arm_env import ArmKinematics, ArmSpec, oracle
 from segmented_arm_env.config import EnvConfig
 from segmented_arm_env.kinematics import dls_step
-from segmented_arm_env.maths import to_local
 from segmented_arm_env.multiagent import segment_agent
 from segmented_arm_env.record import SEGMENT_FIELDS
 from segmented_arm_env.spec import SegmentSpec
@@ -65,10 +64,8 @@ class IKPlanner:
 
     def targets(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) tips of the arm at ``q`` in the world frame, and each in its own segment's base frame of that
-        configuration (so that every segment can reach its own independently of the others): one FK."""
-        self.kin.update(np.asarray(q, dtype=float))
-        chain = self.kin.current_chain_frames()  # the base, then every tip: segment i's base frame is entry i
-        return chain[1:, :3, 3], to_local(chain[:-1], chain[1:, :3, 3])
+        configuration (so that every segment can reach its own independently of the others): the env's oracle's."""
+        return oracle.targets(self.kin, q)
 
 
 class IKCoordinator:
