@@ -47,9 +47,13 @@ def _scene(spec: ArmSpec) -> mujoco.MjModel:
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
     mat.texrepeat = [2 * spec.reach, 2 * spec.reach]
     if not spec.floor:
-        # below everything the arm can reach, so it never hides a pose
+        # below everything the arm can reach, so it never hides a pose; the base stands on a pedestal down to it
+        floor = -spec.reach - 0.05
         mjspec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[spec.reach + 1, spec.reach + 1, 0.1],
-                                  pos=[0, 0, -spec.reach - 0.05], material="grid", contype=0, conaffinity=0)
+                                  pos=[0, 0, floor], material="grid", contype=0, conaffinity=0)
+        mjspec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, fromto=[0, 0, floor, 0, 0, -0.01],
+                                  size=[max(0.06, 2.5 * spec.segment.radius), 0, 0], rgba=[0.45, 0.45, 0.5, 1],
+                                  contype=0, conaffinity=0)
     mjspec.visual.headlight.ambient = [0.4, 0.4, 0.4]
     return mjspec.compile()
 
