@@ -166,7 +166,7 @@ class ArmEngine:
         self._both_local = rec[:, sl["tip_local"].start : sl["subgoal_local"].stop].reshape(self.b, 2, n, 3)
         self._errors = rec[:, self.layout.distances].reshape(self.b, n + 1, 3) if self.subgoals \
             else self.goal_error[:, None]
-        hazards.views(self)
+        hazards.views(self, bind=True)
         if self.xp is np:  # scratch for the world -> base frame transform (rows: (B, 2, N, 1, 3) views)
             rel = np.empty((self.b, 2, n, 3))
             self._numpy_buffers = (np.empty((self.b, 6 * n)), rel, rel[..., None, :], self._both_local[..., None, :])
@@ -175,11 +175,7 @@ class ArmEngine:
         return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
 
     def __getstate__(self):  # the views are rebuilt on load, so they keep sharing the record's memory
-        shape = self.layout.shape
-        record_views = [name for name, inside in (("spheres", shape.max_obstacles), ("sphere_present",
-                        shape.max_obstacles), ("seg_obstacles", shape.max_obstacles), ("health", shape.health))
-                        if inside]
-        return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names, *record_views)}
+        return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names, *hazards.views(self))}
 
     _view_names = ("q", "tips", "goal", "subgoal_world", "subgoal_local", "tip_local", "error", "goal_error",
                    "_errors", "_both_local", "frames", "bases", "_chain", "_chain_tips", "_base_rt",

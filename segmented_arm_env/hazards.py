@@ -58,18 +58,22 @@ def init(engine) -> None:
     engine.min_clearance = xp.full((b,), float("inf"), dtype=engine.dtype, device=engine.device)
 
 
-def views(engine) -> None:
-    """The obstacle and health fields of the record, as views (when the record has them)."""
+def views(engine, bind: bool = False) -> tuple[str, ...]:
+    """The names of the engine's obstacle and health fields that are views of the record (those it has slots for),
+    bound to the record with ``bind``."""
     shape, view, rec = engine.layout.shape, engine.layout.view, engine.record
+    names = ()
     if shape.max_obstacles:
-        engine.spheres = view(rec, "obstacles", shape.max_obstacles, 4)
-        engine.sphere_present = view(rec, "obstacle_present", shape.max_obstacles)
-        engine.seg_obstacles = view(rec, "seg_obstacles", engine.n, shape.obstacle_slots, 6)
+        names += ("spheres", "sphere_present", "seg_obstacles")
+        if bind:
+            engine.spheres = view(rec, "obstacles", shape.max_obstacles, 4)
+            engine.sphere_present = view(rec, "obstacle_present", shape.max_obstacles)
+            engine.seg_obstacles = view(rec, "seg_obstacles", engine.n, shape.obstacle_slots, 6)
     if shape.health:
-        engine.health = view(rec, "health", 6 * engine.n)
-
-
-VIEW_NAMES = ("spheres", "sphere_present", "seg_obstacles", "health")
+        names += ("health",)
+        if bind:
+            engine.health = view(rec, "health", 6 * engine.n)
+    return names
 
 
 # ---------------------------------------------------------------------------------------------------------- reset

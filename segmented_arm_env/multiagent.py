@@ -53,7 +53,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._arm = NumpyArm(cfg)
         self._engine = self._arm.engine
-        limits, shape = record.bounds(cfg.arm, cfg.subgoal_frame), record.Shape.of(cfg)
+        local = cfg.subgoal_source != "coordinator" or cfg.subgoal_frame == "base"
+        limits, shape = record.bounds(cfg.arm, cfg.subgoal_frame, local), record.Shape.of(cfg)
         segment_obs = record.space(shape.segment(), 1, limits)
         self.observation_spaces, self.action_spaces = {}, {}
         if self._coordinator:

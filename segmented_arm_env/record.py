@@ -32,15 +32,15 @@ class Field(NamedTuple):
 
 SEGMENT = (
     Field("q", 6, "joint", "joint angles", "q"),
-    Field("tip", 3, "free", "tip position, in the segment's base frame", "tip_local"),
-    Field("subgoal", 3, "free", "sub-goal, in the segment's base frame", "subgoal_local"),
-    Field("error", 3, "free", "sub-goal - tip, in the segment's base frame", "error"),
+    Field("tip", 3, "local_point", "tip position, in the segment's base frame", "tip_local"),
+    Field("subgoal", 3, "local_subgoal", "sub-goal, in the segment's base frame", "subgoal_local"),
+    Field("error", 3, "local_error", "sub-goal - tip, in the segment's base frame", "error"),
 )
 """A segment's own fields; ``2 * neighbor_depth`` neighbour slots (:data:`SLOT`) follow."""
 SLOT = (
     Field("present", 1, "unit", "1 if the neighbour exists, else the slot is all zeros", "one"),
     Field("q", 6, "joint", "the neighbour's joint angles", "q"),
-    Field("error", 3, "free", "the neighbour's sub-goal - tip, in its own base frame", "error"),
+    Field("error", 3, "local_error", "the neighbour's sub-goal - tip, in its own base frame", "error"),
 )
 """A neighbour slot, in kinematic order i-depth .. i-1, i+1 .. i+depth (the neighbour's frame relative to this one
 is a function of the angles in the observation, so nothing is lost by leaving its error in its own frame)."""
@@ -166,16 +166,24 @@ def state_size(num_segments: int, max_obstacles: int = 0, health: bool = False) 
     return _groups_size(Shape(num_segments, max_obstacles=max_obstacles, health=health).state(), num_segments)
 
 
-def bounds(arm, subgoal_frame: str = "world") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def bounds(arm, subgoal_frame: str = "world", local_subgoals: bool = False) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(low, high) per bound name: joint angles (the range, 0.5 rad of slack), world points within the reach,
     world sub-goals (with ``subgoal_frame="base"`` held in the base frames: a box of one segment's reach around each
-    base, so within N - 1 segment reaches + sqrt 3 of one), unit flags, and unbounded base-frame points."""
+    base, so within N - 1 segment reaches + sqrt 3 of one), a segment's tip in its base frame (within one segment's
+    reach), its sub-goal and error there (finite where the sub-goals are held in the base frames, ``local_subgoals``:
+    random, IK or base-frame ones; a world point seen from a moving base has no bound that holds for every N), unit
+    flags, positive and unbounded values. Base-frame bounds do not depend on N, so a segment's space is the same for
+    every N."""
     seg, r = arm.segment, float(arm.reach)
+    s = float(seg.reach) * (1.0 + 1e-6)  # (float32 rounding of a tip at full stretch stays inside)
     g = r + (np.sqrt(3.0) - 1.0) * seg.reach if subgoal_frame == "base" else r
+    inf = (np.array([-np.inf]), np.array([np.inf]))
     return {"joint": (seg.lower - 0.5, seg.upper + 0.5), "reach": (np.array([-r]), np.array([r])),
             "subgoal_world": (np.array([-g]), np.array([g])), "unit": (np.zeros(1), np.ones(1)),
-            "positive": (np.zeros(1), np.array([np.inf])),
-            "free": (np.array([-np.inf]), np.array([np.inf]))}
+            "local_point": (np.array([-s]), np.array([s])),
+            "local_subgoal": (np.array([-s]), np.array([s])) if local_subgoals else inf,
+            "local_error": (np.array([-2 * s]), np.array([2 * s])) if local_subgoals else inf,
+            "positive": (np.zeros(1), np.array([np.inf])), "free": inf}
 
 
 def box(fields: tuple[Field, ...], num_segments: int, limits: dict, repeat: int = 1) -> spaces.Box:

@@ -105,3 +105,19 @@ def test_ik_source_hands_out_the_oracle_plan_and_a_dls_arm_reaches_the_goal():
     with torch.inference_mode():
         obs, *_ = vec.step(torch.zeros(vec.num_envs, 6))
     assert torch.isfinite(obs["policy"]).all()
+
+
+@pytest.mark.parametrize("cfg", [{"subgoal_source": "random"}, {"subgoal_source": "ik"}, {"subgoal_frame": "base"}])
+def test_finite_segment_bounds_where_the_subgoals_are_held_in_base_frames(cfg):
+    spaces = [sae.parallel_env(num_segments=n, **cfg).observation_space("segment_0") for n in (1, 3, 6)]
+    assert all(s == spaces[0] for s in spaces)
+    assert np.isfinite(spaces[0].low).all() and np.isfinite(spaces[0].high).all()
+    env = sae.parallel_env(num_segments=3, max_cycles=60, **cfg)
+    for ep in range(4):  # random play stays inside them
+        obs, _ = env.reset(seed=ep)
+        while env.agents:
+            for a in env.segment_agents:
+                assert env.observation_space(a).contains(obs[a]), a
+            obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+    world = sae.parallel_env(num_segments=3).observation_space("segment_0")  # (world sub-goals: no N-free bound)
+    assert np.isfinite(world.high[:9]).all() and np.isinf(world.high[9:15]).all()  # (q and tip are bounded)
