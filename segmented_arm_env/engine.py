@@ -308,7 +308,8 @@ class ArmEngine:
                 self.subgoal_world[ids] = self.tips[ids]
         self._frame_subgoals(rows)
         cfg = self.cfg
-        if cfg.max_obstacles or cfg.joint_failures or failed is not None or self.any_failed:
+        if (spheres is not None or cfg.num_obstacles or self.obstacles_any or cfg.joint_failures or failed is not None
+                or self.any_failed):  # (free space with no failures: nothing to do)
             start = None
             if spheres is None and cfg.num_obstacles:  # (the start pose's links, to place obstacles clear of them)
                 start = self.chain_frames_fn(q.reshape(k, 6 * n), joints=True)[2]

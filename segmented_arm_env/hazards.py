@@ -50,7 +50,8 @@ def init(engine) -> None:
         incidence[np.arange(len(pi)), pi] = incidence[np.arange(len(pj)), pj] = 1.0
         engine.pair_links = engine.asarray(incidence)
     engine.static_checks = bool(arm.floor or cfg.self_collision)
-    engine.checks = engine.static_checks or len(arm.obstacles) > 0
+    engine.obstacles_any = len(arm.obstacles) > 0  # (an obstacle in some arm: fixed ones, or the last resets')
+    engine.checks = engine.static_checks or engine.obstacles_any
     engine.failures_pending = engine.any_failed = False
     engine.failed_joints = ()
     no = xp.zeros((b,), dtype=xp.bool, device=engine.device)
@@ -83,7 +84,7 @@ def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None 
     (k, 6N) mask given) for the arms ``ids``, whose start pose's link points are ``start_points`` (k, 6N + 1, 3)."""
     xp, cfg = engine.xp, engine.cfg
     k, f, m = ids.shape[0], engine.fixed_obstacles.shape[0], cfg.max_obstacles
-    if m:
+    if m and (spheres is not None or cfg.num_obstacles or engine.obstacles_any):
         new = xp.zeros((k, m, 4), dtype=engine.dtype, device=engine.device)
         present = xp.zeros((k, m), dtype=engine.dtype, device=engine.device)
         if f:
@@ -102,7 +103,8 @@ def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None 
         engine.sphere_present[ids] = present
         new[..., 3] = xp.where(present > 0, new[..., 3], -float("inf"))
         engine.geom_spheres[ids] = new
-        engine.checks = engine.static_checks or bool((engine.sphere_present > 0).any())
+        engine.obstacles_any = bool((engine.sphere_present > 0).any())
+        engine.checks = engine.static_checks or engine.obstacles_any
         if engine.backend is not None:  # (MuJoCo: the episode's obstacles in the model's slots)
             engine.backend.set_obstacles(np.asarray(new[0, f:]), np.asarray(present[0, f:]))
     engine.collided[ids] = False
