@@ -270,3 +270,17 @@ def test_coordinator_fields_name_the_env_observation():
     np.testing.assert_allclose(coord[f["goal"]], env.goal, atol=1e-6)
     np.testing.assert_allclose(coord[f["subgoals"]], env.subgoals.reshape(-1), atol=1e-6)
     assert coord[f["acting"]][0] == 1.0  # the coordinator acts at reset
+
+
+def test_the_dqn_coordinator_trains_through_a_vecenv_view():
+    from rsl_rl.env import VecEnv
+
+    from agents.train.coordinator import PlanVecEnv
+
+    env = PlanVecEnv(6, num_segments=2, seed=0)
+    assert isinstance(env, VecEnv) and env.num_actions == len(STEPS)
+    obs = env.get_observations()["policy"]
+    assert obs.shape == (6, 9) and bool(env.deciding.all())
+    obs, reward, dones, extras = env.step(torch.zeros(6, dtype=torch.long))
+    assert bool(extras["decided"].all()) and reward.shape == dones.shape == (6,)
+    assert extras["final_observation"].shape == obs["policy"].shape and {"time_outs", "log"} <= set(extras)

@@ -16,8 +16,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from segmented_arm_env.config import make_config
-from segmented_arm_env.vec_env import ArmVecEnv, TorchArm
+from segmented_arm_env.vec_env import ArmVecEnv
 
 from ..algorithms import dqn
 from ..algorithms.dqn import DQNConfig
@@ -57,44 +56,71 @@ def _env_cfg(env_cfg: dict) -> dict:
     return {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, "subgoal_frame": SUBGOAL_FRAME, **env_cfg}
 
 
-class CoordinatorTask:
-    """The DQN coordinator's view of the batched engine: an arm decides when the engine says so; a transition
-    closes at the arm's next decision or at the end of its episode, with the window's coordinator reward."""
+class PlanVecEnv(ArmVecEnv):
+    """rsl-rl view of the DQN coordinator over a frozen local policy: one row per arm, the action an index into the
+    plan table (:data:`~agents.policies.coordinators.STEPS`), applied when the arm decides and ignored in between.
 
-    def __init__(self, engine, policy, agnostic: bool):
-        self.engine, self.policy = engine, policy
+    Observation ``policy``: the coordinator's features (N-agnostic with ``agnostic``). ``step`` returns the window's
+    coordinator reward (paid when the window closes) and in ``extras``: ``decided`` (the arms whose action was
+    applied in this step), ``closed`` (their window closed: a decision is due or the episode ended),
+    ``final_observation`` (the observations before the finished arms were reset) and ``successes`` (of the episodes
+    that ended). :attr:`deciding` says which arms choose in the next step.
+    """
+
+    def __init__(self, num_envs: int, num_segments: int = 4, local: str = "default", seed: int = 0,
+                 agnostic: bool = False, policy=None, **cfg):
+        super().__init__(num_envs, num_segments, "cpu", seed, subgoals=True, subgoal_source="coordinator",
+                         coordinator_action="continuous", **_env_cfg(cfg))
+        self.policy = policy if policy is not None else policy_from_checkpoint(local)[0]
         self.features = agnostic_features if agnostic else features
-        self.reach, self.plans = float(engine.cfg.arm.reach), PlanActions(engine.cfg.arm)
+        self.reach, self.plans = float(self.cfg.arm.reach), PlanActions(self.cfg.arm)
         self.num_actions = len(STEPS)
-        self.pending = torch.zeros(engine.b, dtype=torch.bool)
-        self._distance = torch.zeros(engine.b)
 
-    def observe(self) -> torch.Tensor:
-        return self.features(self.engine.tips, self.engine.goal, self.reach)
-
+    @property
     def deciding(self) -> torch.Tensor:
         return self.engine.decision
 
-    def step(self, action: torch.Tensor, chosen: bool) -> dqn.Outcome:
-        engine = self.engine
-        coord = None
-        if chosen:
-            self.pending |= engine.decision
-            coord = self.plans(engine, action)
+    def get_observations(self) -> TensorDict:
+        return TensorDict({"policy": self.features(self.engine.tips, self.engine.goal, self.reach)},
+                          batch_size=[self.num_envs])
+
+    def step(self, actions: torch.Tensor):
+        e = self.engine
+        decided = e.decision.clone()
+        coord = self.plans(e, actions) if bool(decided.any()) else None
         with torch.no_grad():  # (not inference_mode: the engine's state is written in place after resets)
-            out = engine.step(local_actions(self.policy, engine), coord)
-        done = out.terminated | out.truncated
-        closing = self.pending & (engine.decision | done)
+            out = e.step(local_actions(self.policy, e), coord)
+        final = self.get_observations()["policy"]
+        done, time_outs, log = self._finish(out)
+        successes = out.success[done].tolist() if bool(done.any()) else []
+        extras = {"time_outs": time_outs, "log": log, "decided": decided, "closed": e.decision | done,
+                  "final_observation": final, "successes": successes, "terminal": out.terminated}
+        return self.get_observations(), out.coordinator_reward.float(), done, extras
+
+
+class CoordinatorTask:
+    """The DQN coordinator's learner side of :class:`PlanVecEnv`: an arm's transition opens when it decides and
+    closes with its window (its next decision, or the end of its episode), carrying the window's reward."""
+
+    def __init__(self, env: PlanVecEnv):
+        self.env, self.num_actions = env, env.num_actions
+        self.pending = torch.zeros(env.num_envs, dtype=torch.bool)
+        self._distance = torch.zeros(env.num_envs)
+
+    def observe(self) -> torch.Tensor:
+        return self.env.get_observations()["policy"]
+
+    def deciding(self) -> torch.Tensor:
+        return self.env.deciding
+
+    def step(self, action: torch.Tensor, chosen: bool) -> dqn.Outcome:
+        obs, reward, dones, extras = self.env.step(action)
+        self.pending |= extras["decided"]
+        closing = self.pending & extras["closed"]
         self.pending &= ~closing
-        next_state, state, successes = self.observe(), None, []
-        if bool(done.any()):
-            ids = torch.nonzero(done)[:, 0]
-            successes = out.success[ids].tolist()
-            engine.reset(ids)
-            state = self.observe()
-        self._distance = out.distance
-        return dqn.Outcome(closing, out.coordinator_reward.float(), next_state, out.terminated.float(), successes,
-                           next_state if state is None else state)
+        self._distance = self.env.last_distance
+        return dqn.Outcome(closing, reward, extras["final_observation"], extras["terminal"].float(),
+                           extras["successes"], obs["policy"])
 
     def distance(self) -> float:
         return float(self._distance.mean())
@@ -115,9 +141,8 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
     gen = torch.Generator().manual_seed(seed)
     policy = policy_from_checkpoint(local_checkpoint)[0]
     env_cfg = _env_cfg(env_cfg)
-    ecfg = make_config(num_segments=num_segments, subgoal_source="coordinator", coordinator_action="continuous",
-                       **env_cfg)
-    task = CoordinatorTask(TorchArm(ecfg, cfg.num_arms, seed=seed).engine, policy, agnostic)
+    task = CoordinatorTask(PlanVecEnv(cfg.num_arms, num_segments, seed=seed, agnostic=agnostic, policy=policy,
+                                      **env_cfg))
     qnet = dqn.q_network(obs_size(num_segments, agnostic), cfg.hidden, len(STEPS))
     optim = torch.optim.Adam(qnet.parameters(), lr=cfg.learning_rate)
     start_step = 0
