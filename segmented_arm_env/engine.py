@@ -169,7 +169,10 @@ class ArmEngine:
         hazards.views(self, bind=True)
         if self.xp is np:  # scratch for the world -> base frame transform (rows: (B, 2, N, 1, 3) views)
             rel = np.empty((self.b, 2, n, 3))
-            self._numpy_buffers = (np.empty((self.b, 6 * n)), rel, rel[..., None, :], self._both_local[..., None, :])
+            world = np.empty((self.b, 6 * n))  # (and its (B, 2, N, 3) view: no reshape per step)
+            self._numpy_buffers = (world, world.reshape(rel.shape), rel, rel[..., None, :],
+                                   self._both_local[..., None, :])
+        self._end_effector = self.tips[:, -1]
 
     def asarray(self, x, dtype=None) -> Array:
         return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
@@ -179,7 +182,7 @@ class ArmEngine:
 
     _view_names = ("q", "tips", "goal", "subgoal_world", "subgoal_local", "tip_local", "error", "goal_error",
                    "_errors", "_both_local", "frames", "bases", "_chain", "_chain_tips", "_base_rt",
-                   "_numpy_buffers")
+                   "_numpy_buffers", "_end_effector")
 
     def __setstate__(self, state):
         self.__dict__.update(state)
@@ -248,12 +251,12 @@ class ArmEngine:
             elif self._fk_local:
                 maths.to_local(self.bases, self.subgoal_world, out=self.subgoal_local)
             else:  # no local tips from the FK (Pinocchio, numpy): R^T (p - t) of tips and sub-goals, in place
-                (world, rel, rel_rows, local_rows), (rot, trans) = self._numpy_buffers, self._base_rt
+                (world, world_rows, rel, rel_rows, local_rows), (rot, trans) = self._numpy_buffers, self._base_rt
                 self.record.take(self.tables["world"], axis=1, out=world)
-                np.subtract(world.reshape(rel.shape), trans, out=rel)
+                np.subtract(world_rows, trans, out=rel)
                 np.matmul(rel_rows, rot, out=local_rows)
             subtract(self.subgoal_local, self.tip_local, out=self.error)
-        subtract(self.goal, self.tips[:, -1], out=self.goal_error)
+        subtract(self.goal, self._end_effector, out=self.goal_error)
 
     def sample_q(self, k: int, dof: int) -> Array:
         """(k, dof) joint angles uniform in the joint range (dof a multiple of 6)."""
@@ -448,17 +451,17 @@ class ArmEngine:
         are a large part of a step): the same task maths and bookkeeping, the per-arm counters in Python scalars,
         written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
         n = self.n
-        since, decided = int(self.since_decision[0]), False
-        if (coordinator_action is not None or self.oracle is not None) and self.decision[0]:
+        since, decided = self.since_decision.item(0), False  # (item: a Python scalar in one call)
+        if (coordinator_action is not None or self.oracle is not None) and self.decision.item(0):
             decided, since = True, 0
             self._apply_subgoals(self._decided_subgoals(coordinator_action))
         unstable, dists, reached, rewards = self._advance(segment_actions)[1:]
-        d, r, hit = dists[0].tolist(), rewards[0].tolist(), reached[0].tolist()
+        (d,), (r,), (hit,) = dists.tolist(), rewards.tolist(), reached.tolist()
         collision, clearance = (bool(self.collision[0]), float(self.min_clearance[0])) if self.checks else (False, _INF)
         success = self.task.success(hit[n], not (self.checks and self.collided[0]))
-        unstable = bool(unstable[0])
+        unstable = bool(unstable.item(0))
         steps, since, decision, acc, c_reward, terminated, truncated = self._bookkeeping(
-            int(self.steps[0]), since, float(self.coord_acc[0]), True, success, all(hit[:n]), r[n], unstable, collision)
+            self.steps.item(0), since, self.coord_acc.item(0), True, success, all(hit[:n]), r[n], unstable, collision)
         self.steps[0], self.since_decision[0], self.decision[0], self.coord_acc[0] = steps, since, decision, acc
         return OneStep(r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated, unstable, decided,
                        decision, collision, clearance, self.failed_joints)
