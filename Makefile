@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-clients lint bench clean
 
 $(BIN)/segarm: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,25 @@ demo: $(BIN)/segarm
 test: $(BIN)/segarm
 	$(BIN)/python -m pytest -n 2 -q
 
+# Client libraries (examples/clients, tests/clients): one venv per extra of pyproject.toml, since their pins
+# conflict (ray[rllib] pins gymnasium, BenchMARL needs an older torchrl/tensordict than plain TorchRL).
+CLIENTS := sb3 torchrl benchmarl rllib
+
+.venv-%/.installed: pyproject.toml
+	$(PYTHON) -m venv .venv-$*
+	.venv-$*/bin/pip install --quiet --upgrade pip
+	.venv-$*/bin/pip install --quiet torch==2.13.0
+	.venv-$*/bin/pip install --quiet -e ".[$*]" torch==2.13.0  # (pinned again: torchvision would pull a newer torch)
+	touch $@
+
+# Each client's tests run in its own venv; tests/clients/conftest.py collects only test_<SEGARM_CLIENT>_*.py
+# (and nothing at all under plain `make test`).
+test-clients: $(CLIENTS:%=.venv-%/.installed)
+	@set -e; for c in $(CLIENTS); do \
+	  echo "== client $$c"; \
+	  SEGARM_CLIENT=$$c .venv-$$c/bin/python -m pytest -q -p no:cacheprovider tests/clients; \
+	done
+
 lint: $(BIN)/segarm
 	$(BIN)/ruff check .
 
@@ -26,4 +45,4 @@ bench: $(BIN)/segarm
 	$(BIN)/python benchmarks/env_step.py
 
 clean:
-	rm -rf $(VENV) demo.gif
+	rm -rf $(VENV) $(CLIENTS:%=.venv-%) demo.gif
