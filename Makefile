@@ -33,10 +33,11 @@ CLIENTS := sb3 torchrl benchmarl rllib
 # Each client's tests run in its own venv; tests/clients/conftest.py collects only test_<SEGARM_CLIENT>_*.py
 # (and nothing at all under plain `make test`).
 test-clients: $(CLIENTS:%=.venv-%/.installed)
-	@set -e; for c in $(CLIENTS); do \
+	@failed=""; for c in $(CLIENTS); do \
 	  echo "== client $$c"; \
-	  SEGARM_CLIENT=$$c .venv-$$c/bin/python -m pytest -q -p no:cacheprovider tests/clients; \
-	done
+	  SEGARM_CLIENT=$$c .venv-$$c/bin/python -m pytest -q -p no:cacheprovider tests/clients || failed="$$failed $$c"; \
+	done; \
+	if [ -n "$$failed" ]; then echo "client tests failed:$$failed"; exit 1; fi
 
 lint: $(BIN)/segarm
 	$(BIN)/ruff check .

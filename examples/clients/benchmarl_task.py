@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import copy
 import tempfile
-from typing import Callable
+from collections.abc import Callable
 
 from benchmarl.algorithms import IppoConfig, MappoConfig, MasacConfig
 from benchmarl.environments.common import Task, TaskClass
