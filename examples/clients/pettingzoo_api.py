@@ -3,7 +3,7 @@
 Runs ``parallel_api_test`` on the ParallelEnv, ``api_test`` on the AEC env, ``max_cycles_test`` on the module,
 ``parallel_seed_test``/``seed_test``, ``state_test`` and ``render_test`` (``rgb_array`` through EGL; ``human``
 warns and draws nothing without a display), for the default env (coordinator + segments) and for the
-segments-only env (``subgoal_source="random"``). Segment observation spaces have some +-inf bounds, which
+segments-only envs (``subgoal_source="random"`` and ``"ik"``). Segment observation spaces have some +-inf bounds, which
 PettingZoo warns about; that is expected.
 
     python examples/clients/pettingzoo_api.py [--cycles 100] [--segments 1 3]
@@ -31,6 +31,7 @@ import segmented_arm_env as sae
 CONFIGS = {
     "coordinator": {},
     "segments_only": {"subgoal_source": "random"},
+    "segments_only_ik": {"subgoal_source": "ik"},
 }
 
 

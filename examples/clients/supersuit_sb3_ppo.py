@@ -11,7 +11,7 @@ Seeding: SuperSuit 3.11's ``ConcatVecEnv`` has no ``seed()``, which SB3 >= 2 cal
 this example seeds torch/numpy with SB3's ``set_random_seed`` and the envs with SuperSuit's own
 ``reset(seed=...)`` instead, and builds PPO with ``seed=None``.
 
-    python examples/clients/supersuit_sb3_ppo.py [--steps 20000] [--segments 4]
+    python examples/clients/supersuit_sb3_ppo.py [--steps 20000] [--segments 4] [--subgoal-source ik]
     make test-clients      # tests/clients/test_sb3_supersuit.py runs main() at a few hundred steps
 """
 
@@ -27,17 +27,20 @@ from stable_baselines3.common.utils import set_random_seed
 import segmented_arm_env as sae
 
 
-def make_vec_env(num_segments: int = 2, copies: int = 2, max_cycles: int = 50):
-    """SB3 VecEnv of ``copies`` segments-only arms: ``copies * num_segments`` rows, one per segment."""
-    env = sae.parallel_env(num_segments=num_segments, subgoal_source="random", max_cycles=max_cycles)
+def make_vec_env(num_segments: int = 2, copies: int = 2, max_cycles: int = 50, subgoal_source: str = "random"):
+    """SB3 VecEnv of ``copies`` segments-only arms: ``copies * num_segments`` rows, one per segment.
+
+    ``subgoal_source="ik"`` (the env's IK oracle hands out the sub-goals) is segments-only as well."""
+    env = sae.parallel_env(num_segments=num_segments, subgoal_source=subgoal_source, max_cycles=max_cycles)
     venv = ss.pettingzoo_env_to_vec_env_v1(env)
     return ss.concat_vec_envs_v1(venv, copies, num_cpus=0, base_class="stable_baselines3")
 
 
-def main(steps: int = 256, num_segments: int = 2, copies: int = 2, seed: int = 0) -> dict:
+def main(steps: int = 256, num_segments: int = 2, copies: int = 2, seed: int = 0,
+         subgoal_source: str = "random") -> dict:
     """Trains PPO for ``steps`` env steps (each counting every segment row); returns the model and its action."""
     set_random_seed(seed)
-    venv = make_vec_env(num_segments, copies)
+    venv = make_vec_env(num_segments, copies, subgoal_source=subgoal_source)
     venv.venv.reset(seed=seed)  # SuperSuit's ConcatVecEnv seeds its copies at reset
     n_steps = max(8, steps // venv.num_envs)
     model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(64, n_steps * venv.num_envs), n_epochs=2,
@@ -60,6 +63,7 @@ if __name__ == "__main__":
     p.add_argument("--steps", type=int, default=2048)
     p.add_argument("--segments", type=int, default=2)
     p.add_argument("--copies", type=int, default=2)
+    p.add_argument("--subgoal-source", default="random", choices=["random", "ik"])
     a = p.parse_args()
-    out = main(a.steps, a.segments, a.copies)
+    out = main(a.steps, a.segments, a.copies, subgoal_source=a.subgoal_source)
     assert np.all(np.abs(out["action"]) <= 1.0)
