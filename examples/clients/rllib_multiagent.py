@@ -14,6 +14,9 @@ by pid; ``ray stop`` is not used since it would stop every Ray process on the ma
 ``ray.init(num_cpus=...)`` in-process instead.
 
     python examples/clients/rllib_multiagent.py [--iterations 1] [--local] [--coordinator-action discrete]
+    python examples/clients/rllib_multiagent.py --address HEAD:6379   # a cluster: `ray start --head --port 6379`
+                                                                      # on one machine, `ray start --address
+                                                                      # HEAD:6379` on the others
     make test-clients      # tests/clients/test_rllib_multiagent.py: one iteration, local and on the head node
 """
 
@@ -157,10 +160,18 @@ def train(iterations: int = 1, **cfg) -> dict:
 
 
 def main(iterations: int = 1, cluster: bool = True, num_segments: int = 2, coordinator_action: str = "continuous_flat",
-         num_env_runners: int = 2, batch: int = 200) -> dict:
+         num_env_runners: int = 2, batch: int = 200, address: str | None = None) -> dict:
+    """Train on a head node of our own (``cluster``), in-process, or on the running cluster at ``address``."""
     cfg = dict(num_segments=num_segments, coordinator_action=coordinator_action, num_env_runners=num_env_runners,
                batch=batch)
-    if cluster:
+    if address is not None:  # a cluster someone started: `ray start --head --port 6379`, then workers join it
+        ray.init(address=address, logging_level="ERROR", log_to_driver=False)
+        try:
+            out = train(iterations, **cfg)
+        finally:
+            ray.shutdown()
+        out["address"] = address
+    elif cluster:
         with head_node(num_cpus=num_env_runners + 1) as address:
             ray.init(address=address, logging_level="ERROR", log_to_driver=False)
             out = train(iterations, **cfg)
@@ -185,5 +196,6 @@ if __name__ == "__main__":
     p.add_argument("--segments", type=int, default=2)
     p.add_argument("--coordinator-action", default="continuous_flat", choices=["continuous_flat", "discrete"])
     p.add_argument("--batch", type=int, default=400)
+    p.add_argument("--address", default=None, help="a running Ray cluster (HEAD:PORT) to train on instead")
     a = p.parse_args()
-    main(a.iterations, not a.local, a.segments, a.coordinator_action, batch=a.batch)
+    main(a.iterations, not a.local, a.segments, a.coordinator_action, batch=a.batch, address=a.address)
