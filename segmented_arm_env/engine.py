@@ -313,19 +313,16 @@ class ArmEngine:
         cfg = self.cfg
         if (spheres is not None or cfg.num_obstacles or self.obstacles_any or cfg.joint_failures or failed is not None
                 or self.any_failed):  # (free space with no failures: nothing to do)
-            start = None
-            if spheres is None and cfg.num_obstacles:  # (the start pose's links, to place obstacles clear of them)
-                start = self.chain_frames_fn(q.reshape(k, 6 * n), joints=True)[2]
+            points = None  # (the start pose's link points: to place obstacles clear of them, and to check it)
+            if spheres is None and cfg.num_obstacles:
+                points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
             if failed is None and not cfg.joint_failures:
                 hazards.clear_failures(self, ids)
-            hazards.reset(self, ids, start, spheres, failed)
+            hazards.reset(self, ids, points, spheres, failed)
             if self.checks:  # (the new episodes' clearances and obstacle slots)
-                if rows is None:
-                    self._kinematics(self.q)
-                    hazards.check(self, self.points, count=False)
-                else:
+                if points is None:
                     points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
-                    hazards.check(self, points, count=False, rows=ids)
+                hazards.check(self, points, count=False, rows=rows)
         if self.progress:
             self._measure_targets(rows)
 
