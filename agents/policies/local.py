@@ -8,14 +8,18 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from segmented_arm_env import record
 from segmented_arm_env.multiagent import segment_agent
 
 from ..checkpoints import policy_from_checkpoint
 
+EXTRA = record.size(record.OBSTACLE_SLOT, 1)  # an obstacle slot, or the health flags, after the trained fields
+assert record.size(record.HEALTH, 1) == EXTRA
+
 
 def local_actions(policy, engine) -> torch.Tensor:
     """(B, N, 6) actions of the shared local policy for every segment of every arm of a batched engine."""
-    obs = engine.segment_observations()
+    obs = engine.segment_observations()[..., : policy.obs_dim]  # (obstacle slots or health flags may follow)
     b, n, d = obs.shape
     out = policy(TensorDict({"policy": obs.reshape(b * n, d)}, batch_size=[b * n]))
     return out.clamp(-1.0, 1.0).reshape(b, n, 6).to(engine.dtype)
@@ -57,18 +61,21 @@ class LocalController:
         dim = int(self.meta["obs_dim"])
         try:
             obs = np.array([observations[a] for a in self.agents], dtype=np.float32)
-            ok = obs.shape == (self.num_segments, dim) and np.isfinite(obs).all()
+            # (obstacle slots and health flags may follow the fields it was trained on: it reads those alone)
+            extra = obs.shape[1] - dim if obs.ndim == 2 else -1
+            ok = obs.shape[0] == self.num_segments and extra >= 0 and extra % EXTRA == 0 and np.isfinite(obs).all()
         except (TypeError, ValueError):
             ok = False
         if not ok:  # (say which agent's observation is wrong, and how)
             for a in self.agents:
                 x = np.asarray(observations[a])
-                numeric = x.shape == (dim,) and np.issubdtype(x.dtype, np.number)
+                numeric = (x.ndim == 1 and x.shape[0] >= dim and (x.shape[0] - dim) % EXTRA == 0
+                           and np.issubdtype(x.dtype, np.number))
                 if not numeric or not np.isfinite(x).all():
                     got = "NaN or inf" if numeric else f"{x.dtype} of shape {x.shape}"
                     raise ValueError(f"observations[{a!r}]: expected a finite float array of shape ({dim},), got {got}")
             raise ValueError(f"observations: expected {self.num_segments} finite float arrays of shape ({dim},)")
-        return obs
+        return obs[:, :dim]
 
     def act(self, observations: dict) -> dict:
         return dict(zip(self.agents, self.act_batch(self.check(observations)), strict=True))

@@ -1,0 +1,196 @@
+"""The learned goal-setter: one network sets the sub-goal of every segment of an arm of any N.
+
+Each decision, every segment's sub-goal is its current tip moved by a bounded displacement, in its own base frame
+(where the local policy reaches targets): ``subgoal_i = tip_i + d_i``, ``|d_i| <= MAX_STEP`` per axis. The
+displacements are the output of a network with one head shared by every segment (SMP/DeepSets style): each
+segment's features (:func:`features`: its angles, its tip, the end effector, the goal and the nearest obstacles,
+all in its own base frame) are encoded, pooled over the arm (mean and max: the same network for every N), and the
+head maps a segment's code and the pooled context to its displacement. Two heads exist:
+
+- :class:`SubgoalNet`, continuous: ``d_i = MAX_STEP * tanh(.)`` (imitation, then TD3 with a BC loss);
+- :class:`BranchQNet`, the paper's DQN: one branch per segment and axis choosing the displacement from
+  :data:`BINS` (action branching, heads shared across segments).
+
+The features need each segment's base frame: forward kinematics of the observed angles (no inverse kinematics, no
+Jacobian, no planner runs while the controller acts).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from segmented_arm_env import record
+from segmented_arm_env.config import make_config
+from segmented_arm_env.torch_kinematics import TorchArmFK
+
+from ..checkpoints import SHIPPED
+from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
+
+MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
+BINS = (-0.25, -0.08, -0.025, 0.0, 0.025, 0.08, 0.25)  # the DQN's displacements per axis (m)
+OBSTACLE_SLOTS = 2  # obstacles each segment sees, nearest to its tip first
+FEATURES = 6 + 3 + 4 + 4 + 7 + 2 + 6 * OBSTACLE_SLOTS
+OBSTACLE_SLOT = record.size(record.COORDINATOR_OBSTACLE, 1)
+
+
+def _polar(v: torch.Tensor) -> torch.Tensor:
+    """A vector (..., 3) as its direction and log(1 + length) (..., 4): bounded for any arm length."""
+    length = v.norm(dim=-1, keepdim=True)
+    return torch.cat([v / length.clamp(min=1e-6), torch.log1p(length)], dim=-1)
+
+
+def features(q: torch.Tensor, tips: torch.Tensor, bases: torch.Tensor, goal: torch.Tensor,
+             spheres: torch.Tensor | None = None, present: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, N, FEATURES) per-segment inputs, each in its segment's base frame.
+
+    ``q`` (B, N, 6) angles, ``tips`` (B, N, 3) world tips, ``bases`` (B, N, >=3, 4) every segment's base frame
+    ``[R | t]``, ``goal`` (B, 3); ``spheres`` (B, M, 4) obstacles (x, y, z, r) with ``present`` (B, M) flags.
+    Segment i sees: its angles, its tip, the end effector and the goal (direction, log distance), the goal - end
+    effector error (direction, log distance, and clipped to +-0.5 m for precision near the goal), how many
+    segments follow it (1 / (1 + k)) and whether it is the last, and its ``OBSTACLE_SLOTS`` nearest obstacles
+    (centre relative to its tip, radius, clearance to its tip, presence).
+    """
+    b, n = q.shape[:2]
+    rot, origin = bases[..., :3, :3], bases[..., :3, 3]
+
+    def local(p: torch.Tensor) -> torch.Tensor:  # world points (B, N, 3) or (B, 3) -> each segment's base frame
+        rel = (p if p.dim() == 3 else p[:, None]) - origin
+        return (rel[..., None, :] @ rot)[..., 0, :]
+
+    tip = local(tips)
+    ee, g = local(tips[:, -1]), local(goal)
+    err = g - ee
+    after = torch.arange(n - 1, -1, -1, device=q.device, dtype=q.dtype)
+    order = torch.stack([1.0 / (1.0 + after), (after == 0).to(q.dtype)], dim=-1).expand(b, n, 2)
+    parts = [q, tip, _polar(ee), _polar(g), _polar(err), err.clamp(-0.5, 0.5), order]
+    slots = torch.zeros(b, n, OBSTACLE_SLOTS, 6, dtype=q.dtype, device=q.device)
+    if spheres is not None and spheres.shape[1]:
+        centre = (spheres[:, None, :, :3] - origin[:, :, None]) @ rot  # (B, N, M, 3): R^T (c - t) per segment
+        rel = centre - tip[:, :, None]
+        gap = rel.norm(dim=-1) - spheres[:, None, :, 3]
+        gap = torch.where(present[:, None] > 0.5, gap, torch.full_like(gap, 1e3))
+        k = min(OBSTACLE_SLOTS, spheres.shape[1])
+        near = gap.topk(k, dim=-1, largest=False).indices
+        there = (gap.gather(-1, near) < 1e3).to(q.dtype)[..., None]
+        pick = rel.gather(2, near[..., None].expand(-1, -1, -1, 3))
+        radius = spheres[:, None, :, 3].expand(b, n, -1).gather(-1, near)[..., None]
+        slots[:, :, :k] = there * torch.cat([pick, radius, gap.gather(-1, near)[..., None].clamp(max=5.0),
+                                             torch.ones_like(radius)], dim=-1)
+    return torch.cat([*parts, slots.reshape(b, n, -1)], dim=-1).float()
+
+
+class _Pooled(nn.Module):
+    """Per-segment encoder, mean/max pooling over the arm's segments, and a shared per-segment head."""
+
+    def __init__(self, out: int, hidden: int = 128):
+        super().__init__()
+        self.encode = nn.Sequential(nn.Linear(FEATURES, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU())
+        self.head = nn.Sequential(nn.Linear(3 * hidden, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU(),
+                                  nn.Linear(hidden, out))
+
+    def trunk(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.encode(x)
+        context = torch.cat([h.mean(1), h.amax(1)], dim=-1)[:, None].expand(-1, x.shape[1], -1)
+        return torch.cat([h, context], dim=-1)
+
+
+class SubgoalNet(_Pooled):
+    """Continuous displacements: (B, N, FEATURES) -> (B, N, 3) in [-1, 1] (times :data:`MAX_STEP`)."""
+
+    def __init__(self, hidden: int = 128):
+        super().__init__(3, hidden)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.head(self.trunk(x)))
+
+
+class BranchQNet(_Pooled):
+    """Branching Q-network: (B, N, FEATURES) -> (B, N, 3, len(BINS)) Q-values, one branch per segment and axis
+    (dueling: a shared state value plus each branch's advantages)."""
+
+    def __init__(self, hidden: int = 128):
+        super().__init__(3 * len(BINS), hidden)
+        self.value = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = self.trunk(x)
+        adv = self.head(z).reshape(*x.shape[:2], 3, len(BINS))
+        value = self.value(z[:, 0, z.shape[-1] // 3:])[:, :, None, None]  # (from the pooled context)
+        return value + adv - adv.mean(-1, keepdim=True)
+
+
+BIN_VALUES = torch.tensor(BINS)
+
+
+def displacement(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """(B, N, 3) greedy displacements (m) of either head."""
+    if isinstance(net, BranchQNet):
+        return BIN_VALUES.to(x.device)[net(x).argmax(-1)]
+    return MAX_STEP * net(x)
+
+
+def build(head: str, hidden: int = 128) -> nn.Module:
+    if head not in ("continuous", "dqn"):
+        raise ValueError(f"head: expected 'continuous' or 'dqn', got {head!r}")
+    return SubgoalNet(hidden) if head == "continuous" else BranchQNet(hidden)
+
+
+def save(path: str | Path, net: nn.Module, head: str, local: dict, info: dict) -> Path:
+    """A self-contained hierarchical checkpoint: the goal-setter and the local policy (rsl-rl actor) it drives."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"kind": "subgoals", "head": head, "state_dict": net.state_dict(), "hidden": net.encode[0].out_features,
+                "features": FEATURES, "bins": list(BINS), "max_step": MAX_STEP, "info": info,
+                "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}}, path)
+    return path
+
+
+def load_net(data: dict, source: str | Path) -> nn.Module:
+    if data.get("features") != FEATURES or data.get("bins") != list(BINS) or data.get("max_step") != MAX_STEP:
+        raise ValueError(f"checkpoint {source}: a goal-setter of another version (features {data.get('features')}, "
+                         f"bins {data.get('bins')}); retrain it (segarm train subgoals)")
+    net = build(data["head"], int(data["hidden"]))
+    try:
+        net.load_state_dict(data["state_dict"])
+    except RuntimeError as exc:
+        raise ValueError(f"checkpoint {source}: goal-setter weights do not match ({exc})") from exc
+    return net.eval()
+
+
+class LearnedCoordinator:
+    """The trained goal-setter as the coordinator of a ``parallel_env``: ``plan`` (of
+    :class:`~agents.policies.hierarchical.HierarchicalController`) maps the segments' and the coordinator's
+    observations to every segment's sub-goal, in the world frame and in its own base frame."""
+
+    def __init__(self, net: nn.Module, num_segments: int):
+        self.net, self.n = net, num_segments
+        self.arm = make_config(num_segments=num_segments).arm
+        self.fk = TorchArmFK(self.arm, dtype=torch.float64)
+        self.fields = coordinator_fields(num_segments)
+        self.size = coordinator_obs_size(num_segments)
+
+    def reset(self) -> None:
+        pass
+
+    @torch.no_grad()
+    def plan(self, segments: np.ndarray, coordinator_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        q = torch.as_tensor(segments[:, SEGMENT_FIELDS["q"]], dtype=torch.float64)
+        chain = self.fk.chain_frames(q.reshape(1, 6 * n))  # (1, N + 1, 4, 4)
+        goal = torch.as_tensor(coordinator_obs[self.fields["goal"]], dtype=torch.float64)[None]
+        slots = np.asarray(coordinator_obs[self.size:], dtype=float).reshape(-1, OBSTACLE_SLOT)
+        spheres = torch.as_tensor(slots[None, :, 1:], dtype=torch.float64)
+        present = torch.as_tensor(slots[None, :, 0], dtype=torch.float64)
+        bases, tips = chain[:, :-1], chain[:, 1:, :3, 3]
+        x = features(q.reshape(1, n, 6), tips, bases, goal, spheres, present)
+        tip_local = ((tips - bases[..., :3, 3])[..., None, :] @ bases[..., :3, :3])[..., 0, :]
+        base = (tip_local + displacement(self.net, x).double())[0]
+        world = (bases[0, :, :3, :3] @ base[:, :, None])[..., 0] + bases[0, :, :3, 3]
+        return world.numpy().astype(np.float32), base.numpy().astype(np.float32)
+
+
+DEFAULT = SHIPPED / "hierarchical_default_any.pt"
