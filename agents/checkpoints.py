@@ -57,11 +57,24 @@ def load_checkpoint(checkpoint: str | Path, kind: str = "local", num_segments: i
         found = data["infos"].get("kind", kind)
         if found != kind:
             raise ValueError(f"checkpoint {path}: a segarm {found} checkpoint, not {kind}")
+    elif kind == "hierarchical" and isinstance(data, dict) and data.get("kind") == "subgoals":
+        if "state_dict" not in data or "local" not in data:
+            raise ValueError(f"checkpoint {path}: a damaged goal-setter checkpoint (no weights or local policy)")
     else:
         expected = "flat_dqn" if kind == "flat_dqn" else "coordinator"
         if not isinstance(data, dict) or data.get("kind") != expected or "q_state_dict" not in data:
             raise ValueError(f"checkpoint {path}: not a segarm {expected} checkpoint (expected kind {expected!r})")
     return data
+
+
+def local_part(checkpoint: str | Path) -> dict:
+    """The local policy of a checkpoint in rsl-rl's actor format (``actor_state_dict``, ``infos``): a local
+    checkpoint itself, or the one a hierarchical checkpoint embeds (``"default"``: the shipped hierarchy's)."""
+    kind = checkpoint_kind(checkpoint)
+    if kind not in ("local", "hierarchical"):
+        raise ValueError(f"checkpoint {checkpoint}: a {kind} checkpoint has no local policy")
+    data = load_checkpoint(checkpoint, kind)
+    return data["local"] if kind == "hierarchical" else data
 
 
 def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: str = "local", num_segments: int = 4):
@@ -72,9 +85,14 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
     data = load_checkpoint(checkpoint, kind, num_segments)
     if kind not in RSL_RL_KINDS:
         data = data["local"]
+    return actor(data, resolve(checkpoint, kind, num_segments), device)
+
+
+def actor(data: dict, source: str | Path = "checkpoint", device: str = "cpu"):
+    """The rsl-rl actor of checkpoint data (``actor_state_dict``, ``infos``) in eval mode, and its metadata."""
     meta = data["infos"]
-    if meta.get("kind", kind) == "local" and meta.get("segment_obs") != record.SEGMENT_LAYOUT:
-        raise ValueError(f"checkpoint {resolve(checkpoint, kind, num_segments)}: a local policy trained on segment "
+    if meta.get("kind") == "local" and meta.get("segment_obs") != record.SEGMENT_LAYOUT:
+        raise ValueError(f"checkpoint {source}: a local policy trained on segment "
                          f"observations laid out as {meta.get('segment_obs', 'q,error,tip,subgoal')!r}, not as this "
                          f"version's {record.SEGMENT_LAYOUT!r}: retrain it (segarm train local)")
     cls, cfg = resolve_class(meta["actor_cfg"])
@@ -84,8 +102,7 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
     try:
         model.load_state_dict(data["actor_state_dict"])
     except RuntimeError as exc:
-        path = resolve(checkpoint, kind, num_segments)
-        raise ValueError(f"checkpoint {path}: actor weights do not match ({exc})") from exc
+        raise ValueError(f"checkpoint {source}: actor weights do not match ({exc})") from exc
     return model.to(device).eval(), meta
 
 
@@ -101,7 +118,8 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
         return "local"
     if not isinstance(data, dict):
         return "local"
-    own = {"coordinator": "hierarchical", "flat_dqn": "flat_dqn"}  # our own formats; the rest is rsl-rl's
+    # our own formats; the rest is rsl-rl's
+    own = {"coordinator": "hierarchical", "subgoals": "hierarchical", "flat_dqn": "flat_dqn"}
     if data.get("kind") in own:
         return own[data["kind"]]
     infos = data.get("infos")

@@ -10,10 +10,12 @@ import pytest
 
 import agents
 import segmented_arm_env as sae
+from agents.checkpoints import SHIPPED
 from agents.policies.hierarchical import scripted
 from segmented_arm_env.multiagent import COORDINATOR
 
 DATA = Path(__file__).parent / "data" / "shipped_actions.npz"
+PREVIOUS = SHIPPED / "hierarchical_ik_dqn.pt"  # the previous shipped hierarchy: a DQN choosing steps toward IK
 SEEDS = (0, 1)
 STEPS = 30
 # name -> (load kwargs or "scripted", env kwargs); episodes run on after success
@@ -26,6 +28,9 @@ CASES = {
                              {"num_segments": 4, "subgoal_frame": "base"}),
     "hierarchical_n8_base": ({"kind": "hierarchical", "num_segments": 8, "subgoal_frame": "base"},
                              {"num_segments": 8, "subgoal_frame": "base"}),
+    "previous_hierarchical_n4_world": ({"checkpoint": str(PREVIOUS), "kind": "hierarchical", "num_segments": 4},
+                                       {"num_segments": 4}),
+    "hierarchical_n4_obstacle": ({"kind": "hierarchical", "num_segments": 4}, {"num_segments": 4, "num_obstacles": 1}),
     "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
     "scripted_n4_world": ("scripted", {"num_segments": 4}),
     "scripted_n4_base": ("scripted", {"num_segments": 4, "subgoal_frame": "base"}),
@@ -35,7 +40,7 @@ CASES = {
 def _controller(spec, env):
     if spec == "scripted":
         return scripted(env)
-    return agents.load("default", **spec)
+    return agents.load(**{"checkpoint": "default", **spec})
 
 
 def rollout(name: str, seed: int) -> np.ndarray:

@@ -30,32 +30,43 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="rollouts of the shipped hierarchical policy: success table and a GIF")
     d.add_argument("--controller", choices=["hierarchical", "scripted", "avoid"], default="hierarchical",
-                   help="hierarchical: shipped DQN coordinator + local policy; scripted: the classical IK reference; "
-                        "avoid: its obstacle-aware variant")
+                   help="hierarchical: the shipped learned goal-setter + local policy; scripted: the classical IK "
+                        "reference; avoid: its obstacle-aware variant")
     d.add_argument("--num-segments", type=POSITIVE, default=4)
     d.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic")
     d.add_argument("--episodes", type=POSITIVE, default=5)
     d.add_argument("--seed", type=NON_NEGATIVE, default=0)
     d.add_argument("--gif", default="demo.gif", help="output GIF/MP4 path ('' to skip)")
     d.add_argument("--num-obstacles", type=NON_NEGATIVE, default=0,
-                   help="random spheres in the way of every episode (the controllers do not observe them)")
+                   help="random spheres in the way of every episode (observed by the learned hierarchy; the scripted "
+                        "reference is blind to them, the avoid reference reads them from the scene)")
     t = sub.add_parser("train", help="train a policy (rsl-rl PPO; TensorBoard logs, checkpoints, learning curve)")
-    t.add_argument("what", choices=["local", "coordinator", "hierarchical", "flat"],
-                   help="local: the shared segment policy on random sub-goals (rsl-rl PPO); coordinator: the DQN "
-                        "goal-setter over a frozen local policy; hierarchical: that, then the local policy "
-                        "fine-tuned under the coordinator's plans; flat: one PPO policy over all 6N joints")
-    t.add_argument("--algo", choices=["ppo", "dqn"], default=None,
+    t.add_argument("what", choices=["local", "subgoals", "coordinator", "hierarchical", "flat"],
+                   help="local: the shared segment policy on random sub-goals (rsl-rl PPO); subgoals: the learned "
+                        "goal-setter (one network for every N) over the frozen local policy, DAgger of the IK "
+                        "teacher then RL; coordinator: the DQN over IK plans (the previous hierarchy); "
+                        "hierarchical: that, then the local policy fine-tuned under the coordinator's plans; flat: "
+                        "one PPO policy over all 6N joints")
+    t.add_argument("--algo", choices=["ppo", "dqn", "td3"], default=None,
                    help="flat: rsl-rl PPO (default, --iterations) or DQN over discretised joint steps (--env-steps);"
-                        " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations)")
+                        " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations); "
+                        "subgoals: td3 (default: continuous displacements, TD3 + BC) or dqn (a branch per segment "
+                        "and axis over discrete displacements, double DQN + DQfD margin)")
+    t.add_argument("--start", default=None,
+                   help="subgoals: skip the imitation and start RL from this goal-setter checkpoint")
+    t.add_argument("--sizes", type=POSITIVE, nargs="+", default=[4, 8],
+                   help="subgoals: the arm sizes it trains on at once (default 4 8)")
     t.add_argument("--num-envs", type=POSITIVE, default=None,
                    help="arms simulated at once (local 256, coordinator 128)")
     t.add_argument("--num-segments", type=POSITIVE, default=4)
     t.add_argument("--iterations", type=NON_NEGATIVE, default=None,
                    help="PPO iterations (local, flat, coordinator --algo ppo: default 700; hierarchical: PPO in phase "
-                        "2b, default 0)")
+                        "2b, default 0); subgoals: DAgger rounds (default 30)")
     t.add_argument("--coordinator", default=None,
                    help="hierarchical: skip phase 2a and fine-tune under this coordinator ('default': the shipped one)")
-    t.add_argument("--env-steps", type=POSITIVE, default=6000, help="DQN (coordinator, flat dqn): batched env steps")
+    t.add_argument("--env-steps", type=NON_NEGATIVE, default=None,
+                   help="DQN (coordinator, flat dqn: default 6000), subgoals RL (default 2000, 0: imitation only): "
+                        "batched env steps")
     t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
     t.add_argument("--agnostic", action="store_true",
                    help="coordinator: N-agnostic input (goal - end effector, end effector, goal): runs on any N")
@@ -113,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     x = sub.add_parser("experiment", help="reproduce a claim; writes CSV, PNG and a markdown table")
     x.add_argument("which", choices=["paper", "extend"],
                    help="paper: hierarchy vs flat PPO vs flat DQN on 12/24/48 DOF (Fig. 5, Fig. 6, Table I); "
-                        "extend: the 4-segment local policy, unchanged, on longer arms (coordinator retrained per N)")
+                        "extend: the 4-segment local policy, unchanged, on longer arms (one learned goal-setter, "
+                        "trained on at most 8 segments)")
     x.add_argument("--segments", type=POSITIVE, nargs="+", default=None,
                    help="arm sizes (paper: 2 4 8; extend: 4 5 6 8 12 16)")
     x.add_argument("--seeds", type=NON_NEGATIVE, nargs="+", default=[0, 1, 2], help="paper: training seeds")
@@ -122,15 +134,18 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--phase2-only", action="store_true",
                    help="paper: do not add the local policy's pre-training cost to the flat methods' budget")
     x.add_argument("--local", default="default", help="the frozen local policy checkpoint")
-    x.add_argument("--env-steps", type=POSITIVE, default=6000, help="extend: DQN training budget per N (batched steps)")
+    x.add_argument("--env-steps", type=NON_NEGATIVE, default=2000,
+                   help="extend: the goal-setter's RL budget (batched steps; 0: imitation only)")
+    x.add_argument("--rounds", type=POSITIVE, default=20, help="extend: the goal-setter's DAgger rounds")
+    x.add_argument("--train-on", type=POSITIVE, nargs="+", default=[4, 8],
+                   help="extend: the arm sizes the goal-setter trains on (at most 8 in the recorded run)")
     x.add_argument("--episodes", type=POSITIVE, default=256, help="held-out evaluation episodes per run")
     x.add_argument("--seed", type=NON_NEGATIVE, default=0, help="extend: training seed")
     x.add_argument("--out", default=None, help="output folder (default runs/paper, runs/extend)")
     x.add_argument("--threads", type=POSITIVE, default=2, help="torch CPU threads")
-    x.add_argument("--agnostic-on", type=POSITIVE, default=8,
-                   help="extend: train the N-agnostic coordinator on this many segments (0: skip it)")
-    x.add_argument("--subgoal-frame", choices=["base", "world"], default="base",
-                   help="extend: how the coordinators hand out sub-goals (each segment's base frame, or world)")
+    x.add_argument("--agnostic-on", type=NON_NEGATIVE, default=0,
+                   help="extend: also train the previous hierarchy's N-agnostic DQN over IK plans on this many "
+                        "segments (0: skip it, the default)")
     x.add_argument("--json", action="store_true", help="print the rows as one JSON list")
     b = sub.add_parser("bench", help="env step vs the bare Pinocchio / MuJoCo call; batched engine throughput")
     b.add_argument("--json", action="store_true", help="print one JSON object {env_step: [...], vec_step: [...]}")

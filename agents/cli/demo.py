@@ -9,8 +9,8 @@ import segmented_arm_env as sae
 from ..evaluation.protocols import reach_controller
 from ..evaluation.rollout import evaluate, run_episode, summary, table, video_path, write_video
 
-WHAT = {"hierarchical": "shipped hierarchy: DQN coordinator (sub-goal plans through Pinocchio IK, each in its "
-                        "segment's base frame) + the shared local policy in every segment",
+WHAT = {"hierarchical": "shipped hierarchy: the learned goal-setter (one network sets every segment's sub-goal, in "
+                        "its base frame; no IK while it acts) + the shared local policy in every segment",
         "scripted": "scripted reference: Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning)",
         "avoid": "obstacle-aware scripted reference: clearance-keeping DLS-IK oracle + per-segment DLS tracking (no "
                  "learning)"}
@@ -20,11 +20,15 @@ def run(args) -> int:
     if args.gif:
         video_path(args.gif)  # (a bad path fails before the rollouts)
     n = args.num_segments
-    env = sae.parallel_env(num_segments=n, backend=args.backend, render_mode="rgb_array")
-    scene = sae.parallel_env(num_segments=n, num_obstacles=args.num_obstacles) if args.num_obstacles else None
     checkpoint = "default" if args.controller == "hierarchical" else args.controller
-    controller = reach_controller(checkpoint, n)[0](env)
-    hazards = f", {args.num_obstacles} obstacle(s) in the way, unobserved" if scene is not None else ""
+    make, _, info = reach_controller(checkpoint, n)
+    observe = info.get("observes_obstacles", False)  # (the learned goal-setter; "avoid" reads the scene itself)
+    slots = {"num_obstacles": args.num_obstacles} if observe and args.num_obstacles else {}
+    env = sae.parallel_env(num_segments=n, backend=args.backend, render_mode="rgb_array", **slots)
+    scene = sae.parallel_env(num_segments=n, num_obstacles=args.num_obstacles) if args.num_obstacles else None
+    controller = make(env)
+    seen = "observed" if observe else ("read from the scene" if args.controller == "avoid" else "unobserved")
+    hazards = f", {args.num_obstacles} obstacle(s) in the way, {seen}" if scene is not None else ""
     print(f"{WHAT[args.controller]}; {6 * n}-DOF arm ({n} segments, {args.backend} backend{hazards})")
     stats = evaluate(env, controller, args.episodes, seed=args.seed, scene=scene)
     print(table(stats))

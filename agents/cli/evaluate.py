@@ -23,12 +23,12 @@ def run(args) -> int:
     elif args.task == "reach":  # see reach_controller for who plays which agent
         make, env_cfg, info = reach_controller(args.checkpoint, n)
         result = {**reach(make, n, args.episodes, args.seed, progress=progress, **env_cfg, **backend), **info}
-    else:  # obstacles, failures: reach with them (the controllers as they are: blind)
+    else:  # obstacles, failures: reach with them (observed by the learned goal-setter, the others blind)
         make, env_cfg, info = reach_controller(args.checkpoint, n)
         hazard = {"num_obstacles": args.num_obstacles} if args.task == "obstacles" else \
             {"joint_failures": args.joint_failures}
-        result = {**hazard_reach(make, n, args.episodes, args.task, args.seed, progress=progress, **hazard, **env_cfg,
-                                 **backend), **info}
+        result = {**hazard_reach(make, n, args.episodes, args.task, args.seed, info.get("observes_obstacles", False),
+                                 progress, **hazard, **env_cfg, **backend), **info}
     result.update(checkpoint=str(args.checkpoint), backend=args.backend)
     if args.json:
         print(json.dumps(result))

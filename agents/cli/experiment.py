@@ -19,7 +19,6 @@ def run(args) -> int:
         print(json.dumps(rows) if args.json else (Path(args.out) / "table1.md").read_text())
         return 0
     rows = extend.run(tuple(args.segments or (4, 5, 6, 8, 12, 16)), args.local, args.env_steps, args.episodes,
-                      args.seed, args.out, progress=not args.json, subgoal_frame=args.subgoal_frame,
-                      agnostic_on=args.agnostic_on)
+                      args.seed, args.out, not args.json, tuple(args.train_on), args.rounds, args.agnostic_on)
     print(json.dumps(rows) if args.json else (Path(args.out) / "extend.md").read_text())
     return 0

@@ -13,12 +13,14 @@ from ..evaluation.batched import evaluate_batched
 from ..train import coordinator as coordinator_recipes
 from ..train import flat as flat_recipes
 from ..train import local as local_recipe
+from ..train import subgoals as subgoal_recipes
 from ..train.finetune import finetune_local
 
 
 def run(args) -> int:
     torch.set_num_threads(args.threads)
-    return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local}[args.what](args)
+    return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local,
+            "subgoals": subgoals}[args.what](args)
 
 
 def finish(args, result: dict, checkpoint: str, kind: str | None = None, log_dir: str | None = None,
@@ -36,7 +38,10 @@ def finish(args, result: dict, checkpoint: str, kind: str | None = None, log_dir
 
 
 def _dqn_config(args, **extra) -> DQNConfig:
-    return DQNConfig(num_arms=args.num_envs or 128, env_steps=args.env_steps, eps_decay=max(1, args.env_steps // 2),
+    env_steps = 6000 if args.env_steps is None else args.env_steps
+    if env_steps < 1:
+        raise ValueError(f"--env-steps: expected an integer >= 1 for DQN, got {env_steps}")
+    return DQNConfig(num_arms=args.num_envs or 128, env_steps=env_steps, eps_decay=max(1, env_steps // 2),
                      eps_schedule=args.eps_schedule, **extra)
 
 
@@ -52,6 +57,32 @@ def local(args) -> int:
     return finish(args, result, result["checkpoint"], "local", log_dir, tags,
                   f"local policy, {args.num_segments} segments, seed {args.seed}",
                   ship_as="local" if args.ship else None)
+
+
+def subgoals(args) -> int:
+    """The learned goal-setter: DAgger of the clearance IK teacher (unless --start), then RL (unless --env-steps 0)."""
+    log_dir = args.log_dir or "runs/subgoals"
+    head = "dqn" if args.algo == "dqn" else "continuous"
+    if args.algo == "ppo":
+        raise ValueError("--algo: subgoals trains with td3 (continuous) or dqn (branching), got 'ppo'")
+    sizes, arms = tuple(args.sizes), args.num_envs or 64
+    result, checkpoint = {}, args.start
+    if checkpoint is None:
+        rounds = 30 if args.iterations is None else args.iterations
+        imitation = subgoal_recipes.imitate(args.local, args.seed, subgoal_recipes.ImitationConfig(
+            rounds=rounds, num_arms=arms, sizes=sizes), log_dir, head=head)
+        result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}
+        checkpoint = imitation["checkpoint"]
+    env_steps = 2000 if args.env_steps is None else args.env_steps
+    if env_steps:
+        rl = subgoal_recipes.reinforce(checkpoint, args.local, args.seed, subgoal_recipes.RLConfig(
+            env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head)
+        result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
+        checkpoint = rl["checkpoint"]
+    tags = ((["subgoals/loss", "subgoals/success_4_0"] if args.start is None else [])
+            + (["subgoals_rl/loss", "subgoals_rl/success_4_0"] if env_steps else []))
+    return finish(args, result, checkpoint, "hierarchical", log_dir, tags,
+                  f"learned goal-setter ({head}), seed {args.seed}", ship_as="hierarchical" if args.ship else None)
 
 
 def coordinator(args) -> int:

@@ -1,6 +1,7 @@
 """Batched evaluation of any checkpoint on the batched engine: many arms at once, on held-out seeds.
 
-:func:`evaluate_batched` takes every kind of checkpoint: a hierarchical (DQN coordinator) one, the continuous
+:func:`evaluate_batched` takes every kind of checkpoint: a hierarchical one (the learned goal-setter, or the DQN
+coordinator over IK plans), the continuous
 coordinator, flat PPO or DQN (one reach episode per arm), or a local policy (random sub-goals per segment).
 """
 
@@ -15,11 +16,13 @@ from tensordict import TensorDict
 from segmented_arm_env.config import make_config
 from segmented_arm_env.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv, TorchArm
 
-from ..checkpoints import checkpoint_kind, policy_from_checkpoint
+from ..checkpoints import checkpoint_kind, load_checkpoint, policy_from_checkpoint
 from ..experts.ik import IKPlanner
 from ..policies.coordinators import DQNCoordinator, continuous_observation, step_size
 from ..policies.flat import greedy_actor
 from ..policies.local import local_actions
+from ..policies.subgoals import load_net
+from ..train.subgoals import evaluate as subgoal_rollout
 
 EVAL_TOLERANCE = 0.05  # the local task's tolerance (the policy is trained on a tighter one)
 Plan = Callable[[object], torch.Tensor]  # engine -> (B, N, 3) sub-goals in the engine's frame
@@ -115,6 +118,12 @@ def _check_trained(n: int, num_segments: int | None) -> None:
 
 
 def _hierarchical(checkpoint, num_arms: int, seed: int, num_segments: int, device: str, env_cfg: dict) -> dict:
+    data = load_checkpoint(checkpoint, "hierarchical", num_segments)
+    if data["kind"] == "subgoals":  # the learned goal-setter, in the env it trains in
+        net = load_net(data, checkpoint)
+        policy = policy_from_checkpoint(checkpoint, device, "hierarchical", num_segments)[0]
+        return {**subgoal_rollout(net, num_segments, num_arms, seed, policy=policy, **env_cfg),
+                "task": "reach", "seed": seed, "coordinator": "learned"}
     coord = DQNCoordinator(checkpoint, num_segments)
     n = coord.num_segments
     policy = policy_from_checkpoint(checkpoint, device, "hierarchical", n)[0]

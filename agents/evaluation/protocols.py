@@ -12,6 +12,7 @@ from .. import load
 from ..checkpoints import checkpoint_kind
 from ..policies.hierarchical import avoiding, ik_hierarchy, scripted
 from ..policies.local import LocalController
+from ..policies.subgoals import LearnedCoordinator
 from .rollout import evaluate, summary
 
 __all__ = ["HAZARDS", "hazard_reach", "hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
@@ -128,9 +129,11 @@ def reach_controller(checkpoint: str, num_segments: int) -> tuple:
     if checkpoint == "avoid":
         return avoiding, {}, {"coordinator": "clearance-ik-oracle", "controller": "avoid"}
     kind = checkpoint_kind(checkpoint)
-    if kind == "hierarchical":
+    if kind == "hierarchical":  # the learned goal-setter observes the obstacles; the IK-step DQN does not
         controller = load(checkpoint, "hierarchical", n)
-        return (lambda env: controller), {}, {"coordinator": "dqn"}
+        learned = isinstance(controller.coordinator, LearnedCoordinator)
+        return (lambda env: controller), {}, {"coordinator": "learned" if learned else "dqn-ik-steps",
+                                              "observes_obstacles": learned}
     if kind in ("flat", "flat_dqn"):
         controller = load(checkpoint, "flat", n)
         cycles = int(controller.env_cfg.get("max_cycles", 200))

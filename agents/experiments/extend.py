@@ -1,9 +1,10 @@
 """More segments without retraining: the local policy trained on 4 segments, unchanged, on longer arms.
 
-For every N the DQN coordinator is retrained (its input is N x 3 tips + goal) over the frozen local policy, and
-one N-agnostic DQN (trained once, on 8 segments) is evaluated on every N;
-the scripted references are measured alongside: the IK-oracle coordinator (full solution, and a 0.3 rad step
-toward it) and the geometric one (FABRIK on the tip points, no arm model beyond the segment span).
+One learned goal-setter (:mod:`agents.train.subgoals`: DAgger of the IK teacher, then RL) is trained once, on
+arms of at most 8 segments, over the frozen local policy, and evaluated on every N; the scripted references are
+measured alongside: the IK-oracle coordinator (full solution, and a 0.3 rad step toward it) and the geometric one
+(FABRIK on the tip points, no arm model beyond the segment span). Optionally (``agnostic_on``) the previous
+hierarchy's N-agnostic DQN over IK plans too.
 """
 
 from __future__ import annotations
@@ -16,52 +17,55 @@ from segmented_arm_env.bench import markdown_table
 from segmented_arm_env.config import make_config
 
 from ..algorithms.dqn import DQNConfig
-from ..checkpoints import policy_from_checkpoint
+from ..checkpoints import policy_from_checkpoint, resolve
 from ..evaluation.batched import evaluate_batched, reach_rollout
 from ..experts.fabrik import GeometricCoordinator
 from ..experts.ik import IKPlanner
-from ..train.coordinator import train
+from ..train import coordinator, subgoals
 
 COLUMNS = ["num_segments", "coordinator", "success_rate", "mean_final_error", "mean_steps", "train_wall_s"]
 
 
-def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 6000, num_arms: int = 256,
-        seed: int = 0, out: str | Path = "runs/extend", progress: bool = True, subgoal_frame: str = "base",
-        agnostic_on: int = 8) -> list[dict]:
-    """Train a coordinator per N, evaluate it and the IK references on held-out seeds; write the results.
-
-    ``subgoal_frame``: how every coordinator hands out its sub-goals (``"base"``: each in its segment's own base
-    frame, held there; ``"world"``: world-frame points). ``agnostic_on``: also train one N-agnostic coordinator
-    on this N and evaluate it on every N (row ``dqn-agnostic``; 0: skip)."""
+def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 2000, num_arms: int = 256,
+        seed: int = 0, out: str | Path = "runs/extend", progress: bool = True, train_on: tuple[int, ...] = (4, 8),
+        rounds: int = 20, agnostic_on: int = 0) -> list[dict]:
+    """Train the goal-setter once (``rounds`` DAgger rounds, ``env_steps`` RL steps, on arms of ``train_on``
+    segments), evaluate it and the IK references on every N on held-out seeds; write the results. ``local``: the
+    frozen local policy checkpoint (``"default"``: the shipped phase-1 one, trained on 4 segments)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    local = str(resolve(local, "local"))
     policy = policy_from_checkpoint(local)[0]
-
-    def dqn_config() -> DQNConfig:
-        return DQNConfig(num_arms=min(num_arms, 128), env_steps=env_steps, eps_decay=max(1, env_steps // 2),
-                         learning_starts=min(1000, env_steps * 4))
-
+    free = ({},)
+    imitation = subgoals.imitate(local, seed, subgoals.ImitationConfig(rounds=rounds, sizes=tuple(train_on)),
+                                 str(out / "subgoals"), progress, mix=free)
+    learned = [("learned-imitation", imitation)]
+    if env_steps:
+        rl = subgoals.reinforce(imitation["checkpoint"], local, seed, subgoals.RLConfig(
+            env_steps=env_steps, sizes=tuple(train_on)), str(out / "subgoals"), progress, mix=free)
+        rl["wall_time_s"] += imitation["wall_time_s"]
+        learned.append(("learned", rl))
     agnostic = None
     if agnostic_on:
-        agnostic = train(agnostic_on, local, seed, dqn_config(), log_dir=str(out / "coordinator_any"),
-                         progress=progress, agnostic=True, subgoal_frame=subgoal_frame)
+        cfg = DQNConfig(num_arms=min(num_arms, 128), env_steps=6000, eps_decay=3000, learning_starts=1000)
+        agnostic = coordinator.train(agnostic_on, local, seed, cfg, log_dir=str(out / "coordinator_any"),
+                                     progress=progress, agnostic=True)
     rows = []
     for n in segments:
-        trained = train(n, local, seed, dqn_config(), log_dir=str(out / f"coordinator_n{n}"), progress=progress,
-                        subgoal_frame=subgoal_frame)
-        result = evaluate_batched(trained["checkpoint"], num_arms, seed + 10_000, num_segments=n)
-        rows.append(_row(n, "dqn", result, trained["wall_time_s"], trained["checkpoint"]))
+        for name, trained in learned:
+            result = subgoals.evaluate(trained["net"], n, num_arms, seed + 10_000, policy=policy)
+            rows.append(_row(n, name, result, trained["wall_time_s"], trained["checkpoint"]))
         if agnostic is not None:
             result = evaluate_batched(agnostic["checkpoint"], num_arms, seed + 10_000, num_segments=n)
-            rows.append(_row(n, "dqn-agnostic", result, agnostic["wall_time_s"], agnostic["checkpoint"]))
+            rows.append(_row(n, "dqn-ik-agnostic", result, agnostic["wall_time_s"], agnostic["checkpoint"]))
         arm = make_config(num_segments=n).arm
         for name, planner in (("ik-oracle", IKPlanner(arm)), ("ik-oracle-step-0.3", IKPlanner(arm, 0.3)),
                               ("geometric-fabrik", GeometricCoordinator(arm))):
-            frame = subgoal_frame if isinstance(planner, IKPlanner) else "world"  # FABRIK plans points only
+            frame = "base" if isinstance(planner, IKPlanner) else "world"  # FABRIK plans points only
             result = reach_rollout(planner, policy, n, num_arms, seed + 10_000, subgoal_frame=frame)
             rows.append(_row(n, name, result, 0.0, ""))
         if progress:
-            print(json.dumps(rows[-5:]))
+            print(json.dumps(rows[-len(learned) - 3:]))
     write(rows, out)
     return rows
 

@@ -15,8 +15,10 @@ import numpy as np
 from segmented_arm_env import record
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
+from ..checkpoints import load_checkpoint
 from ..experts.avoid import ClearanceCoordinator
 from ..experts.ik import DLSSegmentController, IKCoordinator
+from . import subgoals
 from .coordinators import DQNCoordinator
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 from .local import LocalController
@@ -139,9 +141,16 @@ class HierarchicalController:
 
 def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "cpu", subgoal_frame: str = "world",
                       subgoal_period: int = 10, goal_tolerance: float = 0.05) -> HierarchicalController:
-    """A DQN coordinator checkpoint and the local policy it embeds, for an env of ``subgoal_frame`` (and, with a
-    relay, that env's ``subgoal_period`` and ``goal_tolerance``, if not the defaults)."""
+    """A hierarchical checkpoint (the learned goal-setter, or a DQN coordinator over IK plans) and the local policy
+    it embeds, for an env of ``subgoal_frame`` (and, with a relay, that env's ``subgoal_period`` and
+    ``goal_tolerance``, if not the defaults)."""
     _check_frame(subgoal_frame)
+    data = load_checkpoint(checkpoint, "hierarchical", num_segments)
+    if data["kind"] == "subgoals":  # the learned goal-setter: base-frame sub-goals, any N
+        coordinator = subgoals.LearnedCoordinator(subgoals.load_net(data, checkpoint), num_segments)
+        local = LocalController(checkpoint, num_segments, device, kind="hierarchical")
+        return HierarchicalController(coordinator, local, num_segments, "base", subgoal_frame, subgoal_period,
+                                      goal_tolerance)
     coordinator = DQNCoordinator(checkpoint, num_segments)
     if coordinator.num_segments != num_segments:
         raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {coordinator.num_segments} "

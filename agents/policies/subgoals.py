@@ -32,8 +32,11 @@ from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
 BINS = (-0.25, -0.08, -0.025, 0.0, 0.025, 0.08, 0.25)  # the DQN's displacements per axis (m)
-OBSTACLE_SLOTS = 2  # obstacles each segment sees, nearest to its tip first
-FEATURES = 6 + 3 + 4 + 4 + 7 + 2 + 6 * OBSTACLE_SLOTS
+OBSTACLE_SLOTS = 2  # obstacles each segment sees, nearest to it and the segments after it first
+FOLLOWING = 7  # segments after this one that a segment tells apart (more look the same: a long arm generalises)
+SLOT = 11  # per obstacle: centre from the tip (3) and from the end effector (3), radius, the gaps to its own link,
+# to it and the links after, to the end effector's straight path to the goal, presence
+FEATURES = 6 + 3 + 4 + 4 + 7 + 2 + SLOT * OBSTACLE_SLOTS
 OBSTACLE_SLOT = record.size(record.COORDINATOR_OBSTACLE, 1)
 
 
@@ -51,8 +54,10 @@ def features(q: torch.Tensor, tips: torch.Tensor, bases: torch.Tensor, goal: tor
     ``[R | t]``, ``goal`` (B, 3); ``spheres`` (B, M, 4) obstacles (x, y, z, r) with ``present`` (B, M) flags.
     Segment i sees: its angles, its tip, the end effector and the goal (direction, log distance), the goal - end
     effector error (direction, log distance, and clipped to +-0.5 m for precision near the goal), how many
-    segments follow it (1 / (1 + k)) and whether it is the last, and its ``OBSTACLE_SLOTS`` nearest obstacles
-    (centre relative to its tip, radius, clearance to its tip, presence).
+    segments follow it (1 / (1 + min(k, FOLLOWING))) and whether it is the last, and the ``OBSTACLE_SLOTS`` obstacles nearest to it
+    and the segments after it (centre relative to its tip and to the end effector, radius, the gap from its surface
+    to this segment's base-tip line, to the nearest of this and the following lines and to the end effector's
+    straight path to the goal, presence).
     """
     b, n = q.shape[:2]
     rot, origin = bases[..., :3, :3], bases[..., :3, 3]
@@ -65,21 +70,31 @@ def features(q: torch.Tensor, tips: torch.Tensor, bases: torch.Tensor, goal: tor
     ee, g = local(tips[:, -1]), local(goal)
     err = g - ee
     after = torch.arange(n - 1, -1, -1, device=q.device, dtype=q.dtype)
-    order = torch.stack([1.0 / (1.0 + after), (after == 0).to(q.dtype)], dim=-1).expand(b, n, 2)
+    order = torch.stack([1.0 / (1.0 + after.clamp(max=FOLLOWING)), (after == 0).to(q.dtype)], dim=-1).expand(b, n, 2)
     parts = [q, tip, _polar(ee), _polar(g), _polar(err), err.clamp(-0.5, 0.5), order]
-    slots = torch.zeros(b, n, OBSTACLE_SLOTS, 6, dtype=q.dtype, device=q.device)
+    slots = torch.zeros(b, n, OBSTACLE_SLOTS, SLOT, dtype=q.dtype, device=q.device)
     if spheres is not None and spheres.shape[1]:
-        centre = (spheres[:, None, :, :3] - origin[:, :, None]) @ rot  # (B, N, M, 3): R^T (c - t) per segment
-        rel = centre - tip[:, :, None]
-        gap = rel.norm(dim=-1) - spheres[:, None, :, 3]
-        gap = torch.where(present[:, None] > 0.5, gap, torch.full_like(gap, 1e3))
+        centre, radius = spheres[:, None, :, :3], spheres[:, None, :, 3]  # (B, 1, M, 3), (B, 1, M)
+        a, ab = origin[:, :, None], (tips - origin)[:, :, None]  # each segment's base -> tip line, world frame
+        t = (((centre - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp(min=1e-9)).clamp(0.0, 1.0)
+        own = (a + t[..., None] * ab - centre).norm(dim=-1) - radius  # (B, N, M): its line to the surface
+        far = torch.full_like(own, 1e3)
+        own = torch.where(present[:, None] > 0.5, own, far)
+        below = own.flip(1).cummin(1).values.flip(1)  # the nearest approach of it and every segment after it
         k = min(OBSTACLE_SLOTS, spheres.shape[1])
-        near = gap.topk(k, dim=-1, largest=False).indices
-        there = (gap.gather(-1, near) < 1e3).to(q.dtype)[..., None]
-        pick = rel.gather(2, near[..., None].expand(-1, -1, -1, 3))
-        radius = spheres[:, None, :, 3].expand(b, n, -1).gather(-1, near)[..., None]
-        slots[:, :, :k] = there * torch.cat([pick, radius, gap.gather(-1, near)[..., None].clamp(max=5.0),
-                                             torch.ones_like(radius)], dim=-1)
+        near = below.topk(k, dim=-1, largest=False).indices
+        there = (below.gather(-1, near) < 1e3).to(q.dtype)[..., None]
+        local_centre = (centre - origin[:, :, None]) @ rot  # R^T (c - t): in each segment's base frame
+        # the straight path of the end effector to the goal: how far it passes from each surface
+        e, eg = tips[:, -1, None, None], (goal - tips[:, -1])[:, None, None]
+        u = (((centre - e) * eg).sum(-1) / (eg * eg).sum(-1).clamp(min=1e-9)).clamp(0.0, 1.0)
+        path = ((e + u[..., None] * eg - centre).norm(dim=-1) - radius).expand(b, n, -1)
+        parts_slot = [local_centre - tip[:, :, None], local_centre - ee[:, :, None],
+                      radius.expand(b, n, -1)[..., None], own[..., None], below[..., None], path[..., None]]
+        table = torch.cat(parts_slot, dim=-1)
+        table[..., 7:] = table[..., 7:].clamp(max=5.0)
+        pick = table.gather(2, near[..., None].expand(-1, -1, -1, table.shape[-1]))
+        slots[:, :, :k] = there * torch.cat([pick, torch.ones_like(pick[..., :1])], dim=-1)
     return torch.cat([*parts, slots.reshape(b, n, -1)], dim=-1).float()
 
 

@@ -30,7 +30,7 @@ from segmented_arm_env import oracle
 from segmented_arm_env.config import make_config
 from segmented_arm_env.vec_env import TorchArm
 
-from ..checkpoints import load_checkpoint, policy_from_checkpoint
+from ..checkpoints import actor, local_part
 from ..curves import summary_writer
 from ..experts.avoid import ClearancePlanner
 from ..policies import subgoals as sg
@@ -40,6 +40,7 @@ SUCCESS_BONUS = 10.0
 COLLISION_PENALTY = 1.0  # per step in contact (the window reward sums it)
 TEACHER_STEP = 0.25  # (rad) the teacher's joint travel per decision
 # what the goal-setter trains on: free space, one sphere in the way, four stuck joints (unobserved)
+MARGIN = 0.8  # DQfD's large margin (the DQN head's imitation and demonstration loss)
 MIX = ({}, {"num_obstacles": 1, "obstacle_placement": "path"}, {"joint_failures": 4, "failure_mode": "stuck"})
 
 
@@ -85,13 +86,16 @@ class SubgoalEnv:
         disp = torch.as_tensor(out, dtype=e.dtype) - e.tip_local[ids]
         return disp.clamp(-sg.MAX_STEP, sg.MAX_STEP)
 
-    def step(self, disp: torch.Tensor):
+    def step(self, disp: torch.Tensor, final: bool = False):
         """One env step; ``disp`` (B, N, 3): the displacements of the arms deciding now (the others' are ignored).
-        Returns the step's outcome and the (B,) done flags (the done arms are reset)."""
+        Returns the step's outcome and the (B,) done flags (the done arms are reset); with ``final``, the features
+        of every arm before the resets are left in :attr:`final` (where a finished episode's last window ended)."""
         e = self.engine
         with torch.no_grad():
             out = e.step(local_actions(self.policy, e), e.tip_local + disp)
         done = out.terminated | out.truncated
+        if final:
+            self.final = self.features()
         if bool(done.any()):
             self.episodes += int(done.sum())
             self.successes += int(out.success[done].sum())
@@ -111,6 +115,12 @@ class SubgoalEnv:
 def _envs(policy, sizes: tuple[int, ...], num_arms: int, seed: int, mix: tuple[dict, ...]) -> list[SubgoalEnv]:
     return [SubgoalEnv(num_arms, n, policy, seed + 97 * i + 13 * j, **cfg)
             for i, n in enumerate(sizes) for j, cfg in enumerate(mix)]
+
+
+def _rates(envs: list[SubgoalEnv], mixes: int) -> dict:
+    """``success_{N}_{k}``: the success rate of the episodes each env (N segments, k-th task of the mix) finished
+    since the last call."""
+    return {f"success_{e.n}_{j % mixes}": e.rates()["success"] for j, e in enumerate(envs)}
 
 
 @dataclass
@@ -152,15 +162,29 @@ def _act(net: nn.Module, env: SubgoalEnv, ids: torch.Tensor, x: torch.Tensor) ->
     return disp
 
 
+def _bins(disp: torch.Tensor) -> torch.Tensor:
+    """The nearest bin of every displacement (indices, as floats for the replay)."""
+    return (disp[..., None] - sg.BIN_VALUES).abs().argmin(-1).float()
+
+
+def _margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float) -> torch.Tensor:
+    """DQfD's large-margin loss: ``max_a [Q(a) + margin (a != a_E)] - Q(a_E)`` per branch, averaged."""
+    expert = expert.long()[..., None]
+    bonus = margin * (torch.arange(q.shape[-1]) != expert).float()
+    return ((q + bonus).amax(-1) - q.gather(-1, expert)[..., 0]).mean()
+
+
 def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | None = None,
-            log_dir: str | None = "runs/subgoals", progress: bool = True, net: nn.Module | None = None,
+            log_dir: str | None = "runs/subgoals", progress: bool = True, head: str = "continuous",
             mix: tuple[dict, ...] = MIX) -> dict:
-    """DAgger of the teacher into the continuous goal-setter; returns the checkpoint path and per-round rates."""
+    """DAgger of the teacher into a goal-setter (``head``: continuous, regression on the teacher's displacements;
+    dqn, DQfD's large-margin loss on their nearest bins); ``local``: the frozen local policy (``"default"``: the
+    shipped hierarchy's). Returns the checkpoint path and per-round success rates."""
     cfg = config or ImitationConfig()
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    policy = policy_from_checkpoint(local)[0]
-    net = net or sg.SubgoalNet(cfg.hidden)
+    policy = actor(local_part(local))[0]
+    net = sg.build(head, cfg.hidden)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix)
     buffers = [_Buffer(cfg.buffer, e.n) for e in envs]
@@ -188,14 +212,15 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
             loss = 0.0
             for buf in buffers:
                 x, y = buf.sample(cfg.batch, gen)
-                loss = loss + ((net(x) - y / sg.MAX_STEP) ** 2).mean()
+                if head == "continuous":
+                    loss = loss + ((net(x) - y / sg.MAX_STEP) ** 2).mean()
+                else:
+                    loss = loss + _margin_loss(net(x), _bins(y), MARGIN)
             optim.zero_grad()
             loss.backward()
             optim.step()
-            losses.append(float(loss) / len(buffers))
-        rates = [env.rates() for env in envs]
-        row = {"round": r, "teacher_share": share, "loss": float(np.mean(losses)),
-               **{f"success_{e.n}_{j % len(mix)}": x["success"] for j, (e, x) in enumerate(zip(envs, rates))}}
+            losses.append(float(loss.detach()) / len(buffers))
+        row = {"round": r, "teacher_share": share, "loss": float(np.mean(losses)), **_rates(envs, len(mix))}
         history.append(row)
         if writer is not None:
             for k, v in row.items():
@@ -205,7 +230,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
                                                            if k.startswith("success")})
     path = None
     if log_dir is not None:
-        path = sg.save(Path(log_dir) / "subgoals_imitation.pt", net, "continuous", load_checkpoint(local),
+        path = sg.save(Path(log_dir) / f"subgoals_imitation_{head}.pt", net, head, local_part(local),
                        {"trained_by": "imitation (DAgger of the clearance IK teacher)", "local_source": str(local),
                         "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg),
                         "seed": seed, "history": history, "wall_time_s": time.time() - start})
@@ -219,26 +244,230 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
 def evaluate(net: nn.Module, num_segments: int, num_arms: int = 128, seed: int = 12345, local: str = "default",
              policy=None, **cfg) -> dict:
     """Batched check of a goal-setter: every arm plays one episode; success and collision rates."""
-    policy = policy if policy is not None else policy_from_checkpoint(local)[0]
+    policy = policy if policy is not None else actor(local_part(local))[0]
     env = SubgoalEnv(num_arms, num_segments, policy, seed, **cfg)
     finished = torch.zeros(num_arms, dtype=torch.bool)
     success = torch.zeros(num_arms, dtype=torch.bool)
     collided = torch.zeros(num_arms, dtype=torch.bool)
-    steps = 0
+    error, length = torch.zeros(num_arms), torch.zeros(num_arms)
+    t = 0
     while not bool(finished.all()):
         ids = torch.nonzero(env.deciding)[:, 0]
         e = env.engine
         hit = e.collided.clone() if e.checks else collided
         out, done = env.step(_act(net, env, ids, env.features(ids) if len(ids) else None))
+        t += 1
         new = done & ~finished
         success |= new & out.success
+        error = torch.where(new, out.distance.float(), error)
+        length = torch.where(new, float(t), length)
         if e.checks:
             collided |= new & (hit | out.collision)
         finished |= done
-        steps += 1
     return {"num_segments": num_segments, "episodes": num_arms, "success_rate": float(success.float().mean()),
-            "collision_rate": float(collided.float().mean()), "steps": steps}
+            "mean_final_error": float(error.mean()), "mean_steps": float(length.mean()),
+            "collision_rate": float(collided.float().mean())}
 
 
 def teacher_copy(net: nn.Module) -> nn.Module:
     return copy.deepcopy(net).requires_grad_(False)
+
+
+class Critic(nn.Module):
+    """Q(s, a) of a whole arm from its segments: each segment's features and displacement encoded by one shared
+    network, pooled (mean and max) over the arm, then a value head: one critic for every N."""
+
+    def __init__(self, hidden: int = 128):
+        super().__init__()
+        self.encode = nn.Sequential(nn.Linear(sg.FEATURES + 3, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU())
+        self.out = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        h = self.encode(torch.cat([x, a], dim=-1))
+        return self.out(torch.cat([h.mean(1), h.amax(1)], dim=-1))[:, 0]
+
+
+@dataclass
+class RLConfig:
+    env_steps: int = 2000  # batched env steps of every env
+    num_arms: int = 64
+    sizes: tuple[int, ...] = (4, 8)
+    batch: int = 128
+    gamma: float = 0.95  # per decision
+    learning_rate: float = 3e-4
+    tau: float = 0.005  # TD3: soft target updates
+    target_every: int = 250  # DQN: hard target updates, in gradient steps
+    policy_delay: int = 2  # TD3
+    noise: float = 0.1  # TD3 exploration (fraction of MAX_STEP)
+    eps_start: float = 0.1  # DQN: per-branch epsilon-greedy, linear decay over the run
+    eps_end: float = 0.01
+    bc_start: float = 1.0  # the behaviour-cloning weight, linear decay over the run
+    bc_end: float = 0.1
+    alpha: float = 2.5  # TD3+BC: the Q term's weight relative to the BC term
+    margin: float = MARGIN  # DQfD's large margin
+    buffer: int = 50_000
+    warmup: int = 2000  # transitions per env before updates start
+    updates: int = 1  # gradient steps per env step
+    log_every: int = 100  # env steps between logged rows
+
+
+class _Replay:
+    def __init__(self, size: int, n: int):
+        self.s, self.s2 = torch.zeros(size, n, sg.FEATURES), torch.zeros(size, n, sg.FEATURES)
+        self.a, self.y = torch.zeros(size, n, 3), torch.zeros(size, n, 3)
+        self.r, self.d = torch.zeros(size), torch.zeros(size)
+        self.size, self.len, self.pos = size, 0, 0
+
+    def add(self, s, a, y, r, s2, d) -> None:
+        idx = (self.pos + torch.arange(len(r))) % self.size
+        self.s[idx], self.a[idx], self.y[idx], self.r[idx], self.s2[idx], self.d[idx] = s, a, y, r, s2, d
+        self.pos, self.len = (self.pos + len(r)) % self.size, min(self.len + len(r), self.size)
+
+    def sample(self, k: int, gen: torch.Generator):
+        idx = torch.randint(self.len, (k,), generator=gen)
+        return self.s[idx], self.a[idx], self.y[idx], self.r[idx], self.s2[idx], self.d[idx]
+
+
+class _Windows:
+    """An env's open transitions: one per arm, opened at its decision, closed with its window."""
+
+    def __init__(self, env: SubgoalEnv):
+        b, n = env.b, env.n
+        self.s, self.a, self.y = torch.zeros(b, n, sg.FEATURES), torch.zeros(b, n, 3), torch.zeros(b, n, 3)
+        self.open = torch.zeros(b, dtype=torch.bool)
+
+    def start(self, ids, s, a, y) -> None:
+        self.s[ids], self.a[ids], self.y[ids], self.open[ids] = s, a, y, True
+
+    def close(self, replay: _Replay, closing: torch.Tensor, reward, final, terminal) -> None:
+        ids = torch.nonzero(closing & self.open)[:, 0]
+        if len(ids):
+            replay.add(self.s[ids], self.a[ids], self.y[ids], reward[ids], final[ids], terminal[ids].float())
+            self.open[ids] = False
+
+
+def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: RLConfig | None = None,
+              log_dir: str | None = "runs/subgoals_rl", progress: bool = True, mix: tuple[dict, ...] = MIX,
+              head: str | None = None) -> dict:
+    """RL of the goal-setter from the window rewards, warm-started from the checkpoint ``start`` (see the module):
+    TD3 + BC for the continuous head, double DQN + DQfD's margin loss for the branching one (``head="dqn"``: a
+    fresh branching network whose trunk is copied from ``start``)."""
+    cfg = config or RLConfig()
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    data = torch.load(start, map_location="cpu", weights_only=False)
+    net = sg.load_net(data, start).train()
+    head = head or data["head"]
+    if head == "dqn" and data["head"] != "dqn":
+        dqn = sg.BranchQNet(net.encode[0].out_features)
+        dqn.encode.load_state_dict(net.encode.state_dict())
+        net = dqn
+    policy = actor(local_part(local))[0]
+    mix = tuple({**m, "terminate_on_collision": True} if m.get("num_obstacles") else m for m in mix)
+    envs = _envs(policy, cfg.sizes, cfg.num_arms, seed + 1, mix)
+    replays = [_Replay(cfg.buffer, e.n) for e in envs]
+    windows = [_Windows(e) for e in envs]
+    target = copy.deepcopy(net).requires_grad_(False)
+    hidden = net.encode[0].out_features
+    if head == "continuous":
+        critics = nn.ModuleList([Critic(hidden), Critic(hidden)])
+        critic_target = copy.deepcopy(critics).requires_grad_(False)
+        critic_optim = torch.optim.Adam(critics.parameters(), lr=cfg.learning_rate)
+    optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
+    writer = summary_writer(log_dir)
+    history, start_time, updates = [], time.time(), 0
+    steps = range(cfg.env_steps)
+    if progress:
+        from tqdm import tqdm
+        steps = tqdm(steps, desc=f"goal-setter RL ({head})")
+    for t in steps:
+        frac = t / max(cfg.env_steps - 1, 1)
+        bc = cfg.bc_start + (cfg.bc_end - cfg.bc_start) * frac
+        for env, replay, win in zip(envs, replays, windows, strict=True):
+            ids = torch.nonzero(env.deciding)[:, 0]
+            disp = torch.zeros(env.b, env.n, 3)
+            if len(ids):
+                x, y = env.features(ids), env.teach(ids)
+                with torch.no_grad():
+                    if head == "continuous":
+                        a = (net(x) + cfg.noise * torch.randn(x.shape[0], env.n, 3, generator=gen)).clamp(-1, 1)
+                        disp[ids] = sg.MAX_STEP * a
+                        win.start(ids, x, a, y / sg.MAX_STEP)
+                    else:
+                        a = net(x).argmax(-1)
+                        eps = cfg.eps_start + (cfg.eps_end - cfg.eps_start) * frac
+                        explore = torch.rand(a.shape, generator=gen) < eps
+                        a = torch.where(explore, torch.randint(len(sg.BINS), a.shape, generator=gen), a)
+                        disp[ids] = sg.BIN_VALUES[a]
+                        win.start(ids, x, a.float(), _bins(y))
+            out, done = env.step(disp, final=True)
+            win.close(replay, env.deciding | done, out.coordinator_reward.float(), env.final, out.terminated)
+        if min(r.len for r in replays) < cfg.warmup:
+            continue
+        for _ in range(cfg.updates):
+            batches = [r.sample(cfg.batch, gen) for r in replays]
+            if head == "continuous":
+                critic_loss = 0.0
+                for s, a, _, r, s2, d in batches:
+                    with torch.no_grad():
+                        noise = (0.2 * torch.randn(a.shape, generator=gen)).clamp(-0.5, 0.5)
+                        a2 = (target(s2) + noise).clamp(-1, 1)
+                        q2 = torch.minimum(*(c(s2, a2) for c in critic_target))
+                        goal = r + cfg.gamma * (1 - d) * q2
+                    critic_loss = critic_loss + sum(((c(s, a) - goal) ** 2).mean() for c in critics)
+                critic_optim.zero_grad()
+                critic_loss.backward()
+                critic_optim.step()
+                loss = critic_loss
+                if updates % cfg.policy_delay == 0:
+                    actor_loss = 0.0
+                    for s, _, y, *_ in batches:
+                        pi = net(s)
+                        q = critics[0](s, pi)
+                        lam = cfg.alpha / q.abs().mean().detach().clamp(min=1e-3)
+                        actor_loss = actor_loss - lam * q.mean() + bc * ((pi - y) ** 2).mean()
+                    optim.zero_grad()
+                    actor_loss.backward()
+                    optim.step()
+                    with torch.no_grad():
+                        for src, dst in ((net, target), (critics, critic_target)):
+                            for p, tp in zip(src.parameters(), dst.parameters(), strict=True):
+                                tp.lerp_(p, cfg.tau)
+            else:
+                loss = 0.0
+                for s, a, y, r, s2, d in batches:
+                    q = net(s)
+                    qa = q.gather(-1, a.long()[..., None])[..., 0]
+                    with torch.no_grad():
+                        best = net(s2).argmax(-1, keepdim=True)
+                        q2 = target(s2).gather(-1, best)[..., 0].mean((1, 2))
+                        goal = (r + cfg.gamma * (1 - d) * q2)[:, None, None]
+                    loss = (loss + nn.functional.smooth_l1_loss(qa, goal.expand_as(qa))
+                            + bc * _margin_loss(q, y, cfg.margin))
+                optim.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+                optim.step()
+                if updates % cfg.target_every == 0:
+                    target.load_state_dict(net.state_dict())
+            updates += 1
+        if (t + 1) % cfg.log_every == 0:
+            row = {"env_steps": t + 1, "updates": updates, "bc_weight": bc, "loss": float(loss.detach()),
+                   **_rates(envs, len(mix))}
+            history.append(row)
+            if writer is not None:
+                for k, v in row.items():
+                    writer.add_scalar(f"subgoals_rl/{k}", v, t + 1)
+            if progress:
+                steps.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
+    path = None
+    if log_dir is not None:
+        algo = "TD3 + BC" if head == "continuous" else "double DQN + DQfD margin"
+        path = sg.save(Path(log_dir) / f"subgoals_{head}.pt", net.eval(), head, local_part(local),
+                       {"trained_by": f"RL ({algo}) from {start}", "local_source": str(local), "start": str(start),
+                        "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed,
+                        "history": history, "wall_time_s": time.time() - start_time})
+    if writer is not None:
+        writer.close()
+    return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - start_time,
+            "net": net.eval()}
