@@ -14,7 +14,7 @@ $(BIN)/segarm: pyproject.toml
 	touch $@
 
 demo: $(BIN)/segarm
-	$(BIN)/segarm demo --num-segments 4 --episodes 5 --gif demo.gif
+	$(BIN)/segarm demo --num-segments 4 --episodes 5 --num-obstacles 1 --gif demo.gif
 
 test: $(BIN)/segarm
 	$(BIN)/python -m pytest -n 2 -q

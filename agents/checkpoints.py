@@ -128,11 +128,14 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
 
 
 def shipped_name(checkpoint: str | Path, kind: str) -> str:
-    """The file a checkpoint of ``kind`` ships as: ``local_default.pt``, ``flat_default.pt``, or for a coordinator
-    (``"hierarchical"``) ``hierarchical_default_any.pt`` if N-agnostic, else ``hierarchical_default_n{N}.pt``."""
+    """The file a checkpoint of ``kind`` ships as: ``local_default.pt``, ``flat_default.pt``, or for a hierarchical
+    one ``hierarchical_default_any.pt`` if it runs on any N (the learned goal-setter, an N-agnostic DQN), else
+    ``hierarchical_default_n{N}.pt``."""
     if kind != "hierarchical":
         return f"{kind}_default.pt"
-    data = load_checkpoint(checkpoint, "coordinator")
+    data = load_checkpoint(checkpoint, "hierarchical")
+    if data["kind"] == "subgoals":  # the learned goal-setter: one network for every N
+        return "hierarchical_default_any.pt"
     return f"hierarchical_default_{'any' if data.get('agnostic') else 'n' + str(int(data['num_segments']))}.pt"
 
 

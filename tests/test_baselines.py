@@ -119,17 +119,18 @@ def test_continuous_coordinator_smoke(tmp_path):
 
 
 def test_paper_experiment_smoke(tmp_path):
-    rows = paper.run(segments=(2,), seeds=(0,), arm_steps=6400, out=tmp_path, count_pretraining=False,
-                     eval_arms=8, progress=False)
-    assert {r["method"] for r in rows} == set(paper.METHODS)
-    assert all(r["arm_steps"] == 6400 and 0.0 <= r["success_rate"] <= 1.0 for r in rows)
+    rows = paper.run(segments=(2,), seeds=(0,), arm_steps=8000, out=tmp_path, count_pretraining=False,
+                     eval_arms=8, progress=False, equal_wall=True)
+    walls = {m + paper.WALL for m in paper.METHODS if m != "hierarchical"}
+    assert {r["method"] for r in rows} == set(paper.METHODS) | walls
+    assert all(r["arm_steps"] == 8000 and 0.0 <= r["success_rate"] <= 1.0 for r in rows if r["method"] not in walls)
     for name in ("paper.csv", "paper_curves.csv", "paper_reward.csv", "fig5_success.png", "fig6_reward.png",
                  "table1.md"):
         assert (tmp_path / name).stat().st_size > 0
     assert "| 12 | hierarchical | 1 |" in (tmp_path / "table1.md").read_text()
     assert paper.pretraining_arm_steps() == 30 * 48 * 256  # the shipped policy: 30 DAgger rounds of 48 steps
     curve = list(csv.DictReader((tmp_path / "paper_curves.csv").open()))
-    assert {c["method"] for c in curve} == set(paper.METHODS)  # held-out success at several checkpoints
+    assert {c["method"] for c in curve} == set(paper.METHODS) | walls  # held-out success at several checkpoints
     assert len([c for c in curve if c["method"] == "hierarchical"]) >= 2
 
 

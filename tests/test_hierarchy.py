@@ -16,6 +16,7 @@ from agents.experiments import extend
 from agents.experts.fabrik import fabrik, span_range, waypoint
 from agents.experts.ik import IKPlanner
 from agents.policies.coordinators import STEPS, DQNCoordinator
+from agents.policies.subgoals import LearnedCoordinator
 from agents.train.coordinator import train
 from segmented_arm_env.multiagent import COORDINATOR
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv, TorchArm
@@ -66,9 +67,13 @@ def test_hierarchical_controller_plays_every_agent(coordinator_checkpoint):
         agents.load(coordinator_checkpoint["checkpoint"], kind="hierarchical", num_segments=3)
 
 
+PREVIOUS = str(SHIPPED / "hierarchical_ik_dqn.pt")  # the previous shipped hierarchy: DQN steps toward IK plans
+
+
+@pytest.mark.parametrize("checkpoint", ["default", PREVIOUS])
 @pytest.mark.parametrize("n", [4, 8, 16])
-def test_shipped_hierarchy_loads_for_n(n):
-    controller = agents.load("default", kind="hierarchical", num_segments=n)
+def test_shipped_hierarchy_loads_for_n(n, checkpoint):
+    controller = agents.load(checkpoint, kind="hierarchical", num_segments=n)
     env = sae.parallel_env(num_segments=n, max_cycles=5)
     obs, _ = env.reset(seed=0)
     obs, *_ = env.step(controller.act(obs))
@@ -77,8 +82,13 @@ def test_shipped_hierarchy_loads_for_n(n):
 
 def test_every_size_gets_the_n_agnostic_coordinator():
     for n in (1, 7, 8):
-        controller = agents.load("default", kind="hierarchical", num_segments=n)
+        controller = agents.load(PREVIOUS, kind="hierarchical", num_segments=n)
         assert controller.coordinator.agnostic and controller.plan_frame == "base"
+        env = sae.parallel_env(num_segments=n, max_cycles=3)
+        obs, _ = env.reset(seed=0)
+        env.step(controller.act(obs))
+        controller = agents.load("default", kind="hierarchical", num_segments=n)
+        assert controller.plan_frame == "base"
         env = sae.parallel_env(num_segments=n, max_cycles=3)
         obs, _ = env.reset(seed=0)
         env.step(controller.act(obs))
@@ -90,7 +100,7 @@ def test_evaluate_default_reach_json(capsys):
     assert main(["evaluate", "default", "--task", "reach", "--num-segments", "4", "--episodes", "3", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {"success_rate", "mean_final_error", "episodes", "num_segments"} <= set(result)
-    assert result["episodes"] == 3 and result["num_segments"] == 4 and result["coordinator"] == "dqn"
+    assert result["episodes"] == 3 and result["num_segments"] == 4 and result["coordinator"] == "learned"
 
 
 def test_ik_planner_steps_toward_the_solution():
@@ -134,18 +144,20 @@ def test_local_vec_env_under_a_coordinator():
 
 
 def test_extend_experiment_smoke(tmp_path):
-    rows = extend.run(segments=(2, 3), env_steps=30, num_arms=8, out=tmp_path, progress=False, agnostic_on=2)
-    assert {r["coordinator"] for r in rows} == {"dqn", "dqn-agnostic", "ik-oracle", "ik-oracle-step-0.3",
+    rows = extend.run(segments=(2, 3), env_steps=30, num_arms=8, out=tmp_path, progress=False, train_on=(2,),
+                      rounds=1)
+    assert {r["coordinator"] for r in rows} == {"learned", "learned-rl", "ik-oracle", "ik-oracle-step-0.3",
                                                 "geometric-fabrik"}
-    agnostic = {r["checkpoint"] for r in rows if r["coordinator"] == "dqn-agnostic"}
-    assert len(agnostic) == 1, "one N-agnostic coordinator, evaluated on every N"
+    learned = {r["checkpoint"] for r in rows if r["coordinator"] == "learned"}
+    assert len(learned) == 1, "one goal-setter, trained on 2 segments, evaluated on every N"
     for name in ("extend.csv", "extend.png", "extend.md"):
         assert (tmp_path / name).stat().st_size > 0
-    assert "| 3 | dqn |" in (tmp_path / "extend.md").read_text()
+    assert "| 3 | learned |" in (tmp_path / "extend.md").read_text()
 
 
 def test_shipped_files_exist():
     assert (SHIPPED / "hierarchical_default_any.pt").is_file() and (SHIPPED / "local_default.pt").is_file()
+    assert load_checkpoint("default", "hierarchical")["kind"] == "subgoals"  # the learned goal-setter ships
 
 
 def test_evaluate_scripted_reference_json(capsys):
@@ -250,8 +262,9 @@ def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeyp
     assert result["shipped"] == str(shipped / "hierarchical_default_n2.pt")
     assert (shipped / "hierarchical_default_any.pt").read_bytes() == before
     assert not agents.load("default", kind="hierarchical", num_segments=2).coordinator.agnostic  # the new one
-    for n in (1, 3, 4):  # every other N: the N-agnostic default, untouched
-        assert agents.load("default", kind="hierarchical", num_segments=n).coordinator.agnostic
+    for n in (1, 3, 4):  # every other N: the goal-setter for any N, untouched
+        assert isinstance(agents.load("default", kind="hierarchical", num_segments=n).coordinator,
+                          LearnedCoordinator)
     assert main(["train", "coordinator", "--agnostic", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
                  "--log-dir", str(tmp_path / "c"), "--threads", "1", "--ship"]) == 0
     assert (shipped / "hierarchical_default_any.pt").read_bytes() != before

@@ -111,9 +111,21 @@ def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, n, cfg):
     assert plans >= 1
 
 
+def test_joint_phase_two_smoke(tiny, tmp_path):
+    """Phase 2: PPO of the local policy under the goal-setter, then RL of the goal-setter over it."""
+    rl = train.RLConfig(env_steps=5, num_arms=4, sizes=(2,), warmup=1, batch=4)
+    out = train.joint(tiny["continuous"]["checkpoint"], rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
+                      num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False)
+    data = load_checkpoint(out["checkpoint"], "hierarchical")
+    assert data["info"]["local_source"] == out["local"] and out["local"].endswith(".pt")
+    controller = agents.load(out["checkpoint"], kind="hierarchical", num_segments=3)
+    obs, _ = sae.parallel_env(num_segments=3).reset(seed=0)
+    assert set(controller.act(obs)) == {COORDINATOR, "segment_0", "segment_1", "segment_2"}
+
+
 def test_subgoals_cli_smoke(tmp_path, capsys):
     code = main(["train", "subgoals", "--iterations", "1", "--env-steps", "5", "--num-envs", "4", "--sizes", "2",
-                 "--num-segments", "2", "--log-dir", str(tmp_path), "--threads", "1"])
+                 "--mix", "free", "--num-segments", "2", "--log-dir", str(tmp_path), "--threads", "1"])
     assert code == 0
     assert '"success_rate"' in capsys.readouterr().out
     assert (tmp_path / "subgoals_continuous.pt").is_file()

@@ -53,9 +53,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "subgoals: td3 (default: continuous displacements, TD3 + BC) or dqn (a branch per segment "
                         "and axis over discrete displacements, double DQN + DQfD margin)")
     t.add_argument("--start", default=None,
-                   help="subgoals: skip the imitation and start RL from this goal-setter checkpoint")
+                   help="subgoals: go on from this goal-setter checkpoint (DAgger, or RL alone with --iterations 0)")
     t.add_argument("--sizes", type=POSITIVE, nargs="+", default=[4, 8],
                    help="subgoals: the arm sizes it trains on at once (default 4 8)")
+    t.add_argument("--mix", nargs="+", choices=["free", "obstacles", "failures"],
+                   default=["free", "obstacles", "obstacles", "failures"],
+                   help="subgoals: one env per entry and size: free space, one sphere in the way, four stuck joints")
+    t.add_argument("--teacher-rounds", type=NON_NEGATIVE, default=10,
+                   help="subgoals: DAgger rounds over which the teacher's share of the arms decays to 0 (0: none)")
+    t.add_argument("--learning-rate", type=float, default=1e-3, help="subgoals: DAgger's Adam learning rate")
+    t.add_argument("--near-weight", type=float, default=4.0,
+                   help="subgoals: DAgger's loss weight of decisions within 0.3 m of an obstacle (1: none)")
     t.add_argument("--num-envs", type=POSITIVE, default=None,
                    help="arms simulated at once (local 256, coordinator 128)")
     t.add_argument("--num-segments", type=POSITIVE, default=4)
@@ -65,8 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--coordinator", default=None,
                    help="hierarchical: skip phase 2a and fine-tune under this coordinator ('default': the shipped one)")
     t.add_argument("--env-steps", type=NON_NEGATIVE, default=None,
-                   help="DQN (coordinator, flat dqn: default 6000), subgoals RL (default 2000, 0: imitation only): "
-                        "batched env steps")
+                   help="DQN (coordinator, flat dqn: default 6000), subgoals RL after the imitation (default 0: "
+                        "none): batched env steps")
     t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
     t.add_argument("--agnostic", action="store_true",
                    help="coordinator: N-agnostic input (goal - end effector, end effector, goal): runs on any N")
@@ -131,11 +139,14 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--seeds", type=NON_NEGATIVE, nargs="+", default=[0, 1, 2], help="paper: training seeds")
     x.add_argument("--arm-steps", type=POSITIVE, default=1_000_000,
                    help="paper: training budget per run (arm-steps; phase 2 for the hierarchy)")
+    x.add_argument("--equal-wall", action="store_true",
+                   help="paper: also run each flat method for the hierarchy's wall-clock time (rows method@wall)")
     x.add_argument("--phase2-only", action="store_true",
                    help="paper: do not add the local policy's pre-training cost to the flat methods' budget")
     x.add_argument("--local", default="default", help="the frozen local policy checkpoint")
-    x.add_argument("--env-steps", type=NON_NEGATIVE, default=2000,
-                   help="extend: the goal-setter's RL budget (batched steps; 0: imitation only)")
+    x.add_argument("--env-steps", type=NON_NEGATIVE, default=0,
+                   help="extend: RL steps after the goal-setter's imitation (batched; default 0: none; adds rows "
+                        "learned-rl)")
     x.add_argument("--rounds", type=POSITIVE, default=20, help="extend: the goal-setter's DAgger rounds")
     x.add_argument("--train-on", type=POSITIVE, nargs="+", default=[4, 8],
                    help="extend: the arm sizes the goal-setter trains on (at most 8 in the recorded run)")

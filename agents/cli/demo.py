@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import torch
+
 import segmented_arm_env as sae
 
 from ..evaluation.protocols import reach_controller
@@ -17,6 +19,7 @@ WHAT = {"hierarchical": "shipped hierarchy: the learned goal-setter (one network
 
 
 def run(args) -> int:
+    torch.set_num_threads(1)  # (single-env rollouts: small tensors, one thread is fastest)
     if args.gif:
         video_path(args.gif)  # (a bad path fails before the rollouts)
     n = args.num_segments

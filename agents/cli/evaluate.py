@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 
+import torch
+
 from ..evaluation.batched import evaluate_batched
 from ..evaluation.protocols import hazard_reach, hold_and_move_last, local_subgoals, reach, reach_controller
 from ..policies.local import LocalController
 
 
 def run(args) -> int:
+    torch.set_num_threads(1)  # (single-env rollouts: small tensors, one thread is fastest)
     n, progress, backend = args.num_segments, not args.json, {"backend": args.backend}
     if args.task == "local":
         result = local_subgoals(LocalController(args.checkpoint, n), n, args.episodes, args.seed,

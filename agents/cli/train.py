@@ -60,27 +60,32 @@ def local(args) -> int:
 
 
 def subgoals(args) -> int:
-    """The learned goal-setter: DAgger of the clearance IK teacher (unless --start), then RL (unless --env-steps 0)."""
+    """The learned goal-setter: DAgger of the clearance IK teacher (--iterations rounds, from --start if given), then
+    RL (--env-steps, 0: none)."""
     log_dir = args.log_dir or "runs/subgoals"
     head = "dqn" if args.algo == "dqn" else "continuous"
     if args.algo == "ppo":
         raise ValueError("--algo: subgoals trains with td3 (continuous) or dqn (branching), got 'ppo'")
     sizes, arms = tuple(args.sizes), args.num_envs or 64
+    mix = tuple(subgoal_recipes.TASKS[k] for k in args.mix)
     result, checkpoint = {}, args.start
-    if checkpoint is None:
-        rounds = 30 if args.iterations is None else args.iterations
-        imitation = subgoal_recipes.imitate(args.local, args.seed, subgoal_recipes.ImitationConfig(
-            rounds=rounds, num_arms=arms, sizes=sizes), log_dir, head=head)
+    rounds = 30 if args.iterations is None else args.iterations
+    if rounds:
+        cfg = subgoal_recipes.ImitationConfig(rounds=rounds, num_arms=arms, sizes=sizes,
+                                              teacher_rounds=args.teacher_rounds, learning_rate=args.learning_rate,
+                                              near_weight=args.near_weight)
+        imitation = subgoal_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix, start=checkpoint)
         result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = imitation["checkpoint"]
-    env_steps = 2000 if args.env_steps is None else args.env_steps
+    if checkpoint is None:
+        raise ValueError("--iterations 0 needs --start: the goal-setter RL starts from")
+    env_steps = args.env_steps or 0
     if env_steps:
         rl = subgoal_recipes.reinforce(checkpoint, args.local, args.seed, subgoal_recipes.RLConfig(
-            env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head)
+            env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head, mix=mix)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = rl["checkpoint"]
-    tags = ((["subgoals/loss", "subgoals/success_4_0"] if args.start is None else [])
-            + (["subgoals_rl/loss", "subgoals_rl/success_4_0"] if env_steps else []))
+    tags = ["subgoals/loss", "subgoals/distance_to_goal", f"subgoals/success_{sizes[0]}_0"]
     return finish(args, result, checkpoint, "hierarchical", log_dir, tags,
                   f"learned goal-setter ({head}), seed {args.seed}", ship_as="hierarchical" if args.ship else None)
 

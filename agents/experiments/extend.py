@@ -26,11 +26,12 @@ from ..train import coordinator, subgoals
 COLUMNS = ["num_segments", "coordinator", "success_rate", "mean_final_error", "mean_steps", "train_wall_s"]
 
 
-def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 2000, num_arms: int = 256,
+def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 0, num_arms: int = 256,
         seed: int = 0, out: str | Path = "runs/extend", progress: bool = True, train_on: tuple[int, ...] = (4, 8),
         rounds: int = 20, agnostic_on: int = 0) -> list[dict]:
-    """Train the goal-setter once (``rounds`` DAgger rounds, ``env_steps`` RL steps, on arms of ``train_on``
-    segments), evaluate it and the IK references on every N on held-out seeds; write the results. ``local``: the
+    """Train the goal-setter once (``rounds`` DAgger rounds: row ``learned``; then ``env_steps`` RL steps, if any:
+    row ``learned-rl``; on arms of ``train_on`` segments), evaluate it and the IK references on every N on held-out
+    seeds; write the results. ``local``: the
     frozen local policy checkpoint (``"default"``: the shipped phase-1 one, trained on 4 segments)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -39,12 +40,12 @@ def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 
     free = ({},)
     imitation = subgoals.imitate(local, seed, subgoals.ImitationConfig(rounds=rounds, sizes=tuple(train_on)),
                                  str(out / "subgoals"), progress, mix=free)
-    learned = [("learned-imitation", imitation)]
+    learned = [("learned", imitation)]
     if env_steps:
         rl = subgoals.reinforce(imitation["checkpoint"], local, seed, subgoals.RLConfig(
             env_steps=env_steps, sizes=tuple(train_on)), str(out / "subgoals"), progress, mix=free)
         rl["wall_time_s"] += imitation["wall_time_s"]
-        learned.append(("learned", rl))
+        learned.append(("learned-rl", rl))
     agnostic = None
     if agnostic_on:
         cfg = DQNConfig(num_arms=min(num_arms, 128), env_steps=6000, eps_decay=3000, learning_starts=1000)

@@ -1,9 +1,11 @@
-"""The paper's experiment: hierarchy (DQN coordinator over the shared local policy) vs flat PPO vs flat DQN.
+"""The paper's experiment: the learned hierarchy (goal-setter over the shared local policy) vs flat PPO vs flat DQN.
 
 12-, 24- and 48-DOF arms (2, 4, 8 segments), several seeds, an equal budget of arm-steps (one arm advanced
-one step) per run. The hierarchical runs reuse the phase-1 local policy (trained once, on 4 segments, for
-every N); by default its cost is added to the flat methods' budget so that the comparison is at equal total
-compute (``count_pretraining=False`` compares phase 2 alone). Outputs, as in the paper: the success-rate trend
+one step) per run, and optionally (``equal_wall``) the flat methods again at the hierarchy's wall-clock time. The
+hierarchical runs train the goal-setter (DAgger of the IK teacher: the recipe that ships; RL fine-tuning did not
+improve it) over the phase-1 local policy (trained once, on 4 segments, for every N); by default that policy's
+cost is added to the flat methods' budget so that the comparison is at equal total compute (``count_pretraining=False``
+compares phase 2 alone). Outputs, as in the paper: the success-rate trend
 during training (Fig. 5), the moving reward (Fig. 6: the dense reward, minus the mean end-effector distance),
 and Table I (final success and error on held-out goals, mean +- std over seeds). The success trend is measured
 on held-out goals at a few checkpoints of every run: the training success of completed episodes is biased
@@ -24,15 +26,16 @@ from segmented_arm_env.bench import markdown_table
 
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import TRAIN_CFG
-from ..checkpoints import load_checkpoint
+from ..checkpoints import load_checkpoint, resolve
 from ..curves import read_scalars
 from ..evaluation.batched import evaluate_batched
-from ..train import coordinator, flat
+from ..train import flat, subgoals
 
 METHODS = ("hierarchical", "flat-ppo", "flat-dqn")
-DQN_ARMS, PPO_ENVS = 128, 512
+DQN_ARMS, PPO_ENVS, HIER_ARMS = 128, 512, 64
+WALL = "@wall"  # the label suffix of a run given the hierarchy's wall-clock time instead of its arm-steps
 # TensorBoard tags of each method: (training success, distance to goal)
-_TAGS = {"hierarchical": ("coordinator/episode_success", "coordinator/distance_to_goal"),
+_TAGS = {"hierarchical": ("subgoals/success_{n}_0", "subgoals/distance_to_goal"),
          "flat-dqn": ("flat_dqn/episode_success", "flat_dqn/distance_to_goal"),
          "flat-ppo": ("/episode_success", "/distance_to_goal")}
 
@@ -49,20 +52,25 @@ def pretraining_arm_steps(local: str = "default") -> int:
 
 
 def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: str = "default",
-            eval_arms: int = 256, points: int = 5, progress: bool = False) -> tuple[dict, list[dict]]:
+            eval_arms: int = 256, points: int = 5, progress: bool = False, label: str | None = None
+            ) -> tuple[dict, list[dict]]:
     """Train one method on one arm size with one seed; evaluate on held-out goals at ``points`` checkpoints.
 
-    Returns the final result row and the learning-curve rows (held-out success and error vs arm-steps).
+    Returns the final result row and the learning-curve rows (held-out success and error vs arm-steps), under the
+    method name ``label`` (default: ``method``).
     """
-    log = out / f"{method}_n{n}_s{seed}"
+    label = label or method
+    log = out / f"{label}_n{n}_s{seed}"
     t0 = time.time()
     dqn_steps = max(1, arm_steps // DQN_ARMS)
     dqn = DQNConfig(num_arms=DQN_ARMS, env_steps=dqn_steps, eps_decay=max(1, dqn_steps // 2),
                     learning_starts=min(1000, arm_steps // 4), eps_end=0.1 if method == "flat-dqn" else 0.05)
-    if method == "hierarchical":
-        coordinator.train(n, local, seed, dqn, log_dir=str(log), progress=progress,
-                          save_every=max(1, dqn_steps // points))
-        files, per_step = "coordinator_*.pt", DQN_ARMS
+    if method == "hierarchical":  # the learned goal-setter, DAgger of the IK teacher over the whole budget
+        rounds = max(1, arm_steps // (subgoals.ImitationConfig.steps * HIER_ARMS))
+        subgoals.imitate(str(resolve(local, "local")), seed, subgoals.ImitationConfig(  # (the phase-1 policy)
+            rounds=rounds, num_arms=HIER_ARMS, sizes=(n,), teacher_rounds=max(1, rounds // 3)), str(log), progress,
+            mix=({},), save_every=max(1, rounds // points))
+        files, per_step = "subgoals_at_*.pt", 1
         evaluate = partial(evaluate_batched, num_segments=n)
     elif method == "flat-ppo":
         iters = max(1, arm_steps // (PPO_ENVS * TRAIN_CFG["num_steps_per_env"]))
@@ -82,9 +90,9 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
         last = k == len(checkpoints) - 1
         result = evaluate(path, eval_arms if last else max(1, eval_arms // 2), seed + 10_000)
         step = int(path.stem.rsplit("_", 1)[1]) + (1 if method == "flat-ppo" else 0)  # rsl-rl counts from 0
-        curve.append({"method": method, "dof": 6 * n, "seed": seed, "arm_steps": step * per_step,
+        curve.append({"method": label, "dof": 6 * n, "seed": seed, "arm_steps": step * per_step,
                       "success": result["success_rate"], "final_error": result["mean_final_error"]})
-    row = {"method": method, "dof": 6 * n, "num_segments": n, "seed": seed, "arm_steps": arm_steps,
+    row = {"method": label, "dof": 6 * n, "num_segments": n, "seed": seed, "arm_steps": arm_steps,
            "success_rate": result["success_rate"], "mean_final_error": result["mean_final_error"],
            "wall_time_s": round(wall, 1), "log_dir": str(log)}
     return row, curve
@@ -92,25 +100,36 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
 
 def moving_reward(row: dict) -> list[dict]:
     """The training reward curve of one run (dense reward: minus the mean end-effector distance), on arm-steps."""
-    method = row["method"]
+    method = row["method"].split(WALL)[0]
     series = read_scalars(row["log_dir"], [_TAGS[method][1]])[_TAGS[method][1]]
-    per_step = PPO_ENVS * TRAIN_CFG["num_steps_per_env"] if method == "flat-ppo" else DQN_ARMS
-    return [{"method": method, "dof": row["dof"], "seed": row["seed"], "arm_steps": (s + 1) * per_step,
-             "moving_reward": -v} for s, v in series]
+    per_step = {"flat-ppo": PPO_ENVS * TRAIN_CFG["num_steps_per_env"], "flat-dqn": DQN_ARMS}.get(method)
+    return [{"method": row["method"], "dof": row["dof"], "seed": row["seed"],  # (the hierarchy logs on arm-steps)
+             "arm_steps": s if per_step is None else (s + 1) * per_step, "moving_reward": -v} for s, v in series]
 
 
 def run(segments=(2, 4, 8), seeds=(0, 1, 2), arm_steps: int = 1_000_000, out: str | Path = "runs/paper",
         local: str = "default", count_pretraining: bool = True, methods=METHODS, eval_arms: int = 256,
-        progress: bool = True) -> list[dict]:
+        progress: bool = True, equal_wall: bool = False) -> list[dict]:
+    """Every method on every arm size and seed at ``arm_steps``; with ``equal_wall``, each flat method again with the
+    hierarchy's mean wall-clock time at that size (its arm-steps from its own measured rate: rows ``method@wall``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     extra = pretraining_arm_steps(local) if count_pretraining else 0
     rows = []
+    methods = sorted(methods, key=lambda m: m != "hierarchical")  # (the hierarchy first: its wall time sets the rest)
     jobs = [(m, n, s) for n in segments for m in methods for s in seeds]
+    if equal_wall:
+        jobs += [(m + WALL, n, s) for n in segments for m in methods if m != "hierarchical" for s in seeds]
+        jobs.sort(key=lambda j: segments.index(j[1]))
     curves, rewards = [], []
-    for method, n, seed in tqdm(jobs, disable=not progress, desc="paper runs"):
+    for label, n, seed in tqdm(jobs, disable=not progress, desc="paper runs"):
+        method = label.split(WALL)[0]
         budget = arm_steps + (extra if method != "hierarchical" else 0)
-        row, curve = run_one(method, n, seed, budget, out, local, eval_arms)
+        if label != method:  # equal wall-clock: this method's rate (equal-steps run, same seed) x the hierarchy's time
+            same = next(r for r in rows if r["method"] == method and r["num_segments"] == n and r["seed"] == seed)
+            hier = [r["wall_time_s"] for r in rows if r["method"] == "hierarchical" and r["num_segments"] == n]
+            budget = int(same["arm_steps"] / max(same["wall_time_s"], 1e-3) * np.mean(hier))
+        row, curve = run_one(method, n, seed, budget, out, local, eval_arms, label=label)
         rows.append(row)
         curves += curve
         rewards += moving_reward(row)
@@ -163,8 +182,9 @@ def write(rows: list[dict], curves: list[dict], rewards: list[dict], out: Path) 
                         ys = np.convolve([y for _, y in pts], np.ones(w) / w, mode="valid")
                         pts = list(zip([x for x, _ in pts][w - 1 :], ys, strict=True))
                     if pts:
-                        ax.plot(*zip(*pts, strict=True), color=f"C{METHODS.index(method)}", alpha=0.7,
-                                marker=marker, label=method if seed == first_seed else None)
+                        ax.plot(*zip(*pts, strict=True), color=f"C{METHODS.index(method.split(WALL)[0])}",
+                                alpha=0.7, marker=marker, linestyle="--" if WALL in method else "-",
+                                label=method if seed == first_seed else None)
             ax.set_title(f"{dof} DOF")
             ax.set_xlabel("arm-steps")
             ax.grid(alpha=0.3)

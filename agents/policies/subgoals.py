@@ -36,7 +36,9 @@ OBSTACLE_SLOTS = 2  # obstacles each segment sees, nearest to it and the segment
 FOLLOWING = 7  # segments after this one that a segment tells apart (more look the same: a long arm generalises)
 SLOT = 11  # per obstacle: centre from the tip (3) and from the end effector (3), radius, the gaps to its own link,
 # to it and the links after, to the end effector's straight path to the goal, presence
-FEATURES = 6 + 3 + 4 + 4 + 7 + 2 + SLOT * OBSTACLE_SLOTS
+SLOT_CHAIN_GAP = 8  # where a slot holds the gap to this segment and the ones after it
+SLOTS_AT = 6 + 3 + 4 + 4 + 7 + 2  # where the obstacle slots start
+FEATURES = SLOTS_AT + SLOT * OBSTACLE_SLOTS
 OBSTACLE_SLOT = record.size(record.COORDINATOR_OBSTACLE, 1)
 
 
@@ -54,10 +56,10 @@ def features(q: torch.Tensor, tips: torch.Tensor, bases: torch.Tensor, goal: tor
     ``[R | t]``, ``goal`` (B, 3); ``spheres`` (B, M, 4) obstacles (x, y, z, r) with ``present`` (B, M) flags.
     Segment i sees: its angles, its tip, the end effector and the goal (direction, log distance), the goal - end
     effector error (direction, log distance, and clipped to +-0.5 m for precision near the goal), how many
-    segments follow it (1 / (1 + min(k, FOLLOWING))) and whether it is the last, and the ``OBSTACLE_SLOTS`` obstacles nearest to it
-    and the segments after it (centre relative to its tip and to the end effector, radius, the gap from its surface
-    to this segment's base-tip line, to the nearest of this and the following lines and to the end effector's
-    straight path to the goal, presence).
+    segments follow it (1 / (1 + min(k, FOLLOWING))) and whether it is the last, and the ``OBSTACLE_SLOTS``
+    obstacles nearest to it and the segments after it (centre relative to its tip and to the end effector, radius,
+    the gap from its surface to this segment's base-tip line, to the nearest of this and the following lines and to
+    the end effector's straight path to the goal, presence).
     """
     b, n = q.shape[:2]
     rot, origin = bases[..., :3, :3], bases[..., :3, 3]

@@ -30,18 +30,32 @@ from segmented_arm_env import oracle
 from segmented_arm_env.config import make_config
 from segmented_arm_env.vec_env import TorchArm
 
-from ..checkpoints import actor, local_part
+from ..checkpoints import actor, local_part, resolve
 from ..curves import summary_writer
 from ..experts.avoid import ClearancePlanner
 from ..policies import subgoals as sg
 from ..policies.local import local_actions
+from . import local as local_recipe
 
 SUCCESS_BONUS = 10.0
 COLLISION_PENALTY = 1.0  # per step in contact (the window reward sums it)
 TEACHER_STEP = 0.25  # (rad) the teacher's joint travel per decision
-# what the goal-setter trains on: free space, one sphere in the way, four stuck joints (unobserved)
+NEAR, NEAR_WEIGHT = 0.3, 4.0  # (m) an arm this close to an obstacle: its decision weighs this much more (DAgger)
 MARGIN = 0.8  # DQfD's large margin (the DQN head's imitation and demonstration loss)
-MIX = ({}, {"num_obstacles": 1, "obstacle_placement": "path"}, {"joint_failures": 4, "failure_mode": "stuck"})
+# the settings the goal-setter trains on: free space, one sphere in the way, four stuck joints (unobserved)
+TASKS = {"free": {}, "obstacles": {"num_obstacles": 1, "obstacle_placement": "path"},
+         "failures": {"joint_failures": 4, "failure_mode": "stuck"}}
+MIX_NAMES = ("free", "obstacles", "obstacles", "failures")  # one env per entry and arm size (obstacles weigh twice)
+MIX = tuple(TASKS[k] for k in MIX_NAMES)
+
+
+def engine_features(e, ids: torch.Tensor | None = None) -> torch.Tensor:
+    """The goal-setter's features of a batched engine's arms (those ``ids``, or all)."""
+    pick = (lambda t: t) if ids is None else (lambda t: t[ids])
+    spheres = present = None
+    if e.cfg.obstacle_slots_exist:
+        spheres, present = pick(e.spheres), pick(e.sphere_present)
+    return sg.features(pick(e.q), pick(e.tips), pick(e.bases), pick(e.goal), spheres, present)
 
 
 class SubgoalEnv:
@@ -62,12 +76,7 @@ class SubgoalEnv:
         return self.engine.decision
 
     def features(self, ids: torch.Tensor | None = None) -> torch.Tensor:
-        e = self.engine
-        pick = (lambda t: t) if ids is None else (lambda t: t[ids])
-        spheres = present = None
-        if self.obstacles:
-            spheres, present = pick(e.spheres), pick(e.sphere_present)
-        return sg.features(pick(e.q), pick(e.tips), pick(e.bases), pick(e.goal), spheres, present)
+        return engine_features(self.engine, ids)
 
     def teach(self, ids: torch.Tensor) -> torch.Tensor:
         """(k, N, 3) the teacher's displacements for arms ``ids``: its planned tips in their base frames - the tips,
@@ -117,6 +126,17 @@ def _envs(policy, sizes: tuple[int, ...], num_arms: int, seed: int, mix: tuple[d
             for i, n in enumerate(sizes) for j, cfg in enumerate(mix)]
 
 
+def _distance(envs: list[SubgoalEnv]) -> float:
+    """The mean end-effector distance to the goal over every arm of ``envs`` now."""
+    return float(np.mean([float((e.engine.goal - e.engine.tips[:, -1]).norm(dim=-1).mean()) for e in envs]))
+
+
+def _log(writer, prefix: str, row: dict, step: int) -> None:
+    if writer is not None:
+        for k, v in row.items():
+            writer.add_scalar(f"{prefix}/{k}", v, step)
+
+
 def _rates(envs: list[SubgoalEnv], mixes: int) -> dict:
     """``success_{N}_{k}``: the success rate of the episodes each env (N segments, k-th task of the mix) finished
     since the last call."""
@@ -133,7 +153,8 @@ class ImitationConfig:
     batch: int = 256
     learning_rate: float = 1e-3
     buffer: int = 60_000  # decision states kept per env
-    teacher_rounds: int = 10  # the teacher's share of the arms decays from 1 to 0 over these rounds
+    teacher_rounds: int = 10  # the teacher's share of the arms decays from 1 to 0 over these rounds (0: none)
+    near_weight: float = NEAR_WEIGHT  # the loss weight of decision states near an obstacle
     hidden: int = 128
 
 
@@ -162,29 +183,53 @@ def _act(net: nn.Module, env: SubgoalEnv, ids: torch.Tensor, x: torch.Tensor) ->
     return disp
 
 
+@torch.no_grad()
+def _soft_update(src: nn.Module, dst: nn.Module, tau: float) -> None:
+    for p, tp in zip(src.parameters(), dst.parameters(), strict=True):
+        tp.lerp_(p, tau)
+
+
 def _bins(disp: torch.Tensor) -> torch.Tensor:
     """The nearest bin of every displacement (indices, as floats for the replay)."""
     return (disp[..., None] - sg.BIN_VALUES).abs().argmin(-1).float()
 
 
-def _margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float) -> torch.Tensor:
-    """DQfD's large-margin loss: ``max_a [Q(a) + margin (a != a_E)] - Q(a_E)`` per branch, averaged."""
+def _margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float, weights: torch.Tensor | None = None
+                 ) -> torch.Tensor:
+    """DQfD's large-margin loss: ``max_a [Q(a) + margin (a != a_E)] - Q(a_E)`` per branch, averaged (each arm's
+    sample weighted by ``weights`` (B,) when given)."""
     expert = expert.long()[..., None]
     bonus = margin * (torch.arange(q.shape[-1]) != expert).float()
-    return ((q + bonus).amax(-1) - q.gather(-1, expert)[..., 0]).mean()
+    per = ((q + bonus).amax(-1) - q.gather(-1, expert)[..., 0]).mean((1, 2))
+    return per.mean() if weights is None else (weights * per).mean()
+
+
+def _weights(x: torch.Tensor, weight: float = NEAR_WEIGHT) -> torch.Tensor:
+    """(B,) loss weights of decision states (B, N, FEATURES): ``weight`` where the arm passes within NEAR of an
+    obstacle (the first segment's first slot holds the obstacle nearest the whole chain), else 1."""
+    slot = x[:, 0, sg.SLOTS_AT : sg.SLOTS_AT + sg.SLOT]
+    near = (slot[:, -1] > 0.5) & (slot[:, sg.SLOT_CHAIN_GAP] < NEAR)
+    return 1.0 + (weight - 1.0) * near.float()
 
 
 def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | None = None,
             log_dir: str | None = "runs/subgoals", progress: bool = True, head: str = "continuous",
-            mix: tuple[dict, ...] = MIX) -> dict:
+            mix: tuple[dict, ...] = MIX, save_every: int | None = None, start: str | Path | None = None) -> dict:
     """DAgger of the teacher into a goal-setter (``head``: continuous, regression on the teacher's displacements;
     dqn, DQfD's large-margin loss on their nearest bins); ``local``: the frozen local policy (``"default"``: the
-    shipped hierarchy's). Returns the checkpoint path and per-round success rates."""
+    shipped hierarchy's). ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many rounds;
+    ``start``: go on from this goal-setter checkpoint (its head) instead of a fresh network. Decision states near an
+    obstacle weigh ``NEAR_WEIGHT`` times more in the loss (a small imitation error there is a collision).
+    Returns the checkpoint path and per-round success rates; TensorBoard's x axis is arm-steps."""
     cfg = config or ImitationConfig()
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     policy = actor(local_part(local))[0]
-    net = sg.build(head, cfg.hidden)
+    if start is not None:
+        net = sg.load_net(torch.load(start, map_location="cpu", weights_only=False), start).train()
+        head = "dqn" if isinstance(net, sg.BranchQNet) else "continuous"
+    else:
+        net = sg.build(head, cfg.hidden)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix)
     buffers = [_Buffer(cfg.buffer, e.n) for e in envs]
@@ -195,7 +240,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
         from tqdm import tqdm
         rounds = tqdm(rounds, desc="goal-setter DAgger")
     for r in rounds:
-        share = max(0.0, 1.0 - r / max(cfg.teacher_rounds, 1))
+        share = max(0.0, 1.0 - r / cfg.teacher_rounds) if cfg.teacher_rounds else 0.0
         for env, buf in zip(envs, buffers, strict=True):
             for _ in range(cfg.steps):
                 ids = torch.nonzero(env.deciding)[:, 0]
@@ -212,28 +257,34 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
             loss = 0.0
             for buf in buffers:
                 x, y = buf.sample(cfg.batch, gen)
+                w = _weights(x, cfg.near_weight)
                 if head == "continuous":
-                    loss = loss + ((net(x) - y / sg.MAX_STEP) ** 2).mean()
+                    loss = loss + (w * ((net(x) - y / sg.MAX_STEP) ** 2).mean((1, 2))).mean()
                 else:
-                    loss = loss + _margin_loss(net(x), _bins(y), MARGIN)
+                    loss = loss + _margin_loss(net(x), _bins(y), MARGIN, w)
             optim.zero_grad()
             loss.backward()
             optim.step()
             losses.append(float(loss.detach()) / len(buffers))
-        row = {"round": r, "teacher_share": share, "loss": float(np.mean(losses)), **_rates(envs, len(mix))}
+        arm_steps = (r + 1) * cfg.steps * sum(e.b for e in envs)
+        row = {"round": r, "arm_steps": arm_steps, "teacher_share": share, "loss": float(np.mean(losses)),
+               "distance_to_goal": _distance(envs), **_rates(envs, len(mix))}
         history.append(row)
-        if writer is not None:
-            for k, v in row.items():
-                writer.add_scalar(f"subgoals/{k}", v, r)
+        _log(writer, "subgoals", row, arm_steps)
         if progress:
             rounds.set_postfix(loss=f"{row['loss']:.4f}", **{k[8:]: f"{v:.2f}" for k, v in row.items()
                                                            if k.startswith("success")})
+
+        def info(done: int = arm_steps) -> dict:
+            return {"trained_by": "imitation (DAgger of the clearance IK teacher)", "local_source": str(local),
+                    "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed,
+                    "history": history, "wall_time_s": time.time() - start, "arm_steps": done}
+
+        if log_dir is not None and save_every and ((r + 1) % save_every == 0 or r + 1 == cfg.rounds):
+            sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net, head, local_part(local), info())
     path = None
     if log_dir is not None:
-        path = sg.save(Path(log_dir) / f"subgoals_imitation_{head}.pt", net, head, local_part(local),
-                       {"trained_by": "imitation (DAgger of the clearance IK teacher)", "local_source": str(local),
-                        "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg),
-                        "seed": seed, "history": history, "wall_time_s": time.time() - start})
+        path = sg.save(Path(log_dir) / f"subgoals_imitation_{head}.pt", net, head, local_part(local), info())
     if writer is not None:
         writer.close()
     return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - start,
@@ -302,8 +353,9 @@ class RLConfig:
     eps_start: float = 0.1  # DQN: per-branch epsilon-greedy, linear decay over the run
     eps_end: float = 0.01
     bc_start: float = 1.0  # the behaviour-cloning weight, linear decay over the run
-    bc_end: float = 0.1
-    alpha: float = 2.5  # TD3+BC: the Q term's weight relative to the BC term
+    bc_end: float = 0.5
+    alpha: float = 0.05  # TD3+BC: the Q term's weight (over mean |Q|) against the BC term (the imitation MSE is ~0.01)
+    critic_warmup: int = 300  # gradient steps of the critics alone before the actor moves
     margin: float = MARGIN  # DQfD's large margin
     buffer: int = 50_000
     warmup: int = 2000  # transitions per env before updates start
@@ -348,16 +400,18 @@ class _Windows:
 
 def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: RLConfig | None = None,
               log_dir: str | None = "runs/subgoals_rl", progress: bool = True, mix: tuple[dict, ...] = MIX,
-              head: str | None = None) -> dict:
+              head: str | None = None, save_every: int | None = None) -> dict:
     """RL of the goal-setter from the window rewards, warm-started from the checkpoint ``start`` (see the module):
     TD3 + BC for the continuous head, double DQN + DQfD's margin loss for the branching one (``head="dqn"``: a
-    fresh branching network whose trunk is copied from ``start``)."""
+    fresh branching network whose trunk is copied from ``start``). Arm-steps count on from ``start``'s;
+    ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many env steps."""
     cfg = config or RLConfig()
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     data = torch.load(start, map_location="cpu", weights_only=False)
     net = sg.load_net(data, start).train()
     head = head or data["head"]
+    before = int(data["info"].get("arm_steps", 0))
     if head == "dqn" and data["head"] != "dqn":
         dqn = sg.BranchQNet(net.encode[0].out_features)
         dqn.encode.load_state_dict(net.encode.state_dict())
@@ -375,7 +429,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
         critic_optim = torch.optim.Adam(critics.parameters(), lr=cfg.learning_rate)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     writer = summary_writer(log_dir)
-    history, start_time, updates = [], time.time(), 0
+    history, start_time, updates, loss = [], time.time(), 0, torch.zeros(())
     steps = range(cfg.env_steps)
     if progress:
         from tqdm import tqdm
@@ -402,9 +456,8 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
                         win.start(ids, x, a.float(), _bins(y))
             out, done = env.step(disp, final=True)
             win.close(replay, env.deciding | done, out.coordinator_reward.float(), env.final, out.terminated)
-        if min(r.len for r in replays) < cfg.warmup:
-            continue
-        for _ in range(cfg.updates):
+        warm = min(r.len for r in replays) >= cfg.warmup
+        for _ in range(cfg.updates if warm else 0):
             batches = [r.sample(cfg.batch, gen) for r in replays]
             if head == "continuous":
                 critic_loss = 0.0
@@ -418,8 +471,9 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
                 critic_optim.zero_grad()
                 critic_loss.backward()
                 critic_optim.step()
+                _soft_update(critics, critic_target, cfg.tau)
                 loss = critic_loss
-                if updates % cfg.policy_delay == 0:
+                if updates % cfg.policy_delay == 0 and updates >= cfg.critic_warmup:
                     actor_loss = 0.0
                     for s, _, y, *_ in batches:
                         pi = net(s)
@@ -429,10 +483,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
                     optim.zero_grad()
                     actor_loss.backward()
                     optim.step()
-                    with torch.no_grad():
-                        for src, dst in ((net, target), (critics, critic_target)):
-                            for p, tp in zip(src.parameters(), dst.parameters(), strict=True):
-                                tp.lerp_(p, cfg.tau)
+                    _soft_update(net, target, cfg.tau)
             else:
                 loss = 0.0
                 for s, a, y, r, s2, d in batches:
@@ -451,23 +502,56 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
                 if updates % cfg.target_every == 0:
                     target.load_state_dict(net.state_dict())
             updates += 1
+        arm_steps = before + (t + 1) * sum(e.b for e in envs)
         if (t + 1) % cfg.log_every == 0:
-            row = {"env_steps": t + 1, "updates": updates, "bc_weight": bc, "loss": float(loss.detach()),
-                   **_rates(envs, len(mix))}
+            row = {"env_steps": t + 1, "arm_steps": arm_steps, "updates": updates, "bc_weight": bc,
+                   "loss": float(loss.detach()), "distance_to_goal": _distance(envs), **_rates(envs, len(mix))}
             history.append(row)
-            if writer is not None:
-                for k, v in row.items():
-                    writer.add_scalar(f"subgoals_rl/{k}", v, t + 1)
+            _log(writer, "subgoals", row, arm_steps)
             if progress:
                 steps.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
+
+        def info(done: int = arm_steps) -> dict:
+            algo = "TD3 + BC" if head == "continuous" else "double DQN + DQfD margin"
+            return {"trained_by": f"RL ({algo}) from {start}", "local_source": str(local), "start": str(start),
+                    "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed,
+                    "history": history, "wall_time_s": time.time() - start_time, "arm_steps": done}
+
+        if log_dir is not None and save_every and ((t + 1) % save_every == 0 or t + 1 == cfg.env_steps):
+            sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net.eval(), head, local_part(local), info())
+            net.train()
     path = None
     if log_dir is not None:
-        algo = "TD3 + BC" if head == "continuous" else "double DQN + DQfD margin"
-        path = sg.save(Path(log_dir) / f"subgoals_{head}.pt", net.eval(), head, local_part(local),
-                       {"trained_by": f"RL ({algo}) from {start}", "local_source": str(local), "start": str(start),
-                        "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed,
-                        "history": history, "wall_time_s": time.time() - start_time})
+        path = sg.save(Path(log_dir) / f"subgoals_{head}.pt", net.eval(), head, local_part(local), info())
     if writer is not None:
         writer.close()
     return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - start_time,
             "net": net.eval()}
+
+
+def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rounds: int = 2,
+          ppo_iterations: int = 25, rl: RLConfig | None = None, num_envs: int = 64, num_segments: int = 8,
+          log_dir: str = "runs/subgoals_joint", mix: tuple[dict, ...] = MIX, progress: bool = True) -> dict:
+    """Phase 2, the goal-setter and the local policy trained together, in alternation: ``ppo_iterations`` of rsl-rl
+    PPO of the local policy on its local reward under the goal-setter's sub-goals (``num_segments``, the goal-setter
+    frozen), then RL of the goal-setter over that local policy (:func:`reinforce`, the local policy frozen);
+    ``rounds`` times. ``local``: the full rsl-rl checkpoint it starts from (default: the shipped phase-1 one).
+    Returns the final goal-setter checkpoint (it embeds the fine-tuned local policy) and every round's files."""
+    local = str(resolve(local or "default", "local"))
+    ckpt, history = str(start), []
+    for k in range(rounds):
+        net = sg.load_net(torch.load(ckpt, map_location="cpu", weights_only=False), ckpt)
+
+        def coordinator(engine, net=net) -> torch.Tensor:  # base-frame sub-goals of every arm (the env keeps the
+            with torch.no_grad():  # ones of the arms not deciding)
+                return engine.tip_local + sg.displacement(net, engine_features(engine)).to(engine.dtype)
+
+        out = Path(log_dir) / f"round_{k}"
+        trained = local_recipe.train(num_envs=num_envs, num_segments=num_segments, iterations=ppo_iterations,
+                                     seed=seed + k, log_dir=str(out / "local"), resume=local,
+                                     coordinator=coordinator, task="reach", subgoal_frame="base",
+                                     terminate_on_success=True, progress=progress)
+        local = trained["checkpoint"]
+        ckpt = reinforce(ckpt, local, seed + k, rl, str(out), progress, mix)["checkpoint"]
+        history.append({"round": k, "local": local, "subgoals": ckpt})
+    return {"checkpoint": ckpt, "local": local, "history": history}
