@@ -9,6 +9,7 @@ from __future__ import annotations
 from .policies.flat import FlatController
 from .policies.hierarchical import load_hierarchical
 from .policies.local import LocalController
+from .policies.marl import MarlController
 
 
 def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4, device: str = "cpu",
@@ -20,6 +21,8 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     and the local policy it was trained over, playing every agent; ``"default"`` is shipped for several N.
     ``kind="flat"``: a flat PPO or DQN checkpoint (one network for all 6N joints, trained for one N; ``"default"``:
     the shipped flat PPO policy of 4 segments) playing every agent (:class:`agents.policies.flat.FlatController`).
+    ``kind="marl"``: a MAPPO or IPPO checkpoint (one shared segment policy on the global reward, no sub-goals; any N)
+    playing every agent (:class:`agents.policies.marl.MarlController`).
     ``options`` go to the hierarchical controller: the ``subgoal_frame`` (default ``"world"``),
     ``subgoal_period`` and ``goal_tolerance`` of the env it plays, if not the defaults.
     """
@@ -33,7 +36,9 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
         return load_hierarchical(checkpoint, num_segments, device, **options)
     if kind == "flat":
         return FlatController(checkpoint, num_segments, device)
-    raise ValueError(f"kind: expected 'local', 'hierarchical' or 'flat', got {kind!r}")
+    if kind == "marl":
+        return MarlController(checkpoint, num_segments, device)
+    raise ValueError(f"kind: expected 'local', 'hierarchical', 'flat' or 'marl', got {kind!r}")
 
 
 __all__ = ["load"]

@@ -13,7 +13,7 @@ from tensordict import TensorDict
 from segmented_arm_env import record
 
 SHIPPED = Path(__file__).parent / "shipped"
-RSL_RL_KINDS = ("local", "flat", "coordinator_ppo")  # rsl-rl's checkpoint format
+RSL_RL_KINDS = ("local", "flat", "coordinator_ppo", "marl")  # rsl-rl's checkpoint format
 
 
 def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
@@ -91,8 +91,8 @@ def policy_from_checkpoint(checkpoint: str | Path, device: str = "cpu", kind: st
 
 def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> str:
     """What a checkpoint file holds: ``"hierarchical"`` (a coordinator), ``"flat"`` (flat PPO), ``"flat_dqn"``,
-    ``"coordinator_ppo"`` or ``"local"`` (also for an unreadable file: its loader then raises the clear error);
-    ``"default"``: ``default``."""
+    ``"coordinator_ppo"``, ``"marl"`` (MAPPO / IPPO) or ``"local"`` (also for an unreadable file: its loader then
+    raises the clear error); ``"default"``: ``default``."""
     if str(checkpoint) == "default":
         return default
     try:
@@ -106,7 +106,7 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
         return own[data["kind"]]
     infos = data.get("infos")
     found = infos.get("kind") if isinstance(infos, dict) else None
-    return found if found in ("flat", "coordinator_ppo") else "local"
+    return found if found in ("flat", "coordinator_ppo", "marl") else "local"
 
 
 def shipped_name(checkpoint: str | Path, kind: str) -> str:

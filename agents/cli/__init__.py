@@ -40,18 +40,22 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--num-obstacles", type=NON_NEGATIVE, default=0,
                    help="random spheres in the way of every episode (the controllers do not observe them)")
     t = sub.add_parser("train", help="train a policy (rsl-rl PPO; TensorBoard logs, checkpoints, learning curve)")
-    t.add_argument("what", choices=["local", "coordinator", "hierarchical", "flat"],
+    t.add_argument("what", choices=["local", "coordinator", "hierarchical", "flat", "mappo", "ippo"],
                    help="local: the shared segment policy on random sub-goals (rsl-rl PPO); coordinator: the DQN "
                         "goal-setter over a frozen local policy; hierarchical: that, then the local policy "
-                        "fine-tuned under the coordinator's plans; flat: one PPO policy over all 6N joints")
+                        "fine-tuned under the coordinator's plans; flat: one PPO policy over all 6N joints; mappo, "
+                        "ippo: one shared segment policy (rsl-rl PPO, its segment's features in its base frame) on "
+                        "the global reach reward, no sub-goals, no coordinator, with a centralised critic (the arm's "
+                        "state too) or each segment's own")
     t.add_argument("--algo", choices=["ppo", "dqn"], default=None,
                    help="flat: rsl-rl PPO (default, --iterations) or DQN over discretised joint steps (--env-steps);"
                         " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations)")
     t.add_argument("--num-envs", type=POSITIVE, default=None,
-                   help="arms simulated at once (local 256, coordinator 128)")
+                   help="arms simulated at once (local 256, coordinator 128, flat, mappo, ippo 512)")
     t.add_argument("--num-segments", type=POSITIVE, default=4)
     t.add_argument("--iterations", type=NON_NEGATIVE, default=None,
-                   help="PPO iterations (local, flat, coordinator --algo ppo: default 700; hierarchical: PPO in phase "
+                   help="PPO iterations (local, flat, mappo, ippo, coordinator --algo ppo: default 700; each is 32 "
+                        "steps of --num-envs arms; hierarchical: PPO in phase "
                         "2b, default 0)")
     t.add_argument("--coordinator", default=None,
                    help="hierarchical: skip phase 2a and fine-tune under this coordinator ('default': the shipped one)")
@@ -71,13 +75,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hierarchical with an N-agnostic coordinator: phase 2b on arms of these sizes at once "
                         "(default: --num-segments)")
     t.add_argument("--seed", type=NON_NEGATIVE, default=0)
-    t.add_argument("--log-dir", default=None, help="default: runs/local, runs/coordinator_n{N}")
+    t.add_argument("--log-dir", default=None, help="default: runs/local, runs/coordinator_n{N}, runs/{mappo,ippo}_n{N}")
     t.add_argument("--resume", default=None, help="checkpoint to continue from")
     t.add_argument("--device", default="cpu")
     t.add_argument("--threads", type=POSITIVE, default=2, help="torch CPU threads")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
-                        "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N)")
+                        "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N; "
+                        "mappo, ippo: as the 'marl' default, any N)")
     e = sub.add_parser("evaluate", help="evaluate a checkpoint ('default' = shipped) on held-out seeds")
     # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
     e.add_argument("checkpoint", help="a checkpoint file, 'default' for the one shipped in the package, or "
@@ -85,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "reference and its obstacle-aware variant")
     e.add_argument("--task", choices=["local", "reach", "hold", "obstacles", "failures"], default="local",
                    help="local: random sub-goals per segment; hold: move the last sub-goal, hold the others; "
-                        "reach: global goals; a hierarchical checkpoint ('default' included) plays every agent, "
+                        "reach: global goals; a hierarchical checkpoint ('default' included), a flat or a MAPPO / IPPO "
+                        "one plays every agent (flat, MAPPO / IPPO: on their training episode length), "
                         "a local one runs under the IK-oracle coordinator; obstacles: reach past --num-obstacles "
                         "spheres in the way (unobserved; success = no collision; adds collision_rate); failures: "
                         "reach with --joint-failures stuck joints (unobserved)")
@@ -102,7 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="a GIF/MP4 of one reach episode (goal and sub-goal markers drawn)")
     r.add_argument("checkpoint", nargs="?", default="default",
                    help="'default' (the shipped hierarchy), 'scripted' (the classical IK reference), or a "
-                        "hierarchical, flat or local checkpoint file (a local one under the IK-oracle coordinator)")
+                        "hierarchical, flat, MAPPO / IPPO or local checkpoint file (a local one under the IK-oracle "
+                        "coordinator)")
     r.add_argument("--num-segments", type=POSITIVE, default=4)
     r.add_argument("--backend", choices=["kinematic", "mujoco"], default="kinematic")
     r.add_argument("--seed", type=NON_NEGATIVE, default=0, help="the episode's seed (goal and start pose)")

@@ -13,12 +13,14 @@ from ..evaluation.batched import evaluate_batched
 from ..train import coordinator as coordinator_recipes
 from ..train import flat as flat_recipes
 from ..train import local as local_recipe
+from ..train import marl as marl_recipes
 from ..train.finetune import finetune_local
 
 
 def run(args) -> int:
     torch.set_num_threads(args.threads)
-    return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local}[args.what](args)
+    return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local, "mappo": marl,
+            "ippo": marl}[args.what](args)
 
 
 def finish(args, result: dict, checkpoint: str, kind: str | None = None, log_dir: str | None = None,
@@ -103,3 +105,15 @@ def flat(args) -> int:
     return finish(args, result, result["checkpoint"], "flat" if algo == "ppo" else "flat_dqn", log_dir, tags,
                   f"flat {algo}, {args.num_segments} segments, seed {args.seed}",
                   ship_as="flat" if args.ship and algo == "ppo" else None)
+
+
+def marl(args) -> int:
+    """MAPPO (centralised critic) or IPPO (each segment's own critic): one shared segment policy, global reward."""
+    log_dir = args.log_dir or f"runs/{args.what}_n{args.num_segments}"
+    result = marl_recipes.train(args.what, num_envs=args.num_envs or 512, num_segments=args.num_segments,
+                                iterations=700 if args.iterations is None else args.iterations, seed=args.seed,
+                                log_dir=log_dir, resume=args.resume, device=args.device)
+    return finish(args, result, result["checkpoint"], "marl", log_dir,
+                  ["/episode_success", "/distance_to_goal", "Train/mean_reward"],
+                  f"{args.what.upper()}, {args.num_segments} segments, seed {args.seed}",
+                  ship_as="marl" if args.ship else None)

@@ -85,10 +85,10 @@ def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0,
     """Greedy (mean) performance of a checkpoint on ``num_arms`` arms of seed ``seed``.
 
     ``kind`` (default: what the file holds, ``"default"`` meaning the shipped hierarchy): ``"hierarchical"``,
-    ``"coordinator_ppo"``, ``"flat"``, ``"flat_dqn"``: one reach episode per arm, on the settings it was trained
-    with (the sub-goal frame, a flat policy's episode length); ``"local"``: ``steps`` steps of random sub-goals per
-    segment, within ``EVAL_TOLERANCE``. ``num_segments``: the arm (default: the checkpoint's own, 4 for the N-agnostic
-    coordinator and the local policy). ``env_cfg`` overrides the env settings.
+    ``"coordinator_ppo"``, ``"flat"``, ``"flat_dqn"``, ``"marl"`` (MAPPO / IPPO): one reach episode per arm, on the
+    settings it was trained with (the sub-goal frame, a flat or MAPPO / IPPO policy's episode length); ``"local"``:
+    ``steps`` steps of random sub-goals per segment, within ``EVAL_TOLERANCE``. ``num_segments``: the arm (default:
+    the checkpoint's own, 4 for the N-agnostic coordinator and the local policy). ``env_cfg`` overrides the env settings.
     """
     kind = kind or checkpoint_kind(checkpoint)
     if kind == "hierarchical":
@@ -97,6 +97,8 @@ def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0,
         return _coordinator_ppo(checkpoint, num_arms, seed, num_segments, device, env_cfg)
     if kind in ("flat", "flat_dqn"):
         return _flat(checkpoint, kind, num_arms, seed, num_segments, device, env_cfg)
+    if kind == "marl":
+        return _marl(checkpoint, num_arms, seed, num_segments, device, env_cfg)
     if kind == "local":
         policy, meta = policy_from_checkpoint(checkpoint, device)
         n = num_segments or 4
@@ -106,7 +108,8 @@ def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0,
         return {"task": "local", "num_segments": n, "success_rate": result["success_rate"],
                 "per_segment": result["per_segment"], "subgoals": result["subgoals"], "seed": seed,
                 "mean_final_error": result["mean_final_error"]}
-    raise ValueError(f"kind: expected 'hierarchical', 'coordinator_ppo', 'flat', 'flat_dqn' or 'local', got {kind!r}")
+    raise ValueError(f"kind: expected 'hierarchical', 'coordinator_ppo', 'flat', 'flat_dqn', 'marl' or 'local', "
+                     f"got {kind!r}")
 
 
 def _check_trained(n: int, num_segments: int | None) -> None:
@@ -156,3 +159,15 @@ def _flat(checkpoint, kind: str, num_arms: int, seed: int, num_segments: int | N
     env = FlatArmVecEnv(num_arms, num_segments=n, device=device, seed=seed, **{**trained_cfg, **env_cfg})
     controller = {"flat": "flat-ppo", "flat_dqn": "flat-dqn"}[kind]
     return {"task": "reach", "num_segments": n, "seed": seed, "controller": controller, **flat_episodes(env, act)}
+
+
+def _marl(checkpoint, num_arms: int, seed: int, num_segments: int | None, device: str, env_cfg: dict) -> dict:
+    from ..train.marl import SegmentsReachVecEnv, first_episodes  # (the view lives with its trainer)
+
+    policy, meta = policy_from_checkpoint(checkpoint, device, "marl")
+    n = num_segments or int(meta["num_segments_trained"])  # (the shared segment policy runs on any N)
+    env = SegmentsReachVecEnv(num_arms, num_segments=n, device=device, seed=seed, critic="local",
+                              **{**meta["env_cfg"], **env_cfg})
+    act = lambda obs: policy(obs).clamp(-1.0, 1.0)  # noqa: E731
+    return {"task": "reach", "num_segments": n, "seed": seed, "controller": meta.get("algo", "marl"),
+            **first_episodes(env, act)}

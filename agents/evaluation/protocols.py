@@ -119,8 +119,8 @@ def reach_controller(checkpoint: str, num_segments: int) -> tuple:
 
     ``"scripted"``: the classical reference (IK-oracle coordinator + DLS in every segment); ``"avoid"``: its
     obstacle-aware variant (:mod:`agents.experts.avoid`); a hierarchical
-    checkpoint (``"default"`` included) or a flat one plays every agent (a flat one on its training episode
-    length); a local one drives the segments under the IK-oracle coordinator.
+    checkpoint (``"default"`` included), a flat one or a MAPPO / IPPO one plays every agent (a flat or MAPPO / IPPO
+    one on its training episode length); a local one drives the segments under the IK-oracle coordinator.
     """
     n = num_segments
     if checkpoint == "scripted":
@@ -136,5 +136,10 @@ def reach_controller(checkpoint: str, num_segments: int) -> tuple:
         cycles = int(controller.env_cfg.get("max_cycles", 200))
         return ((lambda env: controller), {"max_cycles": cycles},
                 {"coordinator": None, "controller": f"flat-{controller.algo}", "max_cycles": cycles})
+    if kind == "marl":  # MAPPO / IPPO: the shared segment policy on the goal, no sub-goals
+        controller = load(checkpoint, "marl", n)
+        cycles = int(controller.env_cfg.get("max_cycles", 200))
+        return ((lambda env: controller), {"max_cycles": cycles},
+                {"coordinator": None, "controller": controller.algo, "max_cycles": cycles})
     local = LocalController(checkpoint, n)
     return (lambda env: ik_hierarchy(env, local)), {}, {"coordinator": "ik-oracle"}
