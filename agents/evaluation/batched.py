@@ -88,7 +88,8 @@ def evaluate_batched(checkpoint: str | Path, num_arms: int = 256, seed: int = 0,
     ``"coordinator_ppo"``, ``"flat"``, ``"flat_dqn"``, ``"marl"`` (MAPPO / IPPO): one reach episode per arm, on the
     settings it was trained with (the sub-goal frame, a flat or MAPPO / IPPO policy's episode length); ``"local"``:
     ``steps`` steps of random sub-goals per segment, within ``EVAL_TOLERANCE``. ``num_segments``: the arm (default:
-    the checkpoint's own, 4 for the N-agnostic coordinator and the local policy). ``env_cfg`` overrides the env settings.
+    the checkpoint's own, 4 for the N-agnostic coordinator and the local policy). ``env_cfg`` overrides the env
+    settings.
     """
     kind = kind or checkpoint_kind(checkpoint)
     if kind == "hierarchical":
