@@ -9,7 +9,6 @@ from __future__ import annotations
 from .policies.flat import FlatController
 from .policies.hierarchical import load_hierarchical
 from .policies.local import LocalController
-from .policies.marl import MarlController
 
 
 def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4, device: str = "cpu",
@@ -36,7 +35,9 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
         return load_hierarchical(checkpoint, num_segments, device, **options)
     if kind == "flat":
         return FlatController(checkpoint, num_segments, device)
-    if kind == "marl":
+    if kind == "marl":  # (imported here: it builds on the goal-setter's features, agents.policies.subgoals)
+        from .policies.marl import MarlController
+
         return MarlController(checkpoint, num_segments, device)
     raise ValueError(f"kind: expected 'local', 'hierarchical', 'flat' or 'marl', got {kind!r}")
 

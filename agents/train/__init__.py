@@ -1,2 +1,2 @@
 """Training recipes: phase 1 (the local policy), phase 2a (the coordinator, DQN or continuous PPO), phase 2b (the
-local policy fine-tuned under a coordinator), and the flat baselines."""
+local policy fine-tuned under a coordinator), the flat baselines and the multi-agent ones (MAPPO, IPPO)."""
