@@ -25,10 +25,12 @@ TRAIN_CFG = {
 
 
 def ppo_config(hidden_dims: list[int] | None = None, init_std: float | None = None, gamma: float | None = None,
-               **top) -> dict:
+               algorithm: dict | None = None, **top) -> dict:
     """A deep copy of :data:`TRAIN_CFG` with the actor's and critic's ``hidden_dims``, the actor's initial action
-    noise ``init_std``, the discount ``gamma`` and any top-level keys (``seed``, ``obs_groups``, ...) replaced."""
+    noise ``init_std``, the discount ``gamma``, the ``algorithm`` keys given (``num_learning_epochs``, ...) and any
+    top-level keys (``seed``, ``obs_groups``, ``num_steps_per_env``, ...) replaced."""
     cfg = copy.deepcopy(TRAIN_CFG)
+    cfg["algorithm"].update(copy.deepcopy(algorithm or {}))
     if hidden_dims is not None:
         cfg["actor"]["hidden_dims"], cfg["critic"]["hidden_dims"] = list(hidden_dims), list(hidden_dims)
     if init_std is not None:

@@ -25,24 +25,39 @@ TRAIN_ACTION_PENALTY = 0.0
 DEMO_STD = 0.05  # action noise PPO starts from after cloning the IK expert
 DEMO_HOLD = 20  # DAgger: a reached random sub-goal is redrawn after this many more steps within tolerance
 DEMO_STEPS = 48  # DAgger: env steps per round
+# PPO of the local policy: rsl-rl's TRAIN_CFG with fewer, larger mini-batch passes over each rollout (the update was
+# ~85% of an iteration on the 2-core machine; see benchmarks/RESULTS.md, "PPO training throughput"). LEGACY_PPO:
+# the passes before (TRAIN_CFG's own 5 epochs x 4 mini-batches), for benchmarks/train_throughput.py.
+LOCAL_PPO = {"algorithm": {"num_learning_epochs": 2, "num_mini_batches": 2}}
+LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
+
+
+def local_ppo_config(seed: int, ppo: dict | None = None) -> dict:
+    """The local policy's rsl-rl config: :data:`LOCAL_PPO` over ``TRAIN_CFG``, then ``ppo`` (``{"algorithm": {...}}``
+    for PPO's own keys, top-level keys such as ``num_steps_per_env`` beside it)."""
+    over = {**LOCAL_PPO, **(ppo or {})}
+    algorithm = {**LOCAL_PPO["algorithm"], **over.pop("algorithm", {})}
+    return ppo_config(seed=seed, algorithm=algorithm, **over)
 
 
 def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",
-                coordinator=None, **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
+                coordinator=None, ppo: dict | None = None, **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
     torch.manual_seed(seed)
     env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed,
                               coordinator=coordinator, **env_cfg)
-    cfg = ppo_config(seed=seed)
+    cfg = local_ppo_config(seed, ppo)
     meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
             "subgoals": "random" if coordinator is None else "coordinator",
             "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
-            "segment_obs": record.SEGMENT_LAYOUT}
+            "segment_obs": record.SEGMENT_LAYOUT,
+            "ppo": {"algorithm": cfg["algorithm"], "num_steps_per_env": cfg["num_steps_per_env"]}}
     return SegarmRunner(env, cfg, log_dir, device, meta), env
 
 
 def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
-          demonstrations: int = 0, progress: bool = True, also: dict | None = None, **env_cfg) -> dict:
+          demonstrations: int = 0, progress: bool = True, also: dict | None = None, ppo: dict | None = None,
+          **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
     ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
@@ -51,13 +66,14 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     Training uses a tighter tolerance (``TRAIN_TOLERANCE``) than the 0.05 the policy is evaluated at: the reward
     pays for being inside the ball, so the policy settles just inside its edge; training on a smaller ball puts
     that edge well inside the evaluation one. ``also`` (N -> coordinator callable): DAgger on arms of these sizes
-    too, under their coordinators, with as many segment rows each as the main env.
+    too, under their coordinators, with as many segment rows each as the main env. ``ppo``: rsl-rl config overrides
+    (:func:`local_ppo_config`).
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
     if demonstrations:
         env_cfg.setdefault("subgoal_hold", DEMO_HOLD)  # more states on a reached sub-goal: learn to hold still
-    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, **env_cfg)
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, ppo, **env_cfg)
     start = time.time()
     result = {}
     if resume:
@@ -83,7 +99,7 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     if iterations:
         runner.learn(iterations)
     wall = time.time() - start
-    samples = iterations * TRAIN_CFG["num_steps_per_env"] * env.num_envs
+    samples = iterations * runner.cfg["num_steps_per_env"] * env.num_envs
     path = None
     if log_dir is not None:
         path = str(Path(log_dir) / f"model_{runner.current_learning_iteration}.pt")
