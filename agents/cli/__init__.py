@@ -25,6 +25,22 @@ def _integer(minimum: int):
 POSITIVE, NON_NEGATIVE = _integer(1), _integer(0)
 
 
+def _setting(text: str) -> tuple[str, object]:
+    """An argparse type: ``KEY=VALUE``, the value a Python literal (``0.02``, ``20``, ``True``) or else a string."""
+    import ast
+
+    key, sep, value = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        return key, value
+
+
+_setting.__name__ = "KEY=VALUE"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="segarm", description="Hyper-redundant segmented arm: envs, agents, benchmarks.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -75,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", default=None, help="checkpoint to continue from")
     t.add_argument("--device", default="cpu")
     t.add_argument("--threads", type=POSITIVE, default=2, help="torch CPU threads")
+    t.add_argument("--env", type=_setting, nargs="+", default=[], metavar="KEY=VALUE",
+                   help="local: env settings for training (segmented_arm_env.EnvConfig fields, e.g. hold_penalty=2 "
+                        "subgoal_hold=20 goal_tolerance=0.02; defaults: goal_tolerance=0.03, the local task's own)")
+    t.add_argument("--ppo", type=_setting, nargs="+", default=[], metavar="KEY=VALUE",
+                   help="local: rsl-rl PPO settings (algorithm keys, e.g. num_learning_epochs=5 num_mini_batches=4 "
+                        "entropy_coef=0; default: 2 epochs x 2 mini-batches over TRAIN_CFG, agents/train/local.py)")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
                         "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N)")

@@ -6,7 +6,10 @@ import json
 
 import torch
 
+from segmented_arm_env.config import EnvConfig
+
 from ..algorithms.dqn import DQNConfig
+from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import ship
 from ..curves import export
 from ..evaluation.batched import evaluate_batched
@@ -43,9 +46,18 @@ def _dqn_config(args, **extra) -> DQNConfig:
 def local(args) -> int:
     log_dir = args.log_dir or "runs/local"
     iterations = 700 if args.iterations is None else args.iterations
+    env_cfg, ppo = dict(args.env), dict(args.ppo)
+    known = set(EnvConfig.__dataclass_fields__) - {"num_segments"}
+    if set(env_cfg) - known:
+        raise ValueError(f"--env: unknown setting(s) {sorted(set(env_cfg) - known)}; known: {sorted(known)}")
+    ppo_keys = set(TRAIN_CFG["algorithm"]) | {"use_mixed_precision", "normalize_advantage_per_mini_batch",
+                                              "use_clipped_value_loss"}
+    if set(ppo) - ppo_keys:
+        raise ValueError(f"--ppo: unknown setting(s) {sorted(set(ppo) - ppo_keys)}; known: {sorted(ppo_keys)}")
     result = local_recipe.train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=iterations,
                                 seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device,
-                                demonstrations=args.demonstrations)
+                                demonstrations=args.demonstrations, ppo={"algorithm": ppo} if ppo else None,
+                                **env_cfg)
     tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
     if args.demonstrations:
         tags = ["dagger/loss", "dagger/subgoal_success", *tags]
