@@ -1,0 +1,75 @@
+"""The local PPO configuration (fewer, larger update passes), its overrides, the CLI's --env / --ppo, and the
+throughput benchmark's smoke run."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.checkpoints import load_checkpoint
+from agents.cli import main
+from agents.train.local import LEGACY_PPO, LOCAL_PPO, local_ppo_config, make_runner
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_local_ppo_defaults_and_overrides():
+    cfg = local_ppo_config(seed=3)
+    assert cfg["seed"] == 3
+    assert {k: cfg["algorithm"][k] for k in LOCAL_PPO["algorithm"]} == LOCAL_PPO["algorithm"]
+    legacy = local_ppo_config(0, LEGACY_PPO)["algorithm"]
+    assert (legacy["num_learning_epochs"], legacy["num_mini_batches"]) == (5, 4)
+    mixed = local_ppo_config(0, {"algorithm": {"entropy_coef": 0.0}, "num_steps_per_env": 16})
+    assert mixed["num_steps_per_env"] == 16 and mixed["algorithm"]["entropy_coef"] == 0.0
+    assert mixed["algorithm"]["num_learning_epochs"] == LOCAL_PPO["algorithm"]["num_learning_epochs"]
+    assert local_ppo_config(0)["algorithm"]["gamma"] == 0.97  # (the rest is TRAIN_CFG's, untouched)
+
+
+def test_runner_uses_and_records_the_ppo_config():
+    runner, _ = make_runner(4, 2, seed=0, log_dir=None, ppo={"algorithm": {"num_learning_epochs": 1}})
+    assert runner.alg.num_learning_epochs == 1
+    assert runner.alg.num_mini_batches == LOCAL_PPO["algorithm"]["num_mini_batches"]
+    assert runner.meta["ppo"]["algorithm"]["num_learning_epochs"] == 1
+
+
+def test_cli_train_local_env_and_ppo_settings(tmp_path, capsys):
+    log_dir = tmp_path / "rl"
+    assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "2", "--log-dir",
+                 str(log_dir), "--env", "hold_penalty=2", "subgoal_hold=20", "--ppo", "num_learning_epochs=1",
+                 "--threads", "1"]) == 0
+    assert '"checkpoint"' in capsys.readouterr().out
+    infos = load_checkpoint(log_dir / "model_1.pt")["infos"]
+    assert infos["env_cfg"]["hold_penalty"] == 2 and infos["env_cfg"]["subgoal_hold"] == 20
+    assert infos["env_cfg"]["goal_tolerance"] == 0.03  # (the training default stays)
+    assert infos["ppo"]["algorithm"]["num_learning_epochs"] == 1
+
+
+@pytest.mark.parametrize("argv, message", [(["--env", "warp_speed=9"], "--env: unknown setting"),
+                                           (["--ppo", "epochs=3"], "--ppo: unknown setting"),
+                                           (["--env", "hold_penalty=-1"], "hold_penalty")])
+def test_cli_train_local_refuses_bad_settings(tmp_path, capsys, argv, message):
+    code = main(["train", "local", "--num-envs", "2", "--iterations", "1", "--log-dir", str(tmp_path), *argv])
+    assert code == 2 and message in capsys.readouterr().err
+
+
+def test_cli_setting_needs_key_equals_value(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "local", "--env", "hold_penalty"])
+    assert "KEY=VALUE" in capsys.readouterr().err
+
+
+def test_train_throughput_benchmark_smoke():
+    out = subprocess.run([sys.executable, "benchmarks/train_throughput.py", "--arms", "4", "--segments", "2",
+                          "--iterations", "1", "--rounds", "1", "--threads", "1", "--engine-arms", "8", "--json"],
+                         cwd=ROOT, capture_output=True, text=True, check=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    result = json.loads(out.stdout)
+    old, new = result["training"]
+    assert (old["epochs"], old["mini_batches"]) == (5, 4)
+    assert (new["epochs"], new["mini_batches"]) == tuple(LOCAL_PPO["algorithm"][k] for k in
+                                                         ("num_learning_epochs", "num_mini_batches"))
+    assert old["segment_samples_per_s"] > 0 and new["segment_samples_per_s"] > 0
+    assert set(result["engine_segment_steps_per_s"]) == {"4x2", "8x2"} and result["speedup"] > 0
