@@ -64,10 +64,16 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (segarm train's default: 2)")
     p.add_argument("--engine-arms", type=int, default=4096, help="the bare engine also at this many arms")
+    p.add_argument("--also", nargs="*", default=[], metavar="EPOCHSxMINIBATCHES",
+                   help="more update configs to time beside the two, e.g. 2x8 3x8")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    runs = {name: _timed_runner(args.arms, args.segments, ppo) for name, ppo in CONFIGS.items()}
+    configs = dict(CONFIGS)
+    for text in args.also:
+        epochs, mini_batches = (int(v) for v in text.split("x"))
+        configs[text] = {"algorithm": {"num_learning_epochs": epochs, "num_mini_batches": mini_batches}}
+    runs = {name: _timed_runner(args.arms, args.segments, ppo) for name, ppo in configs.items()}
     times = {name: [] for name in runs}
     with contextlib.redirect_stdout(io.StringIO()):
         for runner, _, split in runs.values():

@@ -73,3 +73,22 @@ def test_train_throughput_benchmark_smoke():
                                                          ("num_learning_epochs", "num_mini_batches"))
     assert old["segment_samples_per_s"] > 0 and new["segment_samples_per_s"] > 0
     assert set(result["engine_segment_steps_per_s"]) == {"4x2", "8x2"} and result["speedup"] > 0
+
+
+@pytest.mark.parametrize("load, cores, threads", [(0.1, 2, 2), (1.2, 2, 1), (3.6, 2, 1), (0.0, 16, 16), (5.0, 16, 11)])
+def test_auto_threads_leaves_the_busy_cores(monkeypatch, load, cores, threads):
+    from agents.cli import train as train_cli
+
+    monkeypatch.setattr(train_cli.os, "cpu_count", lambda: cores)
+    monkeypatch.setattr(train_cli.os, "getloadavg", lambda: (load, load, load))
+    assert train_cli.auto_threads() == threads
+
+
+def test_auto_threads_without_a_load_average(monkeypatch):
+    from agents.cli import train as train_cli
+
+    def unavailable():
+        raise OSError("no load average")
+
+    monkeypatch.setattr(train_cli.os, "getloadavg", unavailable)
+    assert train_cli.auto_threads() == (os.cpu_count() or 1)

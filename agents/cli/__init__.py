@@ -90,13 +90,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--log-dir", default=None, help="default: runs/local, runs/coordinator_n{N}")
     t.add_argument("--resume", default=None, help="checkpoint to continue from")
     t.add_argument("--device", default="cpu")
-    t.add_argument("--threads", type=POSITIVE, default=2, help="torch CPU threads")
+    t.add_argument("--threads", type=NON_NEGATIVE, default=0,
+                   help="torch CPU threads (default 0: the cores the last minute's load average leaves free, >= 1)")
     t.add_argument("--env", type=_setting, nargs="+", default=[], metavar="KEY=VALUE",
                    help="local: env settings for training (segmented_arm_env.EnvConfig fields, e.g. hold_penalty=2 "
                         "subgoal_hold=20 goal_tolerance=0.02; defaults: goal_tolerance=0.03, the local task's own)")
     t.add_argument("--ppo", type=_setting, nargs="+", default=[], metavar="KEY=VALUE",
                    help="local: rsl-rl PPO settings (algorithm keys, e.g. num_learning_epochs=5 num_mini_batches=4 "
-                        "entropy_coef=0; default: 2 epochs x 2 mini-batches over TRAIN_CFG, agents/train/local.py)")
+                        "entropy_coef=0; default: 2 epochs x 8 mini-batches over TRAIN_CFG, agents/train/local.py)")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
                         "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N)")

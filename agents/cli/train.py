@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import torch
 
@@ -19,8 +20,19 @@ from ..train import local as local_recipe
 from ..train.finetune import finetune_local
 
 
+def auto_threads() -> int:
+    """CPU threads for training: the cores the last minute's load leaves free (at least 1). On a shared machine two
+    OpenMP threads on one free core cost 3x: they spin at every barrier (benchmarks/RESULTS.md)."""
+    cores = os.cpu_count() or 1
+    try:
+        busy = os.getloadavg()[0]
+    except OSError:  # (no load average on this platform)
+        busy = 0.0
+    return max(1, min(cores, int(cores - busy + 0.5)))
+
+
 def run(args) -> int:
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads or auto_threads())
     return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local}[args.what](args)
 
 

@@ -25,10 +25,11 @@ TRAIN_ACTION_PENALTY = 0.0
 DEMO_STD = 0.05  # action noise PPO starts from after cloning the IK expert
 DEMO_HOLD = 20  # DAgger: a reached random sub-goal is redrawn after this many more steps within tolerance
 DEMO_STEPS = 48  # DAgger: env steps per round
-# PPO of the local policy: rsl-rl's TRAIN_CFG with fewer, larger mini-batch passes over each rollout (the update was
-# ~85% of an iteration on the 2-core machine; see benchmarks/RESULTS.md, "PPO training throughput"). LEGACY_PPO:
-# the passes before (TRAIN_CFG's own 5 epochs x 4 mini-batches), for benchmarks/train_throughput.py.
-LOCAL_PPO = {"algorithm": {"num_learning_epochs": 2, "num_mini_batches": 2}}
+# PPO of the local policy: rsl-rl's TRAIN_CFG with 2 passes over each rollout (5 before) in 8 mini-batches each (4
+# before): the update was ~85% of an iteration on the 2-core machine, and 16 smaller steps kept most of the learning
+# per sample that 2 x 2 lost (benchmarks/RESULTS.md, "Local PPO training throughput"). LEGACY_PPO: the update
+# before (TRAIN_CFG's own 5 epochs x 4 mini-batches), for benchmarks/train_throughput.py.
+LOCAL_PPO = {"algorithm": {"num_learning_epochs": 2, "num_mini_batches": 8}}
 LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
 
 
