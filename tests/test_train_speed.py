@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from agents.checkpoints import load_checkpoint
 from agents.cli import main
@@ -92,3 +93,30 @@ def test_auto_threads_without_a_load_average(monkeypatch):
 
     monkeypatch.setattr(train_cli.os, "getloadavg", unavailable)
     assert train_cli.auto_threads() == (os.cpu_count() or 1)
+
+
+def test_hold_or_reach_keeps_tips_or_draws_reachable_points():
+    from agents.train.local import hold_or_reach
+    from segmented_arm_env.tasks import local as local_task
+    from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+    env = LocalSegmentsVecEnv(64, num_segments=3, seed=0)
+    e = env.engine
+    always, never = hold_or_reach(1.0)(e), hold_or_reach(0.0)(e)
+    assert torch.equal(always, e.tips)
+    reach = (never - e.bases[..., :3, 3]).norm(dim=-1)  # a segment's reach from its base
+    assert reach.max() <= local_task.draw(e, 4096).norm(dim=-1).max() * 1.01
+    assert not torch.isclose(never, e.tips).all(-1).any()
+    half = hold_or_reach(0.5, seed=1)(e)
+    kept = torch.isclose(half, e.tips).all(-1).float().mean()
+    assert 0.35 < kept < 0.65
+    with pytest.raises(ValueError, match="probability"):
+        hold_or_reach(1.5)
+
+
+def test_cli_train_local_hold_subgoals(tmp_path, capsys):
+    log_dir = tmp_path / "hold"
+    assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "1", "--log-dir",
+                 str(log_dir), "--hold-subgoals", "0.5", "--env", "subgoal_period=40", "--threads", "1"]) == 0
+    infos = load_checkpoint(log_dir / "model_0.pt")["infos"]
+    assert infos["subgoals"] == "hold_or_reach(hold=0.5)" and infos["env_cfg"]["subgoal_period"] == 40

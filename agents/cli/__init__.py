@@ -98,6 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--ppo", type=_setting, nargs="+", default=[], metavar="KEY=VALUE",
                    help="local: rsl-rl PPO settings (algorithm keys, e.g. num_learning_epochs=5 num_mini_batches=4 "
                         "entropy_coef=0; default: 2 epochs x 8 mini-batches over TRAIN_CFG, agents/train/local.py)")
+    t.add_argument("--hold-subgoals", type=float, default=None, metavar="P",
+                   help="local: sub-goals like the hold task instead of the random ones (world frame, replanned at "
+                        "each decision, --env subgoal_period=K): every segment keeps its tip where it is with "
+                        "probability P, else gets a random reachable point")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
                         "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N)")

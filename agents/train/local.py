@@ -11,7 +11,8 @@ from pathlib import Path
 
 import torch
 
-from segmented_arm_env import record
+from segmented_arm_env import maths, record
+from segmented_arm_env.tasks import local as local_task
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import dagger
@@ -33,6 +34,24 @@ LOCAL_PPO = {"algorithm": {"num_learning_epochs": 2, "num_mini_batches": 8}}
 LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
 
 
+def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu"):
+    """A training coordinator (``engine -> (B, N, 3)`` world-frame sub-goals) like the ``hold`` evaluation: at each
+    decision every segment keeps its tip where it is with probability ``hold`` (zero error: learn to stand still
+    there), else gets a random reachable point of its own (a random configuration of the segment, from its base)."""
+    if not 0.0 <= hold <= 1.0:
+        raise ValueError(f"hold: expected a probability in [0, 1], got {hold!r}")
+    generator = torch.Generator(device=device).manual_seed(seed)
+
+    def coordinator(engine) -> torch.Tensor:
+        b, n = engine.tips.shape[:2]
+        reach = maths.to_world(engine.bases, local_task.draw(engine, b * n).reshape(b, n, 3))
+        keep = torch.rand((b, n, 1), generator=generator, device=reach.device) < hold
+        return torch.where(keep, engine.tips, reach)
+
+    coordinator.description = f"hold_or_reach(hold={hold})"  # (what the checkpoint's infos record)
+    return coordinator
+
+
 def local_ppo_config(seed: int, ppo: dict | None = None) -> dict:
     """The local policy's rsl-rl config: :data:`LOCAL_PPO` over ``TRAIN_CFG``, then ``ppo`` (``{"algorithm": {...}}``
     for PPO's own keys, top-level keys such as ``num_steps_per_env`` beside it)."""
@@ -48,7 +67,7 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
                               coordinator=coordinator, **env_cfg)
     cfg = local_ppo_config(seed, ppo)
     meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
-            "subgoals": "random" if coordinator is None else "coordinator",
+            "subgoals": "random" if coordinator is None else getattr(coordinator, "description", "coordinator"),
             "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
             "segment_obs": record.SEGMENT_LAYOUT,
             "ppo": {"algorithm": cfg["algorithm"], "num_steps_per_env": cfg["num_steps_per_env"]}}
