@@ -120,3 +120,12 @@ def test_cli_train_local_hold_subgoals(tmp_path, capsys):
                  str(log_dir), "--hold-subgoals", "0.5", "--env", "subgoal_period=40", "--threads", "1"]) == 0
     infos = load_checkpoint(log_dir / "model_0.pt")["infos"]
     assert infos["subgoals"] == "hold_or_reach(hold=0.5)" and infos["env_cfg"]["subgoal_period"] == 40
+
+
+def test_shipped_rl_local_policy_evaluates(capsys):
+    path = ROOT / "agents" / "shipped" / "local_rl.pt"
+    infos = load_checkpoint(path)["infos"]
+    assert infos["kind"] == "local" and infos.get("demonstrations", 0) == 0  # PPO from scratch
+    assert main(["evaluate", str(path), "--task", "local", "--num-segments", "8", "--episodes", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["task"] == "local" and 0.0 <= result["success_rate"] <= 1.0
