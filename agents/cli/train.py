@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
 
 import torch
 
+from segmented_arm_env.config import EnvConfig
+
 from ..algorithms.dqn import DQNConfig
+from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import ship
 from ..curves import export
 from ..evaluation.batched import evaluate_batched
@@ -18,8 +22,19 @@ from ..train import subgoals as subgoal_recipes
 from ..train.finetune import finetune_local
 
 
+def auto_threads() -> int:
+    """CPU threads for training: the cores the last minute's load leaves free (at least 1). On a shared machine two
+    OpenMP threads on one free core cost 3x: they spin at every barrier (benchmarks/RESULTS.md)."""
+    cores = os.cpu_count() or 1
+    try:
+        busy = os.getloadavg()[0]
+    except OSError:  # (no load average on this platform)
+        busy = 0.0
+    return max(1, min(cores, int(cores - busy + 0.5)))
+
+
 def run(args) -> int:
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads or auto_threads())
     return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local,
             "subgoals": subgoals, "mappo": marl, "ippo": marl}[args.what](args)
 
@@ -49,9 +64,20 @@ def _dqn_config(args, **extra) -> DQNConfig:
 def local(args) -> int:
     log_dir = args.log_dir or "runs/local"
     iterations = 700 if args.iterations is None else args.iterations
+    env_cfg, ppo = dict(args.env), dict(args.ppo)
+    known = set(EnvConfig.__dataclass_fields__) - {"num_segments"}
+    if set(env_cfg) - known:
+        raise ValueError(f"--env: unknown setting(s) {sorted(set(env_cfg) - known)}; known: {sorted(known)}")
+    ppo_keys = set(TRAIN_CFG["algorithm"]) | {"use_mixed_precision", "normalize_advantage_per_mini_batch",
+                                              "use_clipped_value_loss"}
+    if set(ppo) - ppo_keys:
+        raise ValueError(f"--ppo: unknown setting(s) {sorted(set(ppo) - ppo_keys)}; known: {sorted(ppo_keys)}")
     result = local_recipe.train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=iterations,
                                 seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device,
-                                demonstrations=args.demonstrations)
+                                demonstrations=args.demonstrations, ppo={"algorithm": ppo} if ppo else None,
+                                coordinator=None if args.hold_subgoals is None else
+                                local_recipe.hold_or_reach(args.hold_subgoals, args.seed, args.device),
+                                **env_cfg)
     tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
     if args.demonstrations:
         tags = ["dagger/loss", "dagger/subgoal_success", *tags]

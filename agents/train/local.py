@@ -11,7 +11,8 @@ from pathlib import Path
 
 import torch
 
-from segmented_arm_env import record
+from segmented_arm_env import maths, record
+from segmented_arm_env.tasks import local as local_task
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import dagger
@@ -25,24 +26,58 @@ TRAIN_ACTION_PENALTY = 0.0
 DEMO_STD = 0.05  # action noise PPO starts from after cloning the IK expert
 DEMO_HOLD = 20  # DAgger: a reached random sub-goal is redrawn after this many more steps within tolerance
 DEMO_STEPS = 48  # DAgger: env steps per round
+# PPO of the local policy: rsl-rl's TRAIN_CFG with 2 passes over each rollout (5 before) in 8 mini-batches each (4
+# before): the update was ~85% of an iteration on the 2-core machine, and 16 smaller steps kept most of the learning
+# per sample that 2 x 2 lost (benchmarks/RESULTS.md, "Local PPO training throughput"). LEGACY_PPO: the update
+# before (TRAIN_CFG's own 5 epochs x 4 mini-batches), for benchmarks/train_throughput.py.
+LOCAL_PPO = {"algorithm": {"num_learning_epochs": 2, "num_mini_batches": 8}}
+LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
+
+
+def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu"):
+    """A training coordinator (``engine -> (B, N, 3)`` world-frame sub-goals) like the ``hold`` evaluation: at each
+    decision every segment keeps its tip where it is with probability ``hold`` (zero error: learn to stand still
+    there), else gets a random reachable point of its own (a random configuration of the segment, from its base)."""
+    if not 0.0 <= hold <= 1.0:
+        raise ValueError(f"hold: expected a probability in [0, 1], got {hold!r}")
+    generator = torch.Generator(device=device).manual_seed(seed)
+
+    def coordinator(engine) -> torch.Tensor:
+        b, n = engine.tips.shape[:2]
+        reach = maths.to_world(engine.bases, local_task.draw(engine, b * n).reshape(b, n, 3))
+        keep = torch.rand((b, n, 1), generator=generator, device=reach.device) < hold
+        return torch.where(keep, engine.tips, reach)
+
+    coordinator.description = f"hold_or_reach(hold={hold})"  # (what the checkpoint's infos record)
+    return coordinator
+
+
+def local_ppo_config(seed: int, ppo: dict | None = None) -> dict:
+    """The local policy's rsl-rl config: :data:`LOCAL_PPO` over ``TRAIN_CFG``, then ``ppo`` (``{"algorithm": {...}}``
+    for PPO's own keys, top-level keys such as ``num_steps_per_env`` beside it)."""
+    over = {**LOCAL_PPO, **(ppo or {})}
+    algorithm = {**LOCAL_PPO["algorithm"], **over.pop("algorithm", {})}
+    return ppo_config(seed=seed, algorithm=algorithm, **over)
 
 
 def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",
-                coordinator=None, **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
+                coordinator=None, ppo: dict | None = None, **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
     torch.manual_seed(seed)
     env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed,
                               coordinator=coordinator, **env_cfg)
-    cfg = ppo_config(seed=seed)
+    cfg = local_ppo_config(seed, ppo)
     meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
-            "subgoals": "random" if coordinator is None else "coordinator",
+            "subgoals": "random" if coordinator is None else getattr(coordinator, "description", "coordinator"),
             "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
-            "segment_obs": record.SEGMENT_LAYOUT}
+            "segment_obs": record.SEGMENT_LAYOUT,
+            "ppo": {"algorithm": cfg["algorithm"], "num_steps_per_env": cfg["num_steps_per_env"]}}
     return SegarmRunner(env, cfg, log_dir, device, meta), env
 
 
 def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
-          demonstrations: int = 0, progress: bool = True, also: dict | None = None, **env_cfg) -> dict:
+          demonstrations: int = 0, progress: bool = True, also: dict | None = None, ppo: dict | None = None,
+          **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
     ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
@@ -51,13 +86,14 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     Training uses a tighter tolerance (``TRAIN_TOLERANCE``) than the 0.05 the policy is evaluated at: the reward
     pays for being inside the ball, so the policy settles just inside its edge; training on a smaller ball puts
     that edge well inside the evaluation one. ``also`` (N -> coordinator callable): DAgger on arms of these sizes
-    too, under their coordinators, with as many segment rows each as the main env.
+    too, under their coordinators, with as many segment rows each as the main env. ``ppo``: rsl-rl config overrides
+    (:func:`local_ppo_config`).
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
     if demonstrations:
         env_cfg.setdefault("subgoal_hold", DEMO_HOLD)  # more states on a reached sub-goal: learn to hold still
-    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, **env_cfg)
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, ppo, **env_cfg)
     start = time.time()
     result = {}
     if resume:
@@ -83,7 +119,7 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     if iterations:
         runner.learn(iterations)
     wall = time.time() - start
-    samples = iterations * TRAIN_CFG["num_steps_per_env"] * env.num_envs
+    samples = iterations * runner.cfg["num_steps_per_env"] * env.num_envs
     path = None
     if log_dir is not None:
         path = str(Path(log_dir) / f"model_{runner.current_learning_iteration}.pt")

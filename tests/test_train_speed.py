@@ -1,0 +1,131 @@
+"""The local PPO configuration (fewer, larger update passes), its overrides, the CLI's --env / --ppo, and the
+throughput benchmark's smoke run."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from agents.checkpoints import load_checkpoint
+from agents.cli import main
+from agents.train.local import LEGACY_PPO, LOCAL_PPO, local_ppo_config, make_runner
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_local_ppo_defaults_and_overrides():
+    cfg = local_ppo_config(seed=3)
+    assert cfg["seed"] == 3
+    assert {k: cfg["algorithm"][k] for k in LOCAL_PPO["algorithm"]} == LOCAL_PPO["algorithm"]
+    legacy = local_ppo_config(0, LEGACY_PPO)["algorithm"]
+    assert (legacy["num_learning_epochs"], legacy["num_mini_batches"]) == (5, 4)
+    mixed = local_ppo_config(0, {"algorithm": {"entropy_coef": 0.0}, "num_steps_per_env": 16})
+    assert mixed["num_steps_per_env"] == 16 and mixed["algorithm"]["entropy_coef"] == 0.0
+    assert mixed["algorithm"]["num_learning_epochs"] == LOCAL_PPO["algorithm"]["num_learning_epochs"]
+    assert local_ppo_config(0)["algorithm"]["gamma"] == 0.97  # (the rest is TRAIN_CFG's, untouched)
+
+
+def test_runner_uses_and_records_the_ppo_config():
+    runner, _ = make_runner(4, 2, seed=0, log_dir=None, ppo={"algorithm": {"num_learning_epochs": 1}})
+    assert runner.alg.num_learning_epochs == 1
+    assert runner.alg.num_mini_batches == LOCAL_PPO["algorithm"]["num_mini_batches"]
+    assert runner.meta["ppo"]["algorithm"]["num_learning_epochs"] == 1
+
+
+def test_cli_train_local_env_and_ppo_settings(tmp_path, capsys):
+    log_dir = tmp_path / "rl"
+    assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "2", "--log-dir",
+                 str(log_dir), "--env", "hold_penalty=2", "subgoal_hold=20", "--ppo", "num_learning_epochs=1",
+                 "--threads", "1"]) == 0
+    assert '"checkpoint"' in capsys.readouterr().out
+    infos = load_checkpoint(log_dir / "model_1.pt")["infos"]
+    assert infos["env_cfg"]["hold_penalty"] == 2 and infos["env_cfg"]["subgoal_hold"] == 20
+    assert infos["env_cfg"]["goal_tolerance"] == 0.03  # (the training default stays)
+    assert infos["ppo"]["algorithm"]["num_learning_epochs"] == 1
+
+
+@pytest.mark.parametrize("argv, message", [(["--env", "warp_speed=9"], "--env: unknown setting"),
+                                           (["--ppo", "epochs=3"], "--ppo: unknown setting"),
+                                           (["--env", "hold_penalty=-1"], "hold_penalty")])
+def test_cli_train_local_refuses_bad_settings(tmp_path, capsys, argv, message):
+    code = main(["train", "local", "--num-envs", "2", "--iterations", "1", "--log-dir", str(tmp_path), *argv])
+    assert code == 2 and message in capsys.readouterr().err
+
+
+def test_cli_setting_needs_key_equals_value(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "local", "--env", "hold_penalty"])
+    assert "KEY=VALUE" in capsys.readouterr().err
+
+
+def test_train_throughput_benchmark_smoke():
+    out = subprocess.run([sys.executable, "benchmarks/train_throughput.py", "--arms", "4", "--segments", "2",
+                          "--iterations", "1", "--rounds", "1", "--threads", "1", "--engine-arms", "8", "--json"],
+                         cwd=ROOT, capture_output=True, text=True, check=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    result = json.loads(out.stdout)
+    old, new = result["training"]
+    assert (old["epochs"], old["mini_batches"]) == (5, 4)
+    assert (new["epochs"], new["mini_batches"]) == tuple(LOCAL_PPO["algorithm"][k] for k in
+                                                         ("num_learning_epochs", "num_mini_batches"))
+    assert old["segment_samples_per_s"] > 0 and new["segment_samples_per_s"] > 0
+    assert set(result["engine_segment_steps_per_s"]) == {"4x2", "8x2"} and result["speedup"] > 0
+
+
+@pytest.mark.parametrize("load, cores, threads", [(0.1, 2, 2), (1.2, 2, 1), (3.6, 2, 1), (0.0, 16, 16), (5.0, 16, 11)])
+def test_auto_threads_leaves_the_busy_cores(monkeypatch, load, cores, threads):
+    from agents.cli import train as train_cli
+
+    monkeypatch.setattr(train_cli.os, "cpu_count", lambda: cores)
+    monkeypatch.setattr(train_cli.os, "getloadavg", lambda: (load, load, load))
+    assert train_cli.auto_threads() == threads
+
+
+def test_auto_threads_without_a_load_average(monkeypatch):
+    from agents.cli import train as train_cli
+
+    def unavailable():
+        raise OSError("no load average")
+
+    monkeypatch.setattr(train_cli.os, "getloadavg", unavailable)
+    assert train_cli.auto_threads() == (os.cpu_count() or 1)
+
+
+def test_hold_or_reach_keeps_tips_or_draws_reachable_points():
+    from agents.train.local import hold_or_reach
+    from segmented_arm_env.tasks import local as local_task
+    from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+    env = LocalSegmentsVecEnv(64, num_segments=3, seed=0)
+    e = env.engine
+    always, never = hold_or_reach(1.0)(e), hold_or_reach(0.0)(e)
+    assert torch.equal(always, e.tips)
+    reach = (never - e.bases[..., :3, 3]).norm(dim=-1)  # a segment's reach from its base
+    assert reach.max() <= local_task.draw(e, 4096).norm(dim=-1).max() * 1.01
+    assert not torch.isclose(never, e.tips).all(-1).any()
+    half = hold_or_reach(0.5, seed=1)(e)
+    kept = torch.isclose(half, e.tips).all(-1).float().mean()
+    assert 0.35 < kept < 0.65
+    with pytest.raises(ValueError, match="probability"):
+        hold_or_reach(1.5)
+
+
+def test_cli_train_local_hold_subgoals(tmp_path, capsys):
+    log_dir = tmp_path / "hold"
+    assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "1", "--log-dir",
+                 str(log_dir), "--hold-subgoals", "0.5", "--env", "subgoal_period=40", "--threads", "1"]) == 0
+    infos = load_checkpoint(log_dir / "model_0.pt")["infos"]
+    assert infos["subgoals"] == "hold_or_reach(hold=0.5)" and infos["env_cfg"]["subgoal_period"] == 40
+
+
+def test_shipped_rl_local_policy_evaluates(capsys):
+    path = ROOT / "agents" / "shipped" / "local_rl.pt"
+    infos = load_checkpoint(path)["infos"]
+    assert infos["kind"] == "local" and infos.get("demonstrations", 0) == 0  # PPO from scratch
+    assert main(["evaluate", str(path), "--task", "local", "--num-segments", "8", "--episodes", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["task"] == "local" and 0.0 <= result["success_rate"] <= 1.0
