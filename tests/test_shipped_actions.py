@@ -75,6 +75,9 @@ def test_shipped_actions_unchanged(name, seed):
 
 
 if __name__ == "__main__":
+    import torch
+
+    torch.set_num_threads(1)  # (as the tests run: conftest.py)
     DATA.parent.mkdir(exist_ok=True)
     np.savez_compressed(DATA, **{f"{name}_s{seed}": rollout(name, seed) for name in CASES for seed in SEEDS})
     print(f"wrote {DATA} ({DATA.stat().st_size} bytes)")

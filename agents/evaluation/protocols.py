@@ -7,6 +7,7 @@ from tqdm import tqdm
 
 import segmented_arm_env as sae
 from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.tasks import task_class
 
 from .. import load
 from ..checkpoints import checkpoint_kind
@@ -90,8 +91,7 @@ def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, prog
     return result
 
 
-HAZARDS = {"obstacles": {"num_obstacles": 1, "obstacle_placement": "path"},
-           "failures": {"joint_failures": 4, "failure_mode": "stuck"}}
+HAZARDS = {name: dict(task_class(name).defaults) for name in ("obstacles", "failures")}
 """The protocols' defaults: reach past one sphere in the way; reach with four unobserved stuck joints."""
 
 

@@ -22,12 +22,7 @@ from segmented_arm_env.torch_kinematics import TorchArmFK
 
 from ..checkpoints import policy_from_checkpoint
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
-from .subgoals import FEATURES, features
-
-
-def engine_features(engine) -> torch.Tensor:
-    """(B, N, FEATURES) the policy inputs of every segment of a batched engine (its record, as it is now)."""
-    return features(engine.q, engine.tips, engine.bases, engine.goal)
+from .subgoals import FEATURES, observed_features
 
 
 class MarlController:
@@ -75,11 +70,8 @@ class MarlController:
         if q.shape != (n, 6) or not (np.isfinite(q).all() and np.isfinite(goal).all()):
             raise ValueError(f"observations: expected finite segment observations starting with 6 joint angles, "
                              f"got shapes {[np.shape(observations[a]) for a in self.agents]}")
-        q = torch.as_tensor(q)
-        chain = self.fk.chain_frames(q.reshape(1, 6 * n))  # (1, N + 1, 4, 4): the base, then every tip
-        tips = chain[:, 1:, :3, 3]
-        x = features(q[None], tips, chain[:, :-1], torch.as_tensor(goal)[None])
-        return x[0], tips[0]
+        x, chain = observed_features(self.fk, torch.as_tensor(q), torch.as_tensor(goal))
+        return x[0], chain[0, 1:, :3, 3]
 
     @torch.no_grad()
     def act(self, observations: dict) -> dict:
@@ -91,4 +83,4 @@ class MarlController:
         return actions
 
 
-__all__ = ["MarlController", "engine_features"]
+__all__ = ["MarlController"]

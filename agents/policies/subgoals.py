@@ -100,6 +100,27 @@ def features(q: torch.Tensor, tips: torch.Tensor, bases: torch.Tensor, goal: tor
     return torch.cat([*parts, slots.reshape(b, n, -1)], dim=-1).float()
 
 
+def engine_features(e, ids: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`features` of a batched engine's arms (those ``ids``, or all), obstacles included where it has them."""
+    pick = (lambda t: t) if ids is None else (lambda t: t[ids])
+    spheres = present = None
+    if e.cfg.obstacle_slots_exist:
+        spheres, present = pick(e.spheres), pick(e.sphere_present)
+    return features(pick(e.q), pick(e.tips), pick(e.bases), pick(e.goal), spheres, present)
+
+
+def observed_features(fk: TorchArmFK, q: torch.Tensor, goal: torch.Tensor, spheres: torch.Tensor | None = None,
+                      present: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`features` of one arm from what a PettingZoo agent observes: its angles (N, 6), the goal (3,) and the
+    obstacles (M, 4) with presence flags (M,); the base frames by forward kinematics of the angles. Returns the
+    features (1, N, FEATURES) and the chain's frames (1, N + 1, 4, 4): the base, then every tip."""
+    n = q.shape[0]
+    chain = fk.chain_frames(q.reshape(1, 6 * n))
+    x = features(q[None], chain[:, 1:, :3, 3], chain[:, :-1], goal[None],
+                 None if spheres is None else spheres[None], None if present is None else present[None])
+    return x, chain
+
+
 class _Pooled(nn.Module):
     """Per-segment encoder, mean/max pooling over the arm's segments, and a shared per-segment head."""
 
@@ -195,15 +216,11 @@ class LearnedCoordinator:
 
     @torch.no_grad()
     def plan(self, segments: np.ndarray, coordinator_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = self.n
         q = torch.as_tensor(segments[:, SEGMENT_FIELDS["q"]], dtype=torch.float64)
-        chain = self.fk.chain_frames(q.reshape(1, 6 * n))  # (1, N + 1, 4, 4)
-        goal = torch.as_tensor(coordinator_obs[self.fields["goal"]], dtype=torch.float64)[None]
-        slots = np.asarray(coordinator_obs[self.size:], dtype=float).reshape(-1, OBSTACLE_SLOT)
-        spheres = torch.as_tensor(slots[None, :, 1:], dtype=torch.float64)
-        present = torch.as_tensor(slots[None, :, 0], dtype=torch.float64)
+        goal = torch.as_tensor(coordinator_obs[self.fields["goal"]], dtype=torch.float64)
+        slots = torch.as_tensor(np.asarray(coordinator_obs[self.size:], dtype=float).reshape(-1, OBSTACLE_SLOT))
+        x, chain = observed_features(self.fk, q, goal, slots[:, 1:], slots[:, 0])
         bases, tips = chain[:, :-1], chain[:, 1:, :3, 3]
-        x = features(q.reshape(1, n, 6), tips, bases, goal, spheres, present)
         tip_local = ((tips - bases[..., :3, 3])[..., None, :] @ bases[..., :3, :3])[..., 0, :]
         base = (tip_local + displacement(self.net, x).double())[0]
         world = (bases[0, :, :3, :3] @ base[:, :, None])[..., 0] + bases[0, :, :3, 3]

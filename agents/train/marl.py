@@ -30,8 +30,7 @@ from segmented_arm_env.vec_env import ArmVecEnv, _check_actions
 
 from ..algorithms.ppo import SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint
-from ..policies.marl import engine_features
-from ..policies.subgoals import FEATURES
+from ..policies.subgoals import FEATURES, engine_features
 
 MARL_ENV = {"max_cycles": 400, "reward_mode": "dense"}
 CRITICS = {"mappo": "central", "ippo": "local"}  # algorithm -> critic input

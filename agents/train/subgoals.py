@@ -28,6 +28,7 @@ from torch import nn
 
 from segmented_arm_env import oracle
 from segmented_arm_env.config import make_config
+from segmented_arm_env.tasks import task_class
 from segmented_arm_env.vec_env import TorchArm
 
 from ..checkpoints import actor, local_part, resolve
@@ -43,19 +44,9 @@ TEACHER_STEP = 0.25  # (rad) the teacher's joint travel per decision
 NEAR, NEAR_WEIGHT = 0.3, 4.0  # (m) an arm this close to an obstacle: its decision weighs this much more (DAgger)
 MARGIN = 0.8  # DQfD's large margin (the DQN head's imitation and demonstration loss)
 # the settings the goal-setter trains on: free space, one sphere in the way, four stuck joints (unobserved)
-TASKS = {"free": {}, "obstacles": {"num_obstacles": 1, "obstacle_placement": "path"},
-         "failures": {"joint_failures": 4, "failure_mode": "stuck"}}
+TASKS = {"free": {}, **{name: dict(task_class(name).defaults) for name in ("obstacles", "failures")}}
 MIX_NAMES = ("free", "obstacles", "obstacles", "failures")  # one env per entry and arm size (obstacles weigh twice)
 MIX = tuple(TASKS[k] for k in MIX_NAMES)
-
-
-def engine_features(e, ids: torch.Tensor | None = None) -> torch.Tensor:
-    """The goal-setter's features of a batched engine's arms (those ``ids``, or all)."""
-    pick = (lambda t: t) if ids is None else (lambda t: t[ids])
-    spheres = present = None
-    if e.cfg.obstacle_slots_exist:
-        spheres, present = pick(e.spheres), pick(e.sphere_present)
-    return sg.features(pick(e.q), pick(e.tips), pick(e.bases), pick(e.goal), spheres, present)
 
 
 class SubgoalEnv:
@@ -76,7 +67,7 @@ class SubgoalEnv:
         return self.engine.decision
 
     def features(self, ids: torch.Tensor | None = None) -> torch.Tensor:
-        return engine_features(self.engine, ids)
+        return sg.engine_features(self.engine, ids)
 
     def teach(self, ids: torch.Tensor) -> torch.Tensor:
         """(k, N, 3) the teacher's displacements for arms ``ids``: its planned tips in their base frames - the tips,
@@ -277,6 +268,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
 
         def info(done: int = arm_steps) -> dict:
             return {"trained_by": "imitation (DAgger of the clearance IK teacher)", "local_source": str(local),
+                    "start": None if start is None else str(start),
                     "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed,
                     "history": history, "wall_time_s": time.time() - start, "arm_steps": done}
 
@@ -544,7 +536,7 @@ def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rou
 
         def coordinator(engine, net=net) -> torch.Tensor:  # base-frame sub-goals of every arm (the env keeps the
             with torch.no_grad():  # ones of the arms not deciding)
-                return engine.tip_local + sg.displacement(net, engine_features(engine)).to(engine.dtype)
+                return engine.tip_local + sg.displacement(net, sg.engine_features(engine)).to(engine.dtype)
 
         out = Path(log_dir) / f"round_{k}"
         trained = local_recipe.train(num_envs=num_envs, num_segments=num_segments, iterations=ppo_iterations,
