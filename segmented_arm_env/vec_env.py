@@ -150,7 +150,19 @@ class ArmVecEnv(VecEnv):
         self.engine.steps[:] = value.to(self.engine.steps)
 
 
-class LocalSegmentsVecEnv(ArmVecEnv):
+class SegmentRows:
+    """A view whose rows are the segments of its arms: one episode length per arm, shared by its segments' rows."""
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.engine.steps.repeat_interleave(self.num_segments)
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:  # one length per arm: its first segment's
+        self.engine.steps[:] = value.reshape(self.num_arms, self.num_segments)[:, 0].to(self.engine.steps)
+
+
+class LocalSegmentsVecEnv(SegmentRows, ArmVecEnv):
     """rsl-rl ``VecEnv`` whose rows are the B x N segments of B arms (one shared local policy).
 
     ``num_envs`` arms are simulated; ``self.num_envs`` is the number of rows, ``num_envs * num_segments``, as
@@ -181,14 +193,6 @@ class LocalSegmentsVecEnv(ArmVecEnv):
         self._critic_table = torch.cat([e.tables["segment"].view(n, -1), state], dim=1).reshape(-1)
         self.num_envs = num_envs * self.num_segments
         self.num_actions = 6
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:
-        return self.engine.steps.repeat_interleave(self.num_segments)
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:  # one length per arm: its first segment's
-        self.engine.steps[:] = value.reshape(self.num_arms, self.num_segments)[:, 0].to(self.engine.steps)
 
     def get_observations(self) -> TensorDict:
         e, rows = self.engine, self.num_envs

@@ -26,7 +26,7 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from segmented_arm_env.vec_env import ArmVecEnv, _check_actions
+from segmented_arm_env.vec_env import ArmVecEnv, SegmentRows, _check_actions
 
 from ..algorithms.ppo import SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint
@@ -44,7 +44,7 @@ def marl_ppo_config(**top) -> dict:
 MARL_CFG = marl_ppo_config()
 
 
-class SegmentsReachVecEnv(ArmVecEnv):
+class SegmentsReachVecEnv(SegmentRows, ArmVecEnv):
     """rsl-rl ``VecEnv`` whose rows are the B x N segments of B arms on the global reach task.
 
     Observation groups: ``policy`` = the segment's features (:data:`~agents.policies.subgoals.FEATURES` floats);
@@ -63,14 +63,6 @@ class SegmentsReachVecEnv(ArmVecEnv):
         self.critic = critic
         self.num_envs = num_envs * self.num_segments
         self.num_actions = 6
-
-    @property
-    def episode_length_buf(self) -> torch.Tensor:
-        return self.engine.steps.repeat_interleave(self.num_segments)
-
-    @episode_length_buf.setter
-    def episode_length_buf(self, value: torch.Tensor) -> None:  # one length per arm: its first segment's
-        self.engine.steps[:] = value.reshape(self.num_arms, self.num_segments)[:, 0].to(self.engine.steps)
 
     def get_observations(self) -> TensorDict:
         e, rows = self.engine, self.num_envs
