@@ -16,8 +16,9 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     """A trained (or shipped, ``"default"``) controller for a ``parallel_env`` with ``num_segments`` segments.
 
     ``kind="local"``: the shared local policy; it returns actions for every ``segment_*`` agent and leaves
-    ``coordinator_0`` to the caller (world-frame tip targets). ``kind="hierarchical"``: the DQN coordinator
-    and the local policy it was trained over, playing every agent; ``"default"`` is shipped for several N.
+    ``coordinator_0`` to the caller (world-frame tip targets). ``kind="hierarchical"``: a goal-setter (the
+    shipped ``"default"``: the learned one, any N) or a DQN coordinator over IK plans, and the local policy it was
+    trained over, playing every agent.
     ``kind="flat"``: a flat PPO or DQN checkpoint (one network for all 6N joints, trained for one N; ``"default"``:
     the shipped flat PPO policy of 4 segments) playing every agent (:class:`agents.policies.flat.FlatController`).
     ``kind="marl"``: a MAPPO or IPPO checkpoint (one shared segment policy on the global reward, no sub-goals; any N)

@@ -19,7 +19,7 @@ RSL_RL_KINDS = ("local", "flat", "coordinator_ppo", "marl")  # rsl-rl's checkpoi
 def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
     """``"default"`` -> the checkpoint of that kind shipped in the package; otherwise the path itself.
 
-    The local policy ships once (it runs on any N), and so does the N-agnostic coordinator
+    The local policy ships once (it runs on any N), and so does the learned goal-setter
     (``hierarchical_default_any.pt``); a per-N coordinator (``hierarchical_default_n{N}.pt``, installed by
     ``segarm train coordinator --num-segments N --ship``) takes precedence for its N.
     """
@@ -31,7 +31,7 @@ def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) 
             return path
         if isinstance(num_segments, bool) or not isinstance(num_segments, int) or num_segments < 1:
             raise ValueError(f"num_segments: expected an integer >= 1, got {num_segments!r}")
-        return SHIPPED / "hierarchical_default_any.pt"  # the N-agnostic coordinator
+        return SHIPPED / "hierarchical_default_any.pt"  # the learned goal-setter, any N
     path = SHIPPED / f"{kind}_default.pt"
     if not path.is_file():
         raise ValueError(f"checkpoint 'default': no shipped {kind!r} checkpoint (looked for {path})")

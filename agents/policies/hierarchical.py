@@ -1,8 +1,8 @@
 """The hierarchy on a ``parallel_env``: a coordinator plans sub-goals, a segment controller drives every segment.
 
-One :class:`HierarchicalController` serves every pairing: the shipped one (DQN coordinator + shared local policy,
-:func:`load_hierarchical`), the IK oracle over any segment controller (:func:`ik_hierarchy`) and the scripted
-reference, IK oracle + DLS tracking (:func:`scripted`).
+One :class:`HierarchicalController` serves every pairing: the shipped one (the learned goal-setter + shared local
+policy, :func:`load_hierarchical`; also the previous DQN coordinator over IK plans), the IK oracle over any segment
+controller (:func:`ik_hierarchy`) and the scripted reference, IK oracle + DLS tracking (:func:`scripted`).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ segment's features (:func:`features`: its angles, its tip, the end effector, the
 all in its own base frame) are encoded, pooled over the arm (mean and max: the same network for every N), and the
 head maps a segment's code and the pooled context to its displacement. Two heads exist:
 
-- :class:`SubgoalNet`, continuous: ``d_i = MAX_STEP * tanh(.)`` (imitation, then TD3 with a BC loss);
+- :class:`SubgoalNet`, continuous: ``d_i = MAX_STEP * tanh(.)`` (imitation: what ships; optionally TD3 + BC);
 - :class:`BranchQNet`, the paper's DQN: one branch per segment and axis choosing the displacement from
   :data:`BINS` (action branching, heads shared across segments).
 
@@ -27,7 +27,6 @@ from segmented_arm_env import record
 from segmented_arm_env.config import make_config
 from segmented_arm_env.torch_kinematics import TorchArmFK
 
-from ..checkpoints import SHIPPED
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
@@ -226,5 +225,3 @@ class LearnedCoordinator:
         world = (bases[0, :, :3, :3] @ base[:, :, None])[..., 0] + bases[0, :, :3, 3]
         return world.numpy().astype(np.float32), base.numpy().astype(np.float32)
 
-
-DEFAULT = SHIPPED / "hierarchical_default_any.pt"
