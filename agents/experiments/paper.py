@@ -34,10 +34,9 @@ from ..train import flat, subgoals
 METHODS = ("hierarchical", "flat-ppo", "flat-dqn")
 DQN_ARMS, PPO_ENVS, HIER_ARMS = 128, 512, 64
 WALL = "@wall"  # the label suffix of a run given the hierarchy's wall-clock time instead of its arm-steps
-# TensorBoard tags of each method: (training success, distance to goal)
-_TAGS = {"hierarchical": ("subgoals/success_{n}_0", "subgoals/distance_to_goal"),
-         "flat-dqn": ("flat_dqn/episode_success", "flat_dqn/distance_to_goal"),
-         "flat-ppo": ("/episode_success", "/distance_to_goal")}
+# each method's TensorBoard tag of the mean distance to the goal (Fig. 6)
+_DISTANCE = {"hierarchical": "subgoals/distance_to_goal", "flat-dqn": "flat_dqn/distance_to_goal",
+             "flat-ppo": "/distance_to_goal"}
 
 
 def pretraining_arm_steps(local: str = "default") -> int:
@@ -101,7 +100,7 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
 def moving_reward(row: dict) -> list[dict]:
     """The training reward curve of one run (dense reward: minus the mean end-effector distance), on arm-steps."""
     method = row["method"].split(WALL)[0]
-    series = read_scalars(row["log_dir"], [_TAGS[method][1]])[_TAGS[method][1]]
+    series = read_scalars(row["log_dir"], [_DISTANCE[method]])[_DISTANCE[method]]
     per_step = {"flat-ppo": PPO_ENVS * TRAIN_CFG["num_steps_per_env"], "flat-dqn": DQN_ARMS}.get(method)
     return [{"method": row["method"], "dof": row["dof"], "seed": row["seed"],  # (the hierarchy logs on arm-steps)
              "arm_steps": s if per_step is None else (s + 1) * per_step, "moving_reward": -v} for s, v in series]

@@ -149,21 +149,23 @@ class ImitationConfig:
     hidden: int = 128
 
 
-class _Buffer:
-    def __init__(self, size: int, n: int, label: int = 3):
-        self.x = torch.zeros(size, n, sg.FEATURES)
-        self.y = torch.zeros(size, n, label)
+class _Ring:
+    """A ring buffer of named tensors, one row per arm sample: ``add`` and ``sample`` in the order of ``shapes``."""
+
+    def __init__(self, size: int, **shapes: tuple[int, ...]):
+        self.data = [torch.zeros(size, *shape) for shape in shapes.values()]
         self.size, self.len, self.pos = size, 0, 0
 
-    def add(self, x: torch.Tensor, y: torch.Tensor) -> None:
-        k = x.shape[0]
+    def add(self, *rows: torch.Tensor) -> None:
+        k = rows[0].shape[0]
         idx = (self.pos + torch.arange(k)) % self.size
-        self.x[idx], self.y[idx] = x, y
+        for store, row in zip(self.data, rows, strict=True):
+            store[idx] = row
         self.pos, self.len = (self.pos + k) % self.size, min(self.len + k, self.size)
 
-    def sample(self, k: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    def sample(self, k: int, gen: torch.Generator) -> list[torch.Tensor]:
         idx = torch.randint(self.len, (k,), generator=gen)
-        return self.x[idx], self.y[idx]
+        return [store[idx] for store in self.data]
 
 
 def _act(net: nn.Module, env: SubgoalEnv, ids: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -223,7 +225,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
         net = sg.build(head, cfg.hidden)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix)
-    buffers = [_Buffer(cfg.buffer, e.n) for e in envs]
+    buffers = [_Ring(cfg.buffer, x=(e.n, sg.FEATURES), y=(e.n, 3)) for e in envs]
     writer = summary_writer(log_dir)
     history, start = [], time.time()
     rounds = range(cfg.rounds)
@@ -355,23 +357,6 @@ class RLConfig:
     log_every: int = 100  # env steps between logged rows
 
 
-class _Replay:
-    def __init__(self, size: int, n: int):
-        self.s, self.s2 = torch.zeros(size, n, sg.FEATURES), torch.zeros(size, n, sg.FEATURES)
-        self.a, self.y = torch.zeros(size, n, 3), torch.zeros(size, n, 3)
-        self.r, self.d = torch.zeros(size), torch.zeros(size)
-        self.size, self.len, self.pos = size, 0, 0
-
-    def add(self, s, a, y, r, s2, d) -> None:
-        idx = (self.pos + torch.arange(len(r))) % self.size
-        self.s[idx], self.a[idx], self.y[idx], self.r[idx], self.s2[idx], self.d[idx] = s, a, y, r, s2, d
-        self.pos, self.len = (self.pos + len(r)) % self.size, min(self.len + len(r), self.size)
-
-    def sample(self, k: int, gen: torch.Generator):
-        idx = torch.randint(self.len, (k,), generator=gen)
-        return self.s[idx], self.a[idx], self.y[idx], self.r[idx], self.s2[idx], self.d[idx]
-
-
 class _Windows:
     """An env's open transitions: one per arm, opened at its decision, closed with its window."""
 
@@ -383,7 +368,7 @@ class _Windows:
     def start(self, ids, s, a, y) -> None:
         self.s[ids], self.a[ids], self.y[ids], self.open[ids] = s, a, y, True
 
-    def close(self, replay: _Replay, closing: torch.Tensor, reward, final, terminal) -> None:
+    def close(self, replay: _Ring, closing: torch.Tensor, reward, final, terminal) -> None:
         ids = torch.nonzero(closing & self.open)[:, 0]
         if len(ids):
             replay.add(self.s[ids], self.a[ids], self.y[ids], reward[ids], final[ids], terminal[ids].float())
@@ -411,7 +396,8 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
     policy = actor(local_part(local))[0]
     mix = tuple({**m, "terminate_on_collision": True} if m.get("num_obstacles") else m for m in mix)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed + 1, mix)
-    replays = [_Replay(cfg.buffer, e.n) for e in envs]
+    replays = [_Ring(cfg.buffer, s=(e.n, sg.FEATURES), a=(e.n, 3), y=(e.n, 3), r=(), s2=(e.n, sg.FEATURES), d=())
+               for e in envs]
     windows = [_Windows(e) for e in envs]
     target = copy.deepcopy(net).requires_grad_(False)
     hidden = net.encode[0].out_features
