@@ -21,6 +21,8 @@ class PinocchioFK:
         self._live = _live_chain(self.arm)
         self._live_joints = _live_joints(self.arm)
         self._points = np.empty((1, self.arm.model.nq + 1, 3))
+        if self._live is not None and self._live_joints is not None:  # (the copies of the hot path, views made once)
+            self._copies = ((self._points[:, :-1], self._live_joints), (self._points[:, -1], self._live[:, -1, :, 3]))
 
     def __getstate__(self):
         return {"spec": self.arm.spec}
@@ -47,8 +49,9 @@ class PinocchioFK:
                 return self._live, None
             if self._live_joints is None:
                 return self._live, None, self.arm.current_joint_points()[None]
-            np.copyto(self._points[:, :-1], self._live_joints)  # (the joints, then the end effector)
-            np.copyto(self._points[:, -1], self._live[:, -1, :, 3])
+            (joints, live_joints), (tip, live_tip) = self._copies  # (the joints, then the end effector)
+            np.copyto(joints, live_joints)
+            np.copyto(tip, live_tip)
             return self._live, None, self._points
         if not joints:
             return self.chain_frames(q), None

@@ -313,12 +313,14 @@ class ArmEngine:
         cfg = self.cfg
         if (spheres is not None or cfg.num_obstacles or self.obstacles_any or cfg.joint_failures or failed is not None
                 or self.any_failed):  # (free space with no failures: nothing to do)
-            points = None  # (the start pose's link points: to place obstacles clear of them, and to check it)
-            if spheres is None and cfg.num_obstacles:
+            points = goal_points = None  # (the start pose's link points: to place obstacles clear of them, and to
+            if spheres is None and cfg.num_obstacles:  # check it; those of the goal's pose, first: live views)
+                if goal_q is not None:
+                    goal_points = self.xp.asarray(self.chain_frames_fn(goal_q, joints=True)[2], copy=True)
                 points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
             if failed is None and not cfg.joint_failures:
                 hazards.clear_failures(self, ids)
-            hazards.reset(self, ids, points, spheres, failed)
+            hazards.reset(self, ids, points, spheres, failed, goal_points)
             if self.checks:  # (the new episodes' clearances and obstacle slots)
                 if points is None:
                     points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
@@ -382,8 +384,8 @@ class ArmEngine:
         to the segments' columns."""
         log = self.reward_log if self.log_terms else None
         if self.checks:  # (per segment its own links, for the goal any link)
-            collision = self.xp.concat([self.segment_collision, self.collision[:, None]], axis=1)[:, -dists.shape[1]:]
-            x = terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, collision)
+            collision = self.collision_row[:, -dists.shape[1]:]  # (every segment's, then the arm's for the goal)
+            x = _tuple_new(terms.Inputs, (dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, collision))
             rewards = terms.total(self.target_terms, x, None, log)
         else:  # (tuple.__new__: the hot path skips the named tuple's Python-level constructor)
             x = _tuple_new(terms.Inputs, (dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, None))

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from . import geometry, maths
+from . import geometry, kernels, maths
 
 Array = Any
 MARGIN = 0.05  # a placed obstacle keeps this far (surface to surface) from the start pose, the base and the goal
@@ -42,6 +42,7 @@ def init(engine) -> None:
     engine.slot_index = (xp.arange(b, device=engine.device)[:, None, None],
                          xp.arange(engine.n, device=engine.device)[None, :, None])
     engine.link_radius = float(arm.segment.radius)
+    engine.fused = None  # (which compiled kernel runs the checks: decided at the first one, see _choose_kernel)
     engine.pairs = engine.pair_links = None
     if cfg.self_collision:
         pi, pj = (np.asarray(p, dtype=np.int64) for p in geometry.link_pairs(dof))
@@ -54,8 +55,9 @@ def init(engine) -> None:
     engine.checks = engine.static_checks or engine.obstacles_any
     engine.failures_pending = engine.any_failed = False
     engine.failed_joints = ()
-    no = xp.zeros((b,), dtype=xp.bool, device=engine.device)
-    engine.collision, engine.segment_collision = no, xp.zeros((b, engine.n), dtype=xp.bool, device=engine.device)
+    # (B, N + 1): every segment's collision this step, then the arm's; the two are views of it
+    engine.collision_row = xp.zeros((b, engine.n + 1), dtype=xp.bool, device=engine.device)
+    engine.segment_collision, engine.collision = engine.collision_row[:, :-1], engine.collision_row[:, -1]
     engine.min_clearance = xp.full((b,), float("inf"), dtype=engine.dtype, device=engine.device)
 
 
@@ -79,9 +81,10 @@ def views(engine, bind: bool = False) -> tuple[str, ...]:
 
 # ---------------------------------------------------------------------------------------------------------- reset
 def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None = None,
-          failed: Array | None = None) -> None:
+          failed: Array | None = None, goal_points: Array | None = None) -> None:
     """New obstacles (fixed, then random or the ``spheres`` (k, M', 4) given) and failures (random or the ``failed``
-    (k, 6N) mask given) for the arms ``ids``, whose start pose's link points are ``start_points`` (k, 6N + 1, 3)."""
+    (k, 6N) mask given) for the arms ``ids``, whose start pose's link points are ``start_points`` (k, 6N + 1, 3)
+    and, for random goals, those of the pose whose end effector is the goal ``goal_points`` (k, 6N + 1, 3)."""
     xp, cfg = engine.xp, engine.cfg
     k, f, m = ids.shape[0], engine.fixed_obstacles.shape[0], cfg.max_obstacles
     if m and (spheres is not None or cfg.num_obstacles or engine.obstacles_any):
@@ -96,7 +99,7 @@ def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None 
             present[:, f : f + given] = 1.0
         elif cfg.num_obstacles:
             r = cfg.num_obstacles
-            placed, ok = place(engine, start_points, engine.goal[ids], r)
+            placed, ok = place(engine, start_points, engine.goal[ids], r, goal_points)
             new[:, f : f + r] = placed
             present[:, f : f + r] = ok * 1.0
         engine.spheres[ids] = new
@@ -112,13 +115,15 @@ def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None 
         _draw_failures(engine, ids, failed)
 
 
-def place(engine, start_points: Array, goal: Array, count: int) -> tuple[Array, Array]:
+def place(engine, start_points: Array, goal: Array, count: int,
+          goal_points: Array | None = None) -> tuple[Array, Array]:
     """``count`` random spheres (k, count, 4) for k arms and whether each was placed (k, count): centres near the
     straight line from the start end effector to the goal (``obstacle_placement="path"``) or anywhere within reach
     (``"workspace"``), radii uniform in ``obstacle_radius``; each keeps ``MARGIN`` from the start pose's links, the
-    base and the goal (and from the floor, when there is one). Of ``CANDIDATES`` draws the first valid is kept (a
-    path with no valid draw, as when the goal lies along the start pose, takes a valid workspace draw); none valid
-    leaves the obstacle out (its flag 0)."""
+    base and the goal (and from the floor, when there is one), and with ``goal_points`` (k, 6N + 1, 3) from the links
+    of the goal's pose too: a collision-free pose at the goal then exists by construction. Of ``CANDIDATES`` draws
+    the first valid is kept (a path with no valid draw, as when the goal lies along the start pose, takes a valid
+    workspace draw); none valid leaves the obstacle out (its flag 0)."""
     xp, cfg = engine.xp, engine.cfg
     k, c = start_points.shape[0], CANDIDATES
     lo, hi = cfg.obstacle_radius
@@ -138,6 +143,8 @@ def place(engine, start_points: Array, goal: Array, count: int) -> tuple[Array, 
     cand = xp.concat([centre, radius[..., None]], axis=-1).reshape(k, count * n_cand, 4)
     clear = geometry.link_obstacle_clearance(start_points, engine.link_radius, cand)  # (k, L, count * n_cand)
     ok = (xp.min(clear, axis=1) > MARGIN) & (maths.norm(cand[..., :3]) - cand[..., 3] > MARGIN)
+    if goal_points is not None:
+        ok = ok & (xp.min(geometry.link_obstacle_clearance(goal_points, engine.link_radius, cand), axis=1) > MARGIN)
     ok = ok & (maths.norm(cand[..., :3] - goal[:, None]) - cand[..., 3] > MARGIN + engine.link_radius)
     if cfg.arm.floor:
         ok = ok & (cand[..., 2] - cand[..., 3] > MARGIN)
@@ -214,10 +221,24 @@ def check(engine, points: Array, count: bool = True, rows: Array | None = None) 
     those arms only, ``points`` (k, 6N + 1, 3)): this step's ``collision`` (B,) and per segment (B, N),
     ``min_clearance`` (B,) to the obstacles (inf: none), the episode's ``collided`` (unless not ``count``: the pose
     of a reset), and every segment's nearest obstacles in its obstacle slots of the record."""
+    if engine.fused is None:
+        _choose_kernel(engine)
+    if engine.fused == "arms" and rows is None:  # (the single env's hot path: one compiled call)
+        k, n = points.shape[0], engine.n
+        hit, clearance = np.empty((k, n + 1), dtype=bool), np.empty(k)
+        kernels.compiled().check_arms(points, engine.geom_spheres, engine.link_radius, n, engine.fused_floor,
+                                      engine.bases, engine.fused_slots, hit, clearance,
+                                      engine.seg_obstacles if engine.fused_slots else _NO_BLOCK)
+        _store(engine, None, count, hit, clearance)
+        return
     xp, n = engine.xp, engine.n
     r = engine.link_radius
     spheres = engine.geom_spheres if rows is None else engine.geom_spheres[rows]
     b = points.shape[0]
+    slots = engine.layout.shape.obstacle_slots and engine.subgoals
+    if engine.fused:
+        _store(engine, rows, count, *_fused_check(engine, points, spheres, rows))
+        return
     clear = geometry.link_obstacle_clearance(points, r, spheres)  # (B, L, M): absent spheres are at +inf
     seg_clear = clear.reshape(b, n, 6, -1).min(2) if xp is np else xp.min(clear.reshape(b, n, 6, -1), axis=2)
     nearest = seg_clear.min(-1) if xp is np else xp.min(seg_clear, axis=-1)  # (B, N)
@@ -234,15 +255,81 @@ def check(engine, points: Array, count: bool = True, rows: Array | None = None) 
         segment_hit = xp.any(hit.reshape(b, n, 6), axis=-1)
     collision = xp.any(segment_hit, axis=-1)
     clearance = nearest.min(-1) if xp is np else xp.min(nearest, axis=-1)
+    _store(engine, rows, count, xp.concat([segment_hit, collision[:, None]], axis=1), clearance)
+    if slots:
+        _slots(engine, seg_clear, spheres, rows)
+
+
+def _store(engine, rows: Array | None, count: bool, hit: Array, clearance: Array) -> None:
+    """The check's results: ``hit`` (k, N + 1) every segment's collision then the arm's, ``clearance`` (k,)."""
     if rows is None:
-        engine.segment_collision, engine.collision, engine.min_clearance = segment_hit, collision, clearance
+        engine.collision_row, engine.min_clearance = hit, clearance
     else:
-        engine.segment_collision[rows], engine.collision[rows], engine.min_clearance[rows] = (segment_hit, collision,
-                                                                                              clearance)
+        engine.collision_row[rows], engine.min_clearance[rows] = hit, clearance
+    engine.segment_collision, engine.collision = engine.collision_row[:, :-1], engine.collision_row[:, -1]
     if count:
         engine.collided = engine.collided | engine.collision
-    if engine.layout.shape.obstacle_slots and engine.subgoals:
-        _slots(engine, seg_clear, spheres, rows)
+
+
+def _choose_kernel(engine) -> None:
+    """Which compiled kernel serves the checks of ``engine`` (:mod:`segmented_arm_env.kernels`), in
+    ``engine.fused``: ``"arms"`` (numpy), ``"planes"`` (torch on the CPU), or ``""`` (the array code: no numba,
+    another device or dtype, or self-collision, whose link pairs the kernels do not check); with the floor flag and
+    how many obstacle slots each segment's check fills."""
+    engine.fused_floor = bool(engine.cfg.arm.floor)
+    slots = engine.layout.shape.obstacle_slots if engine.subgoals else 0
+    engine.fused_slots = min(slots, engine.geom_spheres.shape[1])
+    kind = ""
+    if engine.pairs is None and kernels.available():
+        if engine.xp is np:
+            kind = "arms" if engine.dtype == np.float64 else ""
+        else:
+            import torch
+
+            kind = ("planes" if getattr(engine.device, "type", str(engine.device)) == "cpu"
+                    and engine.dtype in (torch.float32, torch.float64) else "")
+    engine.fused = kind
+
+
+def _fused_check(engine, points: Array, spheres: Array, rows: Array | None) -> tuple:
+    """:func:`check`'s collisions, clearances and obstacle slots by one compiled kernel: returns the collision flags
+    (k, N + 1) (the segments', then the arms') and the arms' clearances (k,); the slots are written to the record."""
+    k, n, m, count = points.shape[0], engine.n, spheres.shape[1], engine.fused_slots
+    kern, r, floor = kernels.compiled(), engine.link_radius, engine.fused_floor
+    whole = rows is None
+    bases = engine.bases if whole else engine.bases[rows]
+    if engine.fused == "arms":
+        hit, clearance = np.empty((k, n + 1), dtype=bool), np.empty(k)
+        block = (engine.seg_obstacles if whole else np.zeros((k, n, count, 6))) if count else _NO_BLOCK
+        kern.check_arms(points, spheres, r, n, floor, bases, count, hit, clearance, block)
+    else:
+        import torch
+
+        dtype = points.dtype
+        pts = points.permute(2, 1, 0)  # (3, L + 1, B): the torch FK's own layout (its points are this view)
+        frames = bases.permute(1, 2, 3, 0)  # (N, 3, 4, B): likewise
+        pts, frames = (x if x.is_contiguous() else x.contiguous() for x in (pts, frames))
+        sph = spheres.permute(2, 1, 0).contiguous()
+        scratch = torch.empty((n, m, k), dtype=dtype)
+        hit, clearance = torch.empty((k, n + 1), dtype=torch.bool), torch.empty(k, dtype=dtype)
+        planes = torch.empty((n, count, 6, k), dtype=dtype) if count else None
+        kern.check_planes(pts.numpy(), sph.numpy(), r, n, floor, frames.numpy(), count, scratch.numpy(), hit.numpy(),
+                          clearance.numpy(), _no_block(dtype) if planes is None else planes.numpy())
+        block = None if planes is None else planes.permute(3, 0, 1, 2)
+        if count and whole:
+            engine.seg_obstacles[:, :, :count] = block
+    if count and not whole:
+        engine.seg_obstacles[rows, :, :count] = block
+    return hit, clearance
+
+
+def _no_block(dtype) -> np.ndarray:
+    """The kernels' slot block when no slot is written (a torch ``dtype``: that of the other arrays, so that one
+    compiled kernel serves)."""
+    return np.zeros((1, 1, 1, 6), dtype=np.float32 if str(dtype) == "torch.float32" else np.float64)
+
+
+_NO_BLOCK = _no_block(None)
 
 
 def _slots(engine, seg_clear: Array, spheres: Array, rows: Array | None) -> None:

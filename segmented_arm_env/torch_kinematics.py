@@ -119,6 +119,15 @@ def _columns(rot: torch.Tensor) -> list[torch.Tensor]:
     return [rot[:, :, j].T for j in range(3)]
 
 
+def _kernels(q: torch.Tensor):
+    """The compiled kernels for ``q``'s device and dtype (CPU, float32 or float64), else None."""
+    if q.device.type != "cpu" or q.dtype not in (torch.float32, torch.float64):
+        return None
+    from . import kernels
+
+    return kernels.compiled()
+
+
 class TorchArmFK:
     """FK of the whole arm, batched: (B, 6N) -> (B, N + 1, 4, 4): the base (identity), then every segment tip."""
 
@@ -141,7 +150,8 @@ class TorchArmFK:
     def frames_and_local(self, q: torch.Tensor, joints: bool = False) -> tuple:
         """(B, 6N) -> the chain's top rows ``[R | t]`` (B, N + 1, 3, 4) (the bottom row of a frame is constant: it is
         neither stored nor multiplied) and every tip in its segment's base frame (B, N, 3), a by-product; with
-        ``joints``, also every joint origin then the end effector (B, 6N + 1, 3): the link capsules' end points."""
+        ``joints``, also every joint origin then the end effector (B, 6N + 1, 3): the link capsules' end points (on
+        the CPU with numba, a view of coordinate planes (3, 6N + 1, B), the layout the compiled checks read)."""
         b, n = q.shape[0], self.n
         # every segment of every arm at once, component-major and segment-major: column i * B + b
         local_joints = [] if joints else None
@@ -161,6 +171,11 @@ class TorchArmFK:
         if not joints:
             return chain, local
         # joint k of segment i in the world: R_i p + t_i, with the segment's base frame acc[i] (component-major)
+        kern = _kernels(q)
+        if kern is not None:  # (CPU: one compiled pass into coordinate planes (3, 6N + 1, B); the points their view)
+            planes = torch.empty(3, n * NUM_JOINTS + 1, b, dtype=q.dtype)
+            kern.world_joints(tuple(j.numpy() for j in local_joints), acc.numpy(), planes.numpy())
+            return chain, local, planes.permute(2, 1, 0)
         p = torch.stack(local_joints).reshape(NUM_JOINTS, 3, n, b)  # (joint, xyz, segment, arm)
         w = acc[:n]  # (segment, row, col, arm)
         world = (w[None, :, :, 0] * p[:, 0, :, None] + w[None, :, :, 1] * p[:, 1, :, None]
