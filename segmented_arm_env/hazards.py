@@ -221,15 +221,17 @@ def check(engine, points: Array, count: bool = True, rows: Array | None = None) 
     those arms only, ``points`` (k, 6N + 1, 3)): this step's ``collision`` (B,) and per segment (B, N),
     ``min_clearance`` (B,) to the obstacles (inf: none), the episode's ``collided`` (unless not ``count``: the pose
     of a reset), and every segment's nearest obstacles in its obstacle slots of the record."""
-    if engine.fused is None:
-        _choose_kernel(engine)
-    if engine.fused == "arms" and rows is None:  # (the single env's hot path: one compiled call)
+    fused = engine.fused
+    if fused is None:
+        fused = _choose_kernel(engine)
+    if fused == "arms" and rows is None:  # (the single env's hot path: one compiled call, the episode's flag too)
         k, n = points.shape[0], engine.n
         hit, clearance = np.empty((k, n + 1), dtype=bool), np.empty(k)
-        kernels.compiled().check_arms(points, engine.geom_spheres, engine.link_radius, n, engine.fused_floor,
-                                      engine.bases, engine.fused_slots, hit, clearance,
-                                      engine.seg_obstacles if engine.fused_slots else _NO_BLOCK)
-        _store(engine, None, count, hit, clearance)
+        kernels.KERNELS.check_arms(points, engine.geom_spheres, engine.link_radius, n, engine.fused_floor,
+                                   engine.bases, engine.fused_slots, hit, clearance,
+                                   engine.seg_obstacles if engine.fused_slots else _NO_BLOCK, engine.collided, count)
+        engine.collision_row, engine.min_clearance = hit, clearance
+        engine.segment_collision, engine.collision = hit[:, :-1], hit[:, -1]
         return
     xp, n = engine.xp, engine.n
     r = engine.link_radius
@@ -271,7 +273,7 @@ def _store(engine, rows: Array | None, count: bool, hit: Array, clearance: Array
         engine.collided = engine.collided | engine.collision
 
 
-def _choose_kernel(engine) -> None:
+def _choose_kernel(engine) -> str:
     """Which compiled kernel serves the checks of ``engine`` (:mod:`segmented_arm_env.kernels`), in
     ``engine.fused``: ``"arms"`` (numpy), ``"planes"`` (torch on the CPU), or ``""`` (the array code: no numba,
     another device or dtype, or self-collision, whose link pairs the kernels do not check); with the floor flag and
@@ -289,6 +291,7 @@ def _choose_kernel(engine) -> None:
             kind = ("planes" if getattr(engine.device, "type", str(engine.device)) == "cpu"
                     and engine.dtype in (torch.float32, torch.float64) else "")
     engine.fused = kind
+    return kind
 
 
 def _fused_check(engine, points: Array, spheres: Array, rows: Array | None) -> tuple:
@@ -301,7 +304,7 @@ def _fused_check(engine, points: Array, spheres: Array, rows: Array | None) -> t
     if engine.fused == "arms":
         hit, clearance = np.empty((k, n + 1), dtype=bool), np.empty(k)
         block = (engine.seg_obstacles if whole else np.zeros((k, n, count, 6))) if count else _NO_BLOCK
-        kern.check_arms(points, spheres, r, n, floor, bases, count, hit, clearance, block)
+        kern.check_arms(points, spheres, r, n, floor, bases, count, hit, clearance, block, _NO_FLAGS, False)
     else:
         import torch
 
@@ -330,6 +333,7 @@ def _no_block(dtype) -> np.ndarray:
 
 
 _NO_BLOCK = _no_block(None)
+_NO_FLAGS = np.zeros(1, dtype=bool)
 
 
 def _slots(engine, seg_clear: Array, spheres: Array, rows: Array | None) -> None:

@@ -39,7 +39,8 @@ def _load():
         except ImportError:  # pragma: no cover (numba is a dependency; the array code is the fallback)
             _kernels = False
         else:
-            _kernels = _build(numba)
+            global KERNELS
+            _kernels = KERNELS = _build(numba)
     return _kernels
 
 
@@ -47,12 +48,12 @@ def _build(numba):
     njit = numba.njit(cache=True, nogil=True)
 
     @njit
-    def check_arms(points, spheres, radius, n, floor, bases, slots, hit, min_clear, block):
+    def check_arms(points, spheres, radius, n, floor, bases, slots, hit, min_clear, block, collided, count):
         """Arm-major (numpy): points (B, L + 1, 3), spheres (B, M, 4) (absent: radius -inf), bases (B, N, 3, 4)
         ``[R | t]`` of every segment; writes hit (B, N + 1) bool (each segment's collision, then the arm's),
         min_clear (B,) and, with ``slots`` k > 0, the segments' k nearest obstacles into block (B, N, >= k, 6):
         [present, centre (base frame), radius, clearance], nearest first, zeros when absent (ties: the lower index
-        first)."""
+        first); with ``count``, the episode's flags collided (B,) bool too (or-ed with this step's)."""
         b_count, m_count = points.shape[0], spheres.shape[1]
         links = points.shape[1] - 1
         per = links // n
@@ -73,11 +74,12 @@ def _build(numba):
                         ex, ey, ez = spheres[b, m, 0] - ax, spheres[b, m, 1] - ay, spheres[b, m, 2] - az
                         t = min(max((ex * dx + ey * dy + ez * dz) * inv, 0.0), 1.0)
                         ex, ey, ez = ex - t * dx, ey - t * dy, ez - t * dz
-                        c = np.sqrt(ex * ex + ey * ey + ez * ez) - (spheres[b, m, 3] + radius)
+                        c = ex * ex + ey * ey + ez * ez  # (squared: one sqrt per segment and obstacle below)
                         if c < seg[m]:
                             seg[m] = c
                 near = np.inf
-                for m in range(m_count):
+                for m in range(m_count):  # sqrt(min d^2) = min sqrt(d^2) exactly (sqrt: correctly rounded, monotonic)
+                    seg[m] = np.sqrt(seg[m]) - (spheres[b, m, 3] + radius)
                     if seg[m] < near:
                         near = seg[m]
                 hit[b, s] = near < 0.0 or floor_hit
@@ -104,6 +106,8 @@ def _build(numba):
                     block[b, s, k, 5] = best
             min_clear[b] = arm_min
             hit[b, n] = any_hit
+            if count:
+                collided[b] = collided[b] or any_hit
 
     @njit
     def check_planes(pts, sph, radius, n, floor, frames, slots, seg_clear, hit_out, min_clear, block):
@@ -138,8 +142,11 @@ def _build(numba):
                         ex, ey, ez = cx[b] - ax[b], cy[b] - ay[b], cz[b] - az[b]
                         t = min(max((ex * dx + ey * dy + ez * dz) * inv[b], dtype(0.0)), dtype(1.0))
                         ex, ey, ez = ex - t * dx, ey - t * dy, ez - t * dz
-                        c = np.sqrt(ex * ex + ey * ey + ez * ez) - (cr[b] + dtype(radius))
-                        row[b] = min(row[b], c)
+                        row[b] = min(row[b], ex * ex + ey * ey + ez * ez)  # (squared: one sqrt per segment below)
+            for m in range(m_count):  # sqrt(min d^2) = min sqrt(d^2) exactly (sqrt is correctly rounded, monotonic)
+                cr, row = sph[3, m], seg_clear[s, m]
+                for b in range(b_count):
+                    row[b] = np.sqrt(row[b]) - (cr[b] + dtype(radius))
         for b in range(b_count):
             min_clear[b] = np.inf
         for s in range(n):
@@ -234,6 +241,9 @@ def _build(numba):
     k = K()
     k.check_arms, k.check_planes, k.world_joints = check_arms, check_planes, world_joints
     return k
+
+
+KERNELS = None  # the compiled kernels once loaded (the hot path reads this, :func:`compiled` loads them)
 
 
 def compiled():
