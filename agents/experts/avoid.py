@@ -2,10 +2,11 @@
 
 Each IK iteration moves the end effector toward its target by damped least squares and, in the null space of that
 task, pushes every link within ``influence`` of an obstacle away from it (the gradient of its clearance through the
-link's point Jacobian). When the straight line from the end effector to the goal passes through an obstacle grown
-by ``margin``, the target is a detour point beside that sphere instead of the goal. The plan is a bounded step
-(``max_step`` rad of joint travel) along this flow from the current pose, re-planned at every decision: the arm
-follows the flow around the obstacles rather than jumping to a far solution through them.
+link's point Jacobian; by default 0.125 m per segment, since the segments, each tracking its own tip, stray further
+from the planned pose on a longer chain). When the straight line from the end effector to the goal passes through
+an obstacle grown by ``margin``, the target is a detour point beside that sphere instead of the goal. The plan is a
+bounded step (``max_step`` rad of joint travel) along this flow from the current pose, re-planned at every
+decision: the arm follows the flow around the obstacles rather than jumping to a far solution through them.
 """
 
 from __future__ import annotations
@@ -41,12 +42,17 @@ def detour(ee: np.ndarray, goal: np.ndarray, spheres: np.ndarray, margin: float)
     return c + side / np.linalg.norm(side) * r * 1.05
 
 
+INFLUENCE_PER_SEGMENT = 0.125  # m: the clearance within which links are pushed away, per segment (0.5 m at N = 4)
+
+
 class ClearancePlanner(IKPlanner):
     """DLS IK with a null-space clearance term (see the module); ``plan_angles`` also takes the obstacles."""
 
-    def __init__(self, arm: ArmSpec, max_step: float = 0.1, influence: float = 0.5, margin: float = 0.25,
+    def __init__(self, arm: ArmSpec, max_step: float = 0.1, influence: float | None = None, margin: float = 0.25,
                  gain: float = 16.0, damping: float = 0.05, iters: int = 60, step: float = 0.05):
         super().__init__(arm, max_step)
+        if influence is None:  # (grows with the chain: the segments' tracking strays further from a longer plan)
+            influence = INFLUENCE_PER_SEGMENT * arm.num_segments
         self.influence, self.margin, self.gain, self.damping, self.iters, self.step = (
             influence, margin, gain, damping, iters, step)
         self.radius = float(arm.segment.radius)

@@ -58,7 +58,8 @@ class SubgoalEnv:
         self.cfg = make_config(num_segments=num_segments, **cfg)
         self.engine = TorchArm(self.cfg, num_arms, seed=seed).engine
         self.b, self.n, self.policy = num_arms, num_segments, policy
-        self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP)
+        # (the teacher the shipped goal-setter was trained with: 0.5 m influence at every N)
+        self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP, influence=0.5)
         self.obstacles = self.cfg.obstacle_slots_exist
         self.episodes, self.successes, self.collisions = 0, 0, 0
 
