@@ -13,7 +13,7 @@ import torch
 from pettingzoo.test import parallel_api_test
 
 import segmented_arm_env as sae
-from segmented_arm_env import geometry, record
+from segmented_arm_env import geometry, kernels, record, torch_kinematics
 from segmented_arm_env.hazards import MARGIN
 from segmented_arm_env.vec_env import TorchArm
 
@@ -160,6 +160,54 @@ def test_single_env_and_batch_agree_on_collisions():
             np.testing.assert_allclose(e.record, batch.record.numpy(), atol=1e-6)  # the segments' obstacle slots
             collisions += bool(e.collision[0])
     assert 0 < collisions < 200
+
+
+@pytest.mark.skipif(not kernels.available(), reason="numba not installed")
+@pytest.mark.parametrize("dtype", [None, torch.float32, torch.float64])  # None: the single env (numpy)
+@pytest.mark.parametrize("floor", [False, True])
+def test_compiled_checks_equal_the_array_code(dtype, floor, monkeypatch):
+    """The compiled kernels (hazards' single-env and batched checks, the torch FK's joint points) give what the
+    array code gives: collisions, clearances and obstacle slots, whole batches and partial resets."""
+    cfg = dict(num_segments=3, num_obstacles=3, max_obstacles=4, obstacle_slots=3, obstacle_placement="workspace",
+               arm=sae.ArmSpec(num_segments=3, floor=floor))
+
+    def run(compiled: bool) -> list:
+        if not compiled:
+            monkeypatch.setattr(torch_kinematics, "_kernels", lambda q: None)
+        rng, out = np.random.default_rng(0), []
+        if dtype is None:
+            env = sae.parallel_env(**cfg)
+            for ep in range(8):
+                env.reset(seed=ep)
+                e = env._engine
+                if not compiled:
+                    e.fused = ""
+                for _ in range(10):
+                    e.q[...] = rng.uniform(-1.5, 1.5, (1, 3, 6))
+                    e.refresh()
+                    out.append([np.array(x) for x in (e.collision_row, e.min_clearance, e.record, e.collided)])
+        else:
+            e = TorchArm(sae.make_config(**cfg), 64, dtype=dtype, seed=1).engine
+            if not compiled:
+                e.fused = ""
+            for _ in range(8):
+                e.q[...] = torch.as_tensor(rng.uniform(-1.5, 1.5, tuple(e.q.shape)), dtype=dtype)
+                e.refresh()
+                out.append([x.clone().numpy() for x in (e.collision_row, e.min_clearance, e.record, e.points)])
+                e.reset(torch.arange(0, 64, 3))
+                out.append([x.clone().numpy() for x in (e.collision_row, e.min_clearance, e.record, e.points)])
+        monkeypatch.undo()
+        return out
+
+    fast, ref = run(True), run(False)
+    tol = 2e-6 if dtype == torch.float32 else 1e-12
+    hits = 0
+    for a, b in zip(fast, ref, strict=True):
+        np.testing.assert_array_equal(a[0], b[0])  # every segment's collision, then the arm's
+        hits += int(a[0][:, -1].sum())
+        for x, y in zip(a[1:], b[1:], strict=True):
+            np.testing.assert_allclose(x, y, rtol=0, atol=tol)
+    assert hits > 0
 
 
 def test_collisions_match_mujoco_contacts():
