@@ -1,15 +1,18 @@
 """Step cost with obstacles and joint failures against the free-space step, same process, alternating rounds.
 
-    python benchmarks/hazard_step.py [--segments 4] [--arms 4096] [--rounds 15] [--json]
+    python benchmarks/hazard_step.py [--segments 4] [--arms 4096] [--rounds 15] [--clock wall|thread] [--json]
 
 Single env (``parallel_env``, kinematic): free space vs 4 random obstacles (``max_obstacles=4``), and vs 4 stuck
 joints. Batched (``LocalSegmentsVecEnv`` and ``FlatArmVecEnv``, B arms, one CPU thread): the same. Actions are
-drawn beforehand; medians over the rounds.
+drawn beforehand; medians over the rounds. ``--clock thread`` times this thread's CPU time instead of the wall
+clock (steadier where other jobs share the machine).
 """
 
 import argparse
+import functools
 import itertools
 import json
+import time
 
 import numpy as np
 import torch
@@ -56,9 +59,12 @@ if __name__ == "__main__":
     p.add_argument("--segments", type=int, default=4)
     p.add_argument("--arms", type=int, default=4096)
     p.add_argument("--rounds", type=int, default=15)
+    p.add_argument("--clock", choices=("wall", "thread"), default="wall")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     torch.set_num_threads(1)
+    if args.clock == "thread":
+        paired_medians = functools.partial(paired_medians, clock=time.thread_time)
     rows = {"parallel_env (us)": single(args.segments, args.rounds)}
     for cls in (sae.LocalSegmentsVecEnv, sae.FlatArmVecEnv):
         rows[f"{cls.__name__} B={args.arms} (ms)"] = batched(cls, args.arms, args.segments, max(3, args.rounds // 3))

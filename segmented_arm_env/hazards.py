@@ -316,11 +316,11 @@ def _fused_check(engine, points: Array, spheres: Array, rows: Array | None) -> t
         scratch = torch.empty((n, m, k), dtype=dtype)
         hit, clearance = torch.empty((k, n + 1), dtype=torch.bool), torch.empty(k, dtype=dtype)
         planes = torch.empty((n, count, 6, k), dtype=dtype) if count else None
+        block = (engine.seg_obstacles if whole else torch.zeros((k, n, count, 6), dtype=dtype)) if count else None
+        none = _no_block(dtype)
         kern.check_planes(pts.numpy(), sph.numpy(), r, n, floor, frames.numpy(), count, scratch.numpy(), hit.numpy(),
-                          clearance.numpy(), _no_block(dtype) if planes is None else planes.numpy())
-        block = None if planes is None else planes.permute(3, 0, 1, 2)
-        if count and whole:
-            engine.seg_obstacles[:, :, :count] = block
+                          clearance.numpy(), none if planes is None else planes.numpy(),
+                          none if block is None else block.numpy())
     if count and not whole:
         engine.seg_obstacles[rows, :, :count] = block
     return hit, clearance

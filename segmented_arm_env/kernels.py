@@ -110,11 +110,11 @@ def _build(numba):
                 collided[b] = collided[b] or any_hit
 
     @njit
-    def check_planes(pts, sph, radius, n, floor, frames, slots, seg_clear, hit_out, min_clear, block):
+    def check_planes(pts, sph, radius, n, floor, frames, slots, seg_clear, hit_out, min_clear, block, rec):
         """Component-major (torch CPU): pts (3, L + 1, B), sph (4, M, B), frames (>= N, 3, 4, B) the segments' base
         frames; scratch seg_clear (N, M, B); writes hit_out (B, N + 1), min_clear (B,) and the slots as
-        :func:`check_arms` does, in coordinate planes: block (N, >= k, 6, B). The innermost loops run over arms
-        (contiguous: vectorised)."""
+        :func:`check_arms` does into rec (B, N, >= k, 6) (the record's slots), with scratch block (N, >= k, 6, B).
+        The innermost loops run over arms (contiguous: vectorised)."""
         b_count, m_count = pts.shape[2], sph.shape[1]
         links = pts.shape[1] - 1
         per = links // n
@@ -198,24 +198,25 @@ def _build(numba):
                         for b in range(b_count):
                             x, y = src[b], dst[b]
                             dst[b] = x if bm[b] == fm else y
-                o0, o1, o2, o3, o4, o5 = out[0], out[1], out[2], out[3], out[4], out[5]
+                o1, o2, o3, o4 = out[1], out[2], out[3], out[4]
                 r00, r01, r02, t0 = f[0, 0], f[0, 1], f[0, 2], f[0, 3]
                 r10, r11, r12, t1 = f[1, 0], f[1, 1], f[1, 2], f[1, 3]
                 r20, r21, r22, t2 = f[2, 0], f[2, 1], f[2, 2], f[2, 3]
                 zero, one = dtype(0.0), dtype(1.0)
-                for b in range(b_count):
+                for b in range(b_count):  # (written straight into the record's slots, arm-major)
                     v, o, rad = bv[b], bm[b], o4[b]
                     here = v < inf
                     rx, ry, rz = o1[b] - t0[b], o2[b] - t1[b], o3[b] - t2[b]
                     lx = rx * r00[b] + ry * r10[b] + rz * r20[b]
                     ly = rx * r01[b] + ry * r11[b] + rz * r21[b]
                     lz = rx * r02[b] + ry * r12[b] + rz * r22[b]
-                    o0[b] = one if here else zero
-                    o1[b] = lx if here else zero
-                    o2[b] = ly if here else zero
-                    o3[b] = lz if here else zero
-                    o4[b] = rad if here else zero
-                    o5[b] = v if here else zero
+                    slot = rec[b, s, k]
+                    slot[0] = one if here else zero
+                    slot[1] = lx if here else zero
+                    slot[2] = ly if here else zero
+                    slot[3] = lz if here else zero
+                    slot[4] = rad if here else zero
+                    slot[5] = v if here else zero
                     pv[b], pm[b] = v, o
 
     @njit
