@@ -170,19 +170,21 @@ def bounds(arm, subgoal_frame: str = "world", local_subgoals: bool = False) -> d
     """(low, high) per bound name: joint angles (the range, 0.5 rad of slack), world points within the reach,
     world sub-goals (with ``subgoal_frame="base"`` held in the base frames: a box of one segment's reach around each
     base, so within N - 1 segment reaches + sqrt 3 of one), a segment's tip in its base frame (within one segment's
-    reach), its sub-goal and error there (finite where the sub-goals are held in the base frames, ``local_subgoals``:
-    random, IK or base-frame ones; a world point seen from a moving base has no bound that holds for every N), unit
-    flags, positive and unbounded values. Base-frame bounds do not depend on N, so a segment's space is the same for
-    every N."""
+    reach), its sub-goal and error there, unit flags, positive and unbounded values.
+
+    A segment's sub-goal and error: where the sub-goals are held in the base frames (``local_subgoals``: random, IK
+    or base-frame ones) one segment's reach (twice for the error), the same for every N; a world-frame sub-goal seen
+    from a moving base is within sqrt 3 world reaches (its box) + N - 1 segment reaches (the base) of it, a bound that
+    grows with N (the spaces' shapes do not)."""
     seg, r = arm.segment, float(arm.reach)
     s = float(seg.reach) * (1.0 + 1e-6)  # (float32 rounding of a tip at full stretch stays inside)
     g = r + (np.sqrt(3.0) - 1.0) * seg.reach if subgoal_frame == "base" else r
+    w = s if local_subgoals else (np.sqrt(3.0) * r + (arm.num_segments - 1) * seg.reach) * (1.0 + 1e-6)
     inf = (np.array([-np.inf]), np.array([np.inf]))
     return {"joint": (seg.lower - 0.5, seg.upper + 0.5), "reach": (np.array([-r]), np.array([r])),
             "subgoal_world": (np.array([-g]), np.array([g])), "unit": (np.zeros(1), np.ones(1)),
-            "local_point": (np.array([-s]), np.array([s])),
-            "local_subgoal": (np.array([-s]), np.array([s])) if local_subgoals else inf,
-            "local_error": (np.array([-2 * s]), np.array([2 * s])) if local_subgoals else inf,
+            "local_point": (np.array([-s]), np.array([s])), "local_subgoal": (np.array([-w]), np.array([w])),
+            "local_error": (np.array([-(w + s)]), np.array([w + s])),
             "positive": (np.zeros(1), np.array([np.inf])), "free": inf}
 
 

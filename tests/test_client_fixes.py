@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -119,5 +120,32 @@ def test_finite_segment_bounds_where_the_subgoals_are_held_in_base_frames(cfg):
             for a in env.segment_agents:
                 assert env.observation_space(a).contains(obs[a]), a
             obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
-    world = sae.parallel_env(num_segments=3).observation_space("segment_0")  # (world sub-goals: no N-free bound)
-    assert np.isfinite(world.high[:9]).all() and np.isinf(world.high[9:15]).all()  # (q and tip are bounded)
+
+
+@pytest.mark.parametrize("n", [1, 4])
+def test_world_frame_subgoals_have_finite_bounds_and_play_stays_inside(n):
+    """The default env (coordinator, world-frame sub-goals): finite bounds that grow with N (a world point seen from a
+    moving base), the same shape for every N; the coordinator's most extreme targets stay inside them."""
+    env = sae.parallel_env(num_segments=n, max_cycles=30)
+    space = env.observation_space("segment_0")
+    assert np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    assert space.shape == sae.parallel_env(num_segments=n + 5).observation_space("segment_0").shape
+    rng = np.random.default_rng(n)
+    for ep in range(3):
+        obs, _ = env.reset(seed=ep)
+        while env.agents:
+            for a in env.agents:
+                assert env.observation_space(a).contains(obs[a]), a
+            acts = {a: env.action_space(a).sample() for a in env.agents}
+            box = env.action_space(sae.COORDINATOR)  # corners of the reach box, the farthest sub-goals there are
+            acts[sae.COORDINATOR] = np.where(rng.random(box.shape) < 0.5, box.low, box.high).astype(np.float32)
+            obs, *_ = env.step(acts)
+
+
+def test_pettingzoo_api_test_gives_no_infinite_bound_warning():
+    from pettingzoo.test import api_test
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        api_test(sae.env(num_segments=3), num_cycles=10)
+    assert not [w for w in caught if "infinity" in str(w.message)], [str(w.message) for w in caught]

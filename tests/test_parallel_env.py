@@ -69,8 +69,12 @@ def test_module_api_names_and_spaces():
     assert env.action_space("segment_1").shape == (6,)
     assert env.action_space(COORDINATOR).shape == (3, 3)
     assert sae.raw_env(num_segments=2).possible_agents[0] == COORDINATOR
-    # the segment spaces do not depend on N: a policy runs unchanged on N + 1 segments
-    assert sae.parallel_env(num_segments=9).observation_space("segment_0") == env.observation_space("segment_0")
+    # the segment spaces' shapes do not depend on N: a policy runs unchanged on N + 1 segments (with base-frame
+    # sub-goals the bounds do not either; world-frame ones are seen from a moving base, within bounds that grow with N)
+    nine = sae.parallel_env(num_segments=9).observation_space("segment_0")
+    assert nine.shape == env.observation_space("segment_0").shape
+    base = [sae.parallel_env(num_segments=n, subgoal_frame="base").observation_space("segment_0") for n in (3, 9)]
+    assert base[0] == base[1]
     with pytest.raises(ValueError, match="unknown agent"):
         env.observation_space("segment_3")
 
