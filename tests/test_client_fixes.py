@@ -149,3 +149,27 @@ def test_pettingzoo_api_test_gives_no_infinite_bound_warning():
         warnings.simplefilter("always")
         api_test(sae.env(num_segments=3), num_cycles=10)
     assert not [w for w in caught if "infinity" in str(w.message)], [str(w.message) for w in caught]
+
+
+def test_torchrun_ranks_get_their_gpu_seed_and_log_dir(monkeypatch):
+    """rsl-rl's multi-GPU path: under torchrun each process trains on cuda:LOCAL_RANK with its own seed; ranks > 0
+    log apart and do not ship. (NCCL itself needs GPUs: not run here.)"""
+    import argparse
+
+    from agents.cli.train import distributed
+
+    def args(**kw):
+        return argparse.Namespace(**{"what": "local", "algo": None, "device": "cuda", "seed": 3, "log_dir": "runs/x",
+                                     **kw})
+
+    assert distributed(a := args()) == 0 and a.device == "cuda" and a.seed == 3  # (no torchrun: unchanged)
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("RANK", "1")
+    monkeypatch.setenv("LOCAL_RANK", "1")
+    assert distributed(a := args()) == 1
+    assert (a.device, a.seed, a.log_dir) == ("cuda:1", 4, "runs/x/rank1")
+    assert distributed(args(what="flat", algo="ppo")) == 1
+    with pytest.raises(ValueError, match="--device"):
+        distributed(args(device="cpu"))
+    with pytest.raises(ValueError, match="rsl-rl PPO recipes"):
+        distributed(args(what="subgoals"))

@@ -33,8 +33,34 @@ def auto_threads() -> int:
     return max(1, min(cores, int(cores - busy + 0.5)))
 
 
+def distributed(args) -> int:
+    """This process's rank under ``torchrun`` (``WORLD_SIZE`` > 1; else 0), ``args`` set for rsl-rl's multi-GPU path:
+    the device ``cuda:LOCAL_RANK``, the seed + rank (each process its own arms), ranks > 0 logging into
+    ``{log_dir}/rank{RANK}`` (rsl-rl averages the gradients and keeps the weights equal; rank 0 evaluates and
+    ships). Only the rsl-rl recipes (local, mappo, ippo, flat and coordinator with ``--algo ppo``) run so."""
+    world, rank = int(os.getenv("WORLD_SIZE", "1")), int(os.getenv("RANK", "0"))
+    if world <= 1:
+        return 0
+    if not (args.what in ("local", "mappo", "ippo") or (args.what in ("flat", "coordinator") and args.algo == "ppo")):
+        raise ValueError(f"torchrun (WORLD_SIZE={world}): only the rsl-rl PPO recipes run on several GPUs "
+                         f"(local, mappo, ippo, flat/coordinator --algo ppo), got {args.what!r}")
+    if not str(args.device).startswith("cuda"):
+        raise ValueError(f"--device: torchrun (WORLD_SIZE={world}) needs --device cuda (one GPU per process, NCCL), "
+                         f"got {args.device!r}")
+    args.device = f"cuda:{int(os.getenv('LOCAL_RANK', '0'))}"
+    args.seed += rank
+    if rank and args.log_dir:
+        args.log_dir = f"{args.log_dir}/rank{rank}"
+    elif rank:
+        args.log_dir = f"runs/{args.what}_rank{rank}"
+    return rank
+
+
 def run(args) -> int:
     torch.set_num_threads(args.threads or auto_threads())
+    rank = distributed(args)
+    if rank:
+        args.ship = False
     return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local,
             "subgoals": subgoals, "mappo": marl, "ippo": marl}[args.what](args)
 
@@ -43,6 +69,8 @@ def finish(args, result: dict, checkpoint: str, kind: str | None = None, log_dir
            tags: list[str] | None = None, title: str = "", eval_key: str = "eval", ship_as: str | None = None) -> int:
     """Export the learning curves of ``tags`` (CSV + PNG + markdown) from ``log_dir``, evaluate ``checkpoint`` on
     held-out seeds into ``result[eval_key]``, ship it as the ``"default"`` of ``ship_as``, print ``result``."""
+    if int(os.getenv("WORLD_SIZE", "1")) > 1 and int(os.getenv("RANK", "0")):  # (torchrun: rank 0 reports)
+        return 0
     curve = None if tags is None else export(log_dir, f"{log_dir}/learning_curve", tags, title=title)
     result[eval_key] = evaluate_batched(checkpoint, 256, args.seed + 10_000, args.num_segments, kind=kind)
     if curve is not None:
