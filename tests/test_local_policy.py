@@ -116,3 +116,20 @@ def test_local_checkpoint_of_another_observation_layout_is_refused(tmp_path):
     torch.save(data, tmp_path / "old.pt")
     with pytest.raises(ValueError, match=r"old\.pt.*laid out as 'q,error,tip,subgoal'.*retrain"):
         agents.load(str(tmp_path / "old.pt"), kind="local", num_segments=4)
+
+
+def test_critic_warmup_keeps_the_actor_and_frozen_normaliser(smoke_checkpoint, tmp_path):
+    """Phase-2 fine-tuning: the critic warms up alone (the actor, its normalisation too, stay as trained), then PPO
+    moves the actor at the configured learning rate."""
+    before = load_checkpoint(smoke_checkpoint["checkpoint"])["actor_state_dict"]
+    warm = train(num_envs=16, num_segments=2, iterations=0, seed=0, log_dir=str(tmp_path / "warm"),
+                 resume=smoke_checkpoint["checkpoint"], critic_warmup=2, freeze_normalizer=True)
+    data = load_checkpoint(warm["checkpoint"])
+    assert all(torch.equal(before[k], v) for k, v in data["actor_state_dict"].items())
+    critic = load_checkpoint(smoke_checkpoint["checkpoint"])["critic_state_dict"]
+    assert not all(torch.equal(critic[k], v) for k, v in data["critic_state_dict"].items())
+    moved = train(num_envs=16, num_segments=2, iterations=1, seed=0, log_dir=str(tmp_path / "ppo"),
+                  resume=smoke_checkpoint["checkpoint"], critic_warmup=1, freeze_normalizer=True)
+    after = load_checkpoint(moved["checkpoint"])["actor_state_dict"]
+    assert not torch.equal(after["mlp.0.weight"], before["mlp.0.weight"])
+    assert all(torch.equal(after[k], before[k]) for k in before if k.startswith("obs_normalizer"))

@@ -77,7 +77,7 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
 def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
           demonstrations: int = 0, progress: bool = True, also: dict | None = None, ppo: dict | None = None,
-          **env_cfg) -> dict:
+          critic_warmup: int = 0, freeze_normalizer: bool = False, **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
     ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
@@ -87,7 +87,9 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     pays for being inside the ball, so the policy settles just inside its edge; training on a smaller ball puts
     that edge well inside the evaluation one. ``also`` (N -> coordinator callable): DAgger on arms of these sizes
     too, under their coordinators, with as many segment rows each as the main env. ``ppo``: rsl-rl config overrides
-    (:func:`local_ppo_config`).
+    (:func:`local_ppo_config`). Fine-tuning a trained actor (phase 2): ``critic_warmup`` iterations of PPO with the
+    actor frozen first (a critic fresh for this N, or for these sub-goals, would steer the first updates at random),
+    ``freeze_normalizer`` keeps the actor's observation normalisation as it was trained.
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
@@ -116,6 +118,15 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
         runner.meta = {**runner.meta, "demonstrations": demonstrations, "ppo_iterations": iterations,
                        "demonstration_arm_steps": demonstrations * DEMO_STEPS * sum(e.num_arms for e in envs),
                        "demonstration_segments": [e.num_segments for e in envs]}
+    if freeze_normalizer:
+        runner.alg.actor.update_normalization = lambda obs: None
+    if critic_warmup:  # (an optimizer of the critic alone: Adam moves every weight it holds by ~lr per step)
+        alg, lr = runner.alg, runner.cfg["algorithm"]["learning_rate"]
+        optimizer, alg.optimizer = alg.optimizer, torch.optim.Adam(alg.critic.parameters(), lr=lr)
+        runner.learn(critic_warmup)
+        alg.optimizer = optimizer
+        for group in optimizer.param_groups:  # (an adaptive schedule raised it while the KL stayed 0)
+            group["lr"] = alg.learning_rate = lr
     if iterations:
         runner.learn(iterations)
     wall = time.time() - start
