@@ -20,7 +20,7 @@ class ArmFields(NamedTuple):
     subgoal_world: Array  # (B, N, 3) the current sub-goals, world frame
     subgoal_local: Array  # (B, N, 3) ... each in its segment's base frame
     tip_local: Array  # (B, N, 3) every tip in its segment's base frame
-    bases: Array  # (B, N, 4, 4) every segment's base frame (world)
+    bases: Array  # (B, N, 3, 4) or (B, N, 4, 4): every segment's base frame (world), its top rows [R | t]
     deciding: Array  # (B,) bool: the coordinator's next action takes effect
     obstacles: Array | None  # (B, M, 4) x, y, z, r (world frame; zeros when absent); None: no obstacle slots
     present: Array | None  # (B, M) 1 where a slot holds an obstacle; None: no obstacle slots

@@ -15,6 +15,8 @@ from tensordict import TensorDict
 
 from .config import EnvConfig, make_config
 from .engine import ArmEngine
+from .observations import ArmFields
+from .tasks import local as local_task
 from .torch_kinematics import TorchArmFK
 
 
@@ -118,8 +120,9 @@ class ArmVecEnv(VecEnv):
         self._steps, self.engine.log_terms = 0, True  # (reward terms are logged every LOG_TERMS_EVERY-th step)
         self.max_episode_length = self.cfg.max_cycles
 
-    def _finish(self, out) -> tuple[torch.Tensor, torch.Tensor, dict]:
-        """Reset finished arms; return per-arm dones, time-outs and the metrics of this step."""
+    def _finish(self, out, reset: bool = True) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """Reset finished arms (unless ``reset`` is false); return per-arm dones, time-outs and the metrics of this
+        step."""
         done = out.terminated | out.truncated
         self.last_success, self.last_distance = out.success, out.distance  # the outcome before the resets
         time_outs = out.truncated & ~out.terminated
@@ -134,12 +137,17 @@ class ArmVecEnv(VecEnv):
         self.engine.log_terms = self._steps % LOG_TERMS_EVERY == 0
         if done.any():
             log["/episode_success"] = out.success[done].float().mean()
-        self.engine.reset(torch.nonzero(done)[:, 0])
+        if reset:
+            self.engine.reset(torch.nonzero(done)[:, 0])
         return done, time_outs, log
 
     def reset(self) -> tuple[TensorDict, dict]:
         self.engine.reset()
         return self.get_observations(), {}
+
+    def fields(self) -> ArmFields:
+        """Every arm's record fields as named tensors (views of the live state: copy what you keep)."""
+        return self.engine.fields()
 
     @property
     def episode_length_buf(self) -> torch.Tensor:
@@ -172,9 +180,9 @@ class LocalSegmentsVecEnv(SegmentRows, ArmVecEnv):
     done and time-out. Sub-goals are
     random, drawn and held in each segment's own base frame, redrawn when reached or after
     ``subgoal_timeout`` steps: the ``"local"`` task (:mod:`segmented_arm_env.tasks.local`), unless another ``task``
-    is given. With ``coordinator`` (a callable ``engine -> (B, N, 3)`` world-frame tip targets)
-    the sub-goals come from it instead, at every decision of the engine (phase 2b: the local policy trains under
-    a coordinator's sub-goals).
+    is given. With ``coordinator`` (a callable ``view -> (B, N, 3)`` tip targets in the frame of ``subgoal_frame``,
+    reading :meth:`fields`) the sub-goals come from it instead, at every decision of the engine (phase 2b: the local
+    policy trains under a coordinator's sub-goals).
     """
 
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, coordinator=None,
@@ -207,7 +215,7 @@ class LocalSegmentsVecEnv(SegmentRows, ArmVecEnv):
         actions = _check_actions(actions, (self.num_envs, 6))
         e = self.engine
         hits, misses = e.subgoal_hits.sum(), e.subgoal_misses.sum()
-        coord = self.coordinator(e) if self.coordinator is not None and bool(e.decision.any()) else None
+        coord = self.coordinator(self) if self.coordinator is not None and bool(e.decision.any()) else None
         out = e.step(actions.reshape(self.num_arms, self.num_segments, 6).to(e.dtype), coord)
         self.last_subgoal_distance = out.subgoal_distance  # (B, N): to the sub-goals in force before any redraw
         done, time_outs, log = self._finish(out)
@@ -219,6 +227,16 @@ class LocalSegmentsVecEnv(SegmentRows, ArmVecEnv):
         n = self.num_segments
         extras = {"time_outs": time_outs.repeat_interleave(n), "log": log}
         return self.get_observations(), out.segment_reward.reshape(-1), done.repeat_interleave(n), extras
+
+    def random_subgoals(self, k: int) -> torch.Tensor:
+        """(k, 3) tips of random configurations of one segment, in its own base frame (the local task's draw, from
+        this env's generator)."""
+        return local_task.draw(self.engine, k)
+
+    def subgoal_counts(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, N) per segment: random sub-goals reached and timed out so far, and the current one's age (steps)."""
+        e = self.engine
+        return e.subgoal_hits, e.subgoal_misses, e.subgoal_age
 
 
 class FlatArmVecEnv(ArmVecEnv):

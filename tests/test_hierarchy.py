@@ -18,8 +18,9 @@ from agents.experts.ik import IKPlanner
 from agents.policies.coordinators import STEPS, DQNCoordinator
 from agents.policies.subgoals import LearnedCoordinator
 from agents.train.coordinator import train
+from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.multiagent import COORDINATOR
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv, TorchArm
+from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 TINY = DQNConfig(num_arms=8, env_steps=40, learning_starts=16, batch_size=16, target_update=10, eps_decay=20)
 
@@ -105,14 +106,15 @@ def test_evaluate_default_reach_json(capsys):
 
 def test_ik_planner_steps_toward_the_solution():
     cfg = sae.make_config(num_segments=3)
-    engine = TorchArm(cfg, 2, seed=0).engine
+    env = DecisionVecEnv(2, 3, lambda obs: torch.zeros(*obs.shape[:2], 6), seed=0)
+    f = env.fields()
     planner = IKPlanner(cfg.arm, 0.2)
-    q = engine.q.reshape(2, -1).double().numpy()
+    q = f.q.reshape(2, -1).double().numpy()
     kin = planner.kin
-    assert np.allclose(planner.plan(q[0], engine.goal[0].double().numpy(), 0.0), kin.tip_positions(q[0]))
-    full = planner.plan(q[0], engine.goal[0].double().numpy(), math.inf)
-    assert np.linalg.norm(full[-1] - engine.goal[0].double().numpy()) < 1e-2
-    plans = planner(engine)
+    assert np.allclose(planner.plan(q[0], f.goal[0].double().numpy(), 0.0), kin.tip_positions(q[0]))
+    full = planner.plan(q[0], f.goal[0].double().numpy(), math.inf)
+    assert np.linalg.norm(full[-1] - f.goal[0].double().numpy()) < 1e-2
+    plans = planner(env)
     assert plans.shape == (2, 3, 3) and torch.isfinite(plans).all()
 
 
@@ -132,9 +134,10 @@ def test_fabrik_keeps_spans_and_reaches_reachable_targets():
 def test_local_vec_env_under_a_coordinator():
     calls = []
 
-    def hold(engine):
-        calls.append(int(engine.decision.sum()))
-        return engine.tips.clone()
+    def hold(view):
+        f = view.fields()
+        calls.append(int(f.deciding.sum()))
+        return f.tips.clone()
 
     env = LocalSegmentsVecEnv(4, num_segments=2, coordinator=hold, subgoal_period=3, max_cycles=10)
     assert env.cfg.subgoal_source == "coordinator"

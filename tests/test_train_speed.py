@@ -101,13 +101,13 @@ def test_hold_or_reach_keeps_tips_or_draws_reachable_points():
     from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
     env = LocalSegmentsVecEnv(64, num_segments=3, seed=0)
-    e = env.engine
-    always, never = hold_or_reach(1.0)(e), hold_or_reach(0.0)(e)
+    e = env.fields()
+    always, never = hold_or_reach(1.0)(env), hold_or_reach(0.0)(env)
     assert torch.equal(always, e.tips)
     reach = (never - e.bases[..., :3, 3]).norm(dim=-1)  # a segment's reach from its base
-    assert reach.max() <= local_task.draw(e, 4096).norm(dim=-1).max() * 1.01
+    assert reach.max() <= local_task.draw(env.engine, 4096).norm(dim=-1).max() * 1.01
     assert not torch.isclose(never, e.tips).all(-1).any()
-    half = hold_or_reach(0.5, seed=1)(e)
+    half = hold_or_reach(0.5, seed=1)(env)
     kept = torch.isclose(half, e.tips).all(-1).float().mean()
     assert 0.35 < kept < 0.65
     with pytest.raises(ValueError, match="probability"):

@@ -32,8 +32,8 @@ def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 4
     obs = [e.get_observations() for e in envs]
 
     def counts() -> tuple[int, int]:
-        return (sum(int(e.engine.subgoal_hits.sum()) for e in envs),
-                sum(int(e.engine.subgoal_misses.sum()) for e in envs))
+        return (sum(int(e.subgoal_counts()[0].sum()) for e in envs),
+                sum(int(e.subgoal_counts()[1].sum()) for e in envs))
 
     for r in tqdm(range(rounds), disable=not progress, desc="DAgger rounds"):
         new = []

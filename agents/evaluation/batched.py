@@ -8,13 +8,15 @@ coordinator, flat PPO or DQN (one reach episode per arm), or a local policy (ran
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
 from segmented_arm_env.config import make_config
-from segmented_arm_env.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv, TorchArm
+from segmented_arm_env.decision_env import DecisionVecEnv
+from segmented_arm_env.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv
 
 from ..checkpoints import checkpoint_kind, load_checkpoint, policy_from_checkpoint
 from ..experts.ik import IKPlanner
@@ -25,7 +27,7 @@ from ..policies.subgoals import load_net
 from ..train.subgoals import evaluate as subgoal_rollout
 
 EVAL_TOLERANCE = 0.05  # the local task's tolerance (the policy is trained on a tighter one)
-Plan = Callable[[object], torch.Tensor]  # engine -> (B, N, 3) sub-goals in the engine's frame
+Plan = Callable[[DecisionVecEnv], torch.Tensor]  # view -> (B, N, 3) sub-goals in the view's frame (its fields())
 
 
 @torch.inference_mode()
@@ -33,15 +35,15 @@ def reach_rollout(plan: Plan, policy, num_segments: int, num_arms: int = 256, se
                   device: str = "cpu", **cfg) -> dict:
     """One reach episode per arm, ``plan`` coordinating the local ``policy``; success = end effector within
     tolerance before ``max_cycles``."""
-    cfg = make_config(num_segments=num_segments, subgoal_source="coordinator", coordinator_action="continuous",
-                      terminate_on_success=False, **cfg)
-    engine = TorchArm(cfg, num_arms, device, seed=seed).engine
-    success = torch.zeros(num_arms, dtype=torch.bool, device=engine.device)
-    final = torch.zeros(num_arms, dtype=engine.dtype, device=engine.device)
-    steps = torch.full((num_arms,), cfg.max_cycles, device=engine.device)
-    for t in range(cfg.max_cycles):
-        coord = plan(engine) if bool(engine.decision.any()) else None
-        out = engine.step(local_actions(policy, engine), coord)
+    env = DecisionVecEnv(num_arms, num_segments, partial(local_actions, policy), device, seed, auto_reset=False,
+                         terminate_on_success=False, **cfg)
+    cycles = env.cfg.max_cycles
+    success = torch.zeros(num_arms, dtype=torch.bool, device=env.device)
+    final = torch.zeros(num_arms, dtype=torch.float32, device=env.device)
+    steps = torch.full((num_arms,), cycles, device=env.device)
+    for t in range(cycles):
+        coord = plan(env) if bool(env.deciding.any()) else None
+        out = env.step(coord)[3]["outcome"]
         new = out.success & ~success
         final = torch.where(new | ~success, out.distance, final)  # frozen at the first success
         steps = torch.where(new, t + 1, steps)
@@ -73,11 +75,10 @@ def random_subgoals(policy, env: LocalSegmentsVecEnv, steps: int) -> dict:
     with torch.inference_mode():
         for _ in range(steps):
             obs, *_ = env.step(policy(obs).clamp(-1.0, 1.0))
-            renewed = env.engine.subgoal_age == 0
+            renewed = env.subgoal_counts()[2] == 0
             ended += int(renewed.sum())
             errors += float(env.last_subgoal_distance[renewed].sum())
-    hits = env.engine.subgoal_hits.sum(0).double()
-    misses = env.engine.subgoal_misses.sum(0).double()
+    hits, misses = (c.sum(0).double() for c in env.subgoal_counts()[:2])
     return {"success_rate": float(hits.sum() / (hits + misses).sum().clamp(min=1)),
             "per_segment": (hits / (hits + misses).clamp(min=1)).tolist(), "subgoals": int((hits + misses).sum()),
             "mean_final_error": errors / max(1, ended)}
@@ -132,8 +133,12 @@ def _hierarchical(checkpoint, num_arms: int, seed: int, num_segments: int, devic
     n = coord.num_segments
     policy = policy_from_checkpoint(checkpoint, device, "hierarchical", n)[0]
     env_cfg = {"subgoal_frame": coord.subgoal_frame, **env_cfg}  # as trained
-    result = reach_rollout(lambda e: coord.plans(e, coord.act(e.tips, e.goal, coord.reach)), policy, n, num_arms,
-                           seed, device, **env_cfg)
+
+    def plan(env):
+        f = env.fields()
+        return coord.plans(env, coord.act(f.tips, f.goal, coord.reach))
+
+    result = reach_rollout(plan, policy, n, num_arms, seed, device, **env_cfg)
     return {**result, "coordinator": "dqn"}
 
 
@@ -146,9 +151,9 @@ def _coordinator_ppo(checkpoint, num_arms: int, seed: int, num_segments: int | N
     arm = make_config(num_segments=n).arm
     planner, reach = IKPlanner(arm), float(arm.reach)
 
-    def plan(engine):
-        obs = TensorDict({"policy": continuous_observation(engine, reach)}, batch_size=[engine.b])
-        return planner(engine, step_size(actor(obs)[:, 0]))
+    def plan(env):
+        obs = TensorDict({"policy": continuous_observation(env.fields(), reach)}, batch_size=[env.num_envs])
+        return planner(env, step_size(actor(obs)[:, 0]))
 
     env_cfg = {"subgoal_frame": meta.get("subgoal_frame", "world"), **env_cfg}
     return {**reach_rollout(plan, local, n, num_arms, seed, device, **env_cfg), "coordinator": "ppo"}

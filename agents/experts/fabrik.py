@@ -69,6 +69,7 @@ class GeometricCoordinator:
     def plan(self, tips: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return fabrik(tips, waypoint(tips[:, -1], goal, self.step), self.lo, self.hi, self.iters)
 
-    def __call__(self, engine) -> torch.Tensor:
-        """Sub-goals for every arm of a batched engine (those of non-deciding arms are ignored)."""
-        return self.plan(engine.tips, engine.goal)
+    def __call__(self, env) -> torch.Tensor:
+        """Sub-goals for every arm of a batched view (those of non-deciding arms are ignored)."""
+        f = env.fields()
+        return self.plan(f.tips, f.goal)

@@ -38,14 +38,15 @@ class IKPlanner:
     def __init__(self, arm: ArmSpec, max_step: float = math.inf):
         self.kin, self.max_step = ArmKinematics(arm), max_step
 
-    def __call__(self, engine, steps: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, N, 3) sub-goals for the deciding arms of ``engine`` (the others keep theirs), in the frame its
-        config asks for (``subgoal_frame``); ``steps`` (B,) rad per arm overrides ``max_step``."""
-        q = engine.q.reshape(engine.b, -1).double().cpu().numpy()
-        goal = engine.goal.double().cpu().numpy()
-        frame = engine.cfg.subgoal_frame
-        out = (engine.subgoal_local if frame == "base" else engine.subgoal_world).clone()
-        for i in torch.nonzero(engine.decision)[:, 0].tolist():
+    def __call__(self, env, steps: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, 3) sub-goals for the deciding arms of the batched view ``env`` (the others keep theirs), in the
+        frame its config asks for (``subgoal_frame``); ``steps`` (B,) rad per arm overrides ``max_step``."""
+        f = env.fields()
+        q = f.q.reshape(f.q.shape[0], -1).double().cpu().numpy()
+        goal = f.goal.double().cpu().numpy()
+        frame = env.cfg.subgoal_frame
+        out = (f.subgoal_local if frame == "base" else f.subgoal_world).clone()
+        for i in torch.nonzero(f.deciding)[:, 0].tolist():
             step = self.max_step if steps is None else float(steps[i])
             out[i] = torch.as_tensor(self.plan(q[i], goal[i], step, frame), dtype=out.dtype)
         return out

@@ -48,26 +48,27 @@ def step_size(action: torch.Tensor) -> torch.Tensor:
     return 0.05 * 2.0 ** (3.5 * (action.clamp(-1.0, 1.0) + 1.0))
 
 
-def continuous_observation(engine, reach: float) -> torch.Tensor:
-    """(B, 3N + 4) input of the continuous coordinator: the DQN's (tips, goal) and whether it acts this step."""
-    return torch.cat([features(engine.tips, engine.goal, reach), engine.decision[:, None].float()], dim=-1)
+def continuous_observation(fields, reach: float) -> torch.Tensor:
+    """(B, 3N + 4) input of the continuous coordinator from a batched view's ``fields()``: the DQN's (tips, goal) and
+    whether it acts this step."""
+    return torch.cat([features(fields.tips, fields.goal, reach), fields.deciding[:, None].float()], dim=-1)
 
 
 class PlanActions:
-    """Discrete coordinator action (B,) -> sub-goals for the deciding arms of an engine (in its frame)."""
+    """Discrete coordinator action (B,) -> sub-goals for the deciding arms of a batched view (in its frame)."""
 
     def __init__(self, arm):
         self.ik, self.steps = IKPlanner(arm), torch.tensor(STEPS, dtype=torch.float64)
 
-    def __call__(self, engine, actions: torch.Tensor) -> torch.Tensor:
-        return self.ik(engine, self.steps[actions.cpu()])
+    def __call__(self, env, actions: torch.Tensor) -> torch.Tensor:
+        return self.ik(env, self.steps[actions.cpu()])
 
 
 class DQNCoordinator:
     """Greedy DQN coordinator from a checkpoint: ``act(tips (B, N, 3), goal (B, 3)) -> action index (B,)``.
 
     An N-agnostic checkpoint (trained with ``agnostic=True``) coordinates any N; the others only theirs.
-    ``plans`` turns its actions into sub-goals on a batched engine, :meth:`plan` into one arm's tip targets.
+    ``plans`` turns its actions into sub-goals on a batched view, :meth:`plan` into one arm's tip targets.
     """
 
     def __init__(self, checkpoint: str | Path, num_segments: int = 4):

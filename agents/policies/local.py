@@ -17,12 +17,13 @@ EXTRA = record.size(record.OBSTACLE_SLOT, 1)  # an obstacle slot, or the health 
 assert record.size(record.HEALTH, 1) == EXTRA
 
 
-def local_actions(policy, engine) -> torch.Tensor:
-    """(B, N, 6) actions of the shared local policy for every segment of every arm of a batched engine."""
-    obs = engine.segment_observations()[..., : policy.obs_dim]  # (obstacle slots or health flags may follow)
+def local_actions(policy, observations: torch.Tensor) -> torch.Tensor:
+    """(B, N, 6) actions of the shared local policy for every segment of every arm, from their (B, N, D) observations
+    (a batched view's ``local``: ``functools.partial(local_actions, policy)``)."""
+    obs = observations[..., : policy.obs_dim]  # (obstacle slots or health flags may follow)
     b, n, d = obs.shape
     out = policy(TensorDict({"policy": obs.reshape(b * n, d)}, batch_size=[b * n]))
-    return out.clamp(-1.0, 1.0).reshape(b, n, 6).to(engine.dtype)
+    return out.clamp(-1.0, 1.0).reshape(b, n, 6)
 
 
 class LocalController:

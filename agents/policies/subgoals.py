@@ -99,13 +99,14 @@ def features(q: torch.Tensor, tips: torch.Tensor, bases: torch.Tensor, goal: tor
     return torch.cat([*parts, slots.reshape(b, n, -1)], dim=-1).float()
 
 
-def engine_features(e, ids: torch.Tensor | None = None) -> torch.Tensor:
-    """:func:`features` of a batched engine's arms (those ``ids``, or all), obstacles included where it has them."""
+def field_features(f, ids: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`features` of a batched view's arms (those ``ids``, or all) from its ``fields()``, obstacles included
+    where it has obstacle slots."""
     pick = (lambda t: t) if ids is None else (lambda t: t[ids])
     spheres = present = None
-    if e.cfg.obstacle_slots_exist:
-        spheres, present = pick(e.spheres), pick(e.sphere_present)
-    return features(pick(e.q), pick(e.tips), pick(e.bases), pick(e.goal), spheres, present)
+    if f.obstacles is not None:
+        spheres, present = pick(f.obstacles), pick(f.present)
+    return features(pick(f.q), pick(f.tips), pick(f.bases), pick(f.goal), spheres, present)
 
 
 def observed_features(fk: TorchArmFK, q: torch.Tensor, goal: torch.Tensor, spheres: torch.Tensor | None = None,

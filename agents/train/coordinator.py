@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
 
-from segmented_arm_env.vec_env import ArmVecEnv
+from segmented_arm_env.decision_env import DecisionVecEnv
 
 from ..algorithms import dqn
 from ..algorithms.dqn import DQNConfig
@@ -56,7 +56,7 @@ def _env_cfg(env_cfg: dict) -> dict:
     return {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, "subgoal_frame": SUBGOAL_FRAME, **env_cfg}
 
 
-class PlanVecEnv(ArmVecEnv):
+class PlanVecEnv(DecisionVecEnv):
     """rsl-rl view of the DQN coordinator over a frozen local policy: one row per arm, the action an index into the
     plan table (:data:`~agents.policies.coordinators.STEPS`), applied when the arm decides and ignored in between.
 
@@ -69,33 +69,21 @@ class PlanVecEnv(ArmVecEnv):
 
     def __init__(self, num_envs: int, num_segments: int = 4, local: str = "default", seed: int = 0,
                  agnostic: bool = False, policy=None, **cfg):
-        super().__init__(num_envs, num_segments, "cpu", seed, subgoals=True, subgoal_source="coordinator",
-                         coordinator_action="continuous", **_env_cfg(cfg))
-        self.policy = policy if policy is not None else policy_from_checkpoint(local)[0]
-        self.features = agnostic_features if agnostic else features
+        policy = policy if policy is not None else policy_from_checkpoint(local)[0]
+        super().__init__(num_envs, num_segments, partial(local_actions, policy), "cpu", seed, observe=self._features,
+                         final=self._features, **_env_cfg(cfg))
+        self.policy, self.features = policy, agnostic_features if agnostic else features
         self.reach, self.plans = float(self.cfg.arm.reach), PlanActions(self.cfg.arm)
         self.num_actions = len(STEPS)
 
-    @property
-    def deciding(self) -> torch.Tensor:
-        return self.engine.decision
-
-    def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": self.features(self.engine.tips, self.engine.goal, self.reach)},
-                          batch_size=[self.num_envs])
+    def _features(self, fields) -> torch.Tensor:
+        return self.features(fields.tips, fields.goal, self.reach)
 
     def step(self, actions: torch.Tensor):
-        e = self.engine
-        decided = e.decision.clone()
-        coord = self.plans(e, actions) if bool(decided.any()) else None
-        with torch.no_grad():  # (not inference_mode: the engine's state is written in place after resets)
-            out = e.step(local_actions(self.policy, e), coord)
-        final = self.get_observations()["policy"]
-        done, time_outs, log = self._finish(out)
-        successes = out.success[done].tolist() if bool(done.any()) else []
-        extras = {"time_outs": time_outs, "log": log, "decided": decided, "closed": e.decision | done,
-                  "final_observation": final, "successes": successes, "terminal": out.terminated}
-        return self.get_observations(), out.coordinator_reward.float(), done, extras
+        coord = self.plans(self, actions) if bool(self.deciding.any()) else None
+        obs, reward, done, extras = super().step(coord)
+        extras["successes"] = extras["outcome"].success[done].tolist() if bool(done.any()) else []
+        return obs, reward, done, extras
 
 
 class CoordinatorTask:
@@ -174,27 +162,24 @@ def save(path: str | Path, qnet, optim, env_steps: int, cfg: DQNConfig, num_segm
                 "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}}, path)
 
 
-class CoordinatorVecEnv(ArmVecEnv):
+class CoordinatorVecEnv(DecisionVecEnv):
     """rsl-rl view of the coordinator over a frozen local policy: rows = arms, one action (the plan's step)."""
 
     def __init__(self, num_envs: int, num_segments: int = 4, local: str = "default", seed: int = 0, **cfg):
-        super().__init__(num_envs, num_segments, "cpu", seed, subgoals=True, subgoal_source="coordinator",
-                         coordinator_action="continuous", **_env_cfg(cfg))
         self.policy = policy_from_checkpoint(local)[0]
+        super().__init__(num_envs, num_segments, partial(local_actions, self.policy), "cpu", seed,
+                         observe=self._observe, **_env_cfg(cfg))
         self.planner = IKPlanner(self.cfg.arm)
         self.reach = float(self.cfg.arm.reach)
         self.num_actions = 1
 
-    def get_observations(self) -> TensorDict:
-        return TensorDict({"policy": continuous_observation(self.engine, self.reach)}, batch_size=[self.num_envs])
+    def _observe(self, fields) -> torch.Tensor:
+        return continuous_observation(fields, self.reach)
 
     def step(self, actions: torch.Tensor):
-        e = self.engine
-        coord = self.planner(e, step_size(actions[:, 0].detach())) if bool(e.decision.any()) else None
-        with torch.no_grad():
-            out = e.step(local_actions(self.policy, e), coord)
-        done, time_outs, log = self._finish(out)
-        return self.get_observations(), out.coordinator_reward.float(), done, {"time_outs": time_outs, "log": log}
+        coord = self.planner(self, step_size(actions[:, 0].detach())) if bool(self.deciding.any()) else None
+        obs, reward, done, extras = super().step(coord)
+        return obs, reward, done, {"time_outs": extras["time_outs"], "log": extras["log"]}
 
 
 def train_ppo(num_segments: int = 4, num_envs: int = 128, iterations: int = 100, seed: int = 0,

@@ -43,10 +43,11 @@ def finetune_local(checkpoint: str | Path, iterations: int = 0, num_envs: int = 
     def coordinator_for(n: int):
         coord = DQNCoordinator(checkpoint, n)
 
-        def coordinator(engine) -> torch.Tensor:
-            a = coord.act(engine.tips, engine.goal, coord.reach)
+        def coordinator(env) -> torch.Tensor:
+            f = env.fields()
+            a = coord.act(f.tips, f.goal, coord.reach)
             rand = torch.randint(len(STEPS), a.shape, generator=gen)
-            return coord.plans(engine, torch.where(torch.rand(a.shape, generator=gen) < explore, rand, a))
+            return coord.plans(env, torch.where(torch.rand(a.shape, generator=gen) < explore, rand, a))
 
         return coord, coordinator
 

@@ -12,7 +12,6 @@ from pathlib import Path
 import torch
 
 from segmented_arm_env import maths, record
-from segmented_arm_env.tasks import local as local_task
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import dagger
@@ -35,18 +34,19 @@ LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
 
 
 def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu"):
-    """A training coordinator (``engine -> (B, N, 3)`` world-frame sub-goals) like the ``hold`` evaluation: at each
+    """A training coordinator (``view -> (B, N, 3)`` world-frame sub-goals) like the ``hold`` evaluation: at each
     decision every segment keeps its tip where it is with probability ``hold`` (zero error: learn to stand still
     there), else gets a random reachable point of its own (a random configuration of the segment, from its base)."""
     if not 0.0 <= hold <= 1.0:
         raise ValueError(f"hold: expected a probability in [0, 1], got {hold!r}")
     generator = torch.Generator(device=device).manual_seed(seed)
 
-    def coordinator(engine) -> torch.Tensor:
-        b, n = engine.tips.shape[:2]
-        reach = maths.to_world(engine.bases, local_task.draw(engine, b * n).reshape(b, n, 3))
+    def coordinator(env) -> torch.Tensor:
+        f = env.fields()
+        b, n = f.tips.shape[:2]
+        reach = maths.to_world(f.bases, env.random_subgoals(b * n).reshape(b, n, 3))
         keep = torch.rand((b, n, 1), generator=generator, device=reach.device) < hold
-        return torch.where(keep, engine.tips, reach)
+        return torch.where(keep, f.tips, reach)
 
     coordinator.description = f"hold_or_reach(hold={hold})"  # (what the checkpoint's infos record)
     return coordinator

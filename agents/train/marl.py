@@ -30,7 +30,7 @@ from segmented_arm_env.vec_env import ArmVecEnv, SegmentRows, _check_actions
 
 from ..algorithms.ppo import SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint
-from ..policies.subgoals import FEATURES, engine_features
+from ..policies.subgoals import FEATURES, field_features
 
 MARL_ENV = {"max_cycles": 400, "reward_mode": "dense"}
 CRITICS = {"mappo": "central", "ippo": "local"}  # algorithm -> critic input
@@ -66,7 +66,7 @@ class SegmentsReachVecEnv(SegmentRows, ArmVecEnv):
 
     def get_observations(self) -> TensorDict:
         e, rows = self.engine, self.num_envs
-        policy = engine_features(e).reshape(rows, FEATURES)
+        policy = field_features(self.fields()).reshape(rows, FEATURES)
         critic = policy
         if self.critic == "central":
             state = e.states().to(policy.dtype).repeat_interleave(self.num_segments, dim=0)  # (a copy per row)

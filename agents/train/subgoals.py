@@ -1,6 +1,7 @@
 """Training the learned goal-setter (:mod:`agents.policies.subgoals`) over the frozen shared local policy.
 
-:class:`SubgoalEnv` runs B arms on the batched engine with base-frame sub-goals, as the hierarchical controller
+:class:`SubgoalEnv` runs B arms through the coordinator's batched view
+(:class:`~segmented_arm_env.decision_env.DecisionVecEnv`) with base-frame sub-goals, as the hierarchical controller
 hands them out: at every step, the arms whose window closed (``subgoal_period`` steps, or every sub-goal reached)
 get new sub-goals, their tips moved by the goal-setter's displacements. One transition per arm and decision
 window (a semi-MDP): the features at the decision, the displacements, the window's reward (progress toward the goal,
@@ -20,6 +21,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +29,8 @@ import torch
 from torch import nn
 
 from segmented_arm_env import oracle
-from segmented_arm_env.config import make_config
+from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.tasks import task_class
-from segmented_arm_env.vec_env import TorchArm
 
 from ..checkpoints import actor, local_part, resolve
 from ..curves import summary_writer
@@ -54,9 +55,9 @@ class SubgoalEnv:
 
     def __init__(self, num_arms: int, num_segments: int, policy, seed: int = 0, **cfg):
         cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, "collision_penalty": COLLISION_PENALTY,
-               **cfg, "subgoal_source": "coordinator", "coordinator_action": "continuous", "subgoal_frame": "base"}
-        self.cfg = make_config(num_segments=num_segments, **cfg)
-        self.engine = TorchArm(self.cfg, num_arms, seed=seed).engine
+               **cfg, "subgoal_frame": "base"}
+        self.view = DecisionVecEnv(num_arms, num_segments, partial(local_actions, policy), seed=seed, **cfg)
+        self.cfg = self.view.cfg
         self.b, self.n, self.policy = num_arms, num_segments, policy
         self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP)
         self.obstacles = self.cfg.obstacle_slots_exist
@@ -64,44 +65,42 @@ class SubgoalEnv:
 
     @property
     def deciding(self) -> torch.Tensor:
-        return self.engine.decision
+        return self.view.deciding
 
     def features(self, ids: torch.Tensor | None = None) -> torch.Tensor:
-        return sg.engine_features(self.engine, ids)
+        return sg.field_features(self.view.fields(), ids)
 
     def teach(self, ids: torch.Tensor) -> torch.Tensor:
         """(k, N, 3) the teacher's displacements for arms ``ids``: its planned tips in their base frames - the tips,
         clipped to the goal-setter's box."""
-        e = self.engine
-        q, goal = e.q[ids].reshape(len(ids), -1).double().numpy(), e.goal[ids].double().numpy()
+        f = self.view.fields()
+        q, goal = f.q[ids].reshape(len(ids), -1).double().numpy(), f.goal[ids].double().numpy()
         spheres = None
         if self.obstacles:
-            s, p = e.spheres[ids].double().numpy(), e.sphere_present[ids].numpy() > 0.5
+            s, p = f.obstacles[ids].double().numpy(), f.present[ids].numpy() > 0.5
         out = np.empty((len(ids), self.n, 3))
         for k in range(len(ids)):
             if self.obstacles:
                 spheres = s[k][p[k]]
             plan = self.teacher.plan_angles(q[k], goal[k], spheres=spheres)
             out[k] = oracle.targets(self.teacher.kin, plan)[1]
-        disp = torch.as_tensor(out, dtype=e.dtype) - e.tip_local[ids]
+        disp = torch.as_tensor(out, dtype=f.tip_local.dtype) - f.tip_local[ids]
         return disp.clamp(-sg.MAX_STEP, sg.MAX_STEP)
 
     def step(self, disp: torch.Tensor, final: bool = False):
         """One env step; ``disp`` (B, N, 3): the displacements of the arms deciding now (the others' are ignored).
         Returns the step's outcome and the (B,) done flags (the done arms are reset); with ``final``, the features
         of every arm before the resets are left in :attr:`final` (where a finished episode's last window ended)."""
-        e = self.engine
-        with torch.no_grad():
-            out = e.step(local_actions(self.policy, e), e.tip_local + disp)
-        done = out.terminated | out.truncated
+        self.view.final = sg.field_features if final else None
+        _, _, done, extras = self.view.step(self.view.fields().tip_local + disp)
+        out = extras["outcome"]
         if final:
-            self.final = self.features()
+            self.final = extras["final_observation"]
         if bool(done.any()):
             self.episodes += int(done.sum())
             self.successes += int(out.success[done].sum())
-            if e.checks:
-                self.collisions += int(e.collided[done].sum())
-            e.reset(torch.nonzero(done)[:, 0])
+            if extras["collided"] is not None:
+                self.collisions += int(extras["collided"][done].sum())
         return out, done
 
     def rates(self) -> dict:
@@ -119,7 +118,8 @@ def _envs(policy, sizes: tuple[int, ...], num_arms: int, seed: int, mix: tuple[d
 
 def _distance(envs: list[SubgoalEnv]) -> float:
     """The mean end-effector distance to the goal over every arm of ``envs`` now."""
-    return float(np.mean([float((e.engine.goal - e.engine.tips[:, -1]).norm(dim=-1).mean()) for e in envs]))
+    fields = [e.view.fields() for e in envs]
+    return float(np.mean([float((f.goal - f.tips[:, -1]).norm(dim=-1).mean()) for f in fields]))
 
 
 def _log(writer, prefix: str, row: dict, step: int) -> None:
@@ -298,15 +298,15 @@ def evaluate(net: nn.Module, num_segments: int, num_arms: int = 128, seed: int =
     t = 0
     while not bool(finished.all()):
         ids = torch.nonzero(env.deciding)[:, 0]
-        e = env.engine
-        hit = e.collided.clone() if e.checks else collided
+        before = env.view.fields().collided  # (None while nothing is checked)
+        hit = before.clone() if before is not None else collided
         out, done = env.step(_act(net, env, ids, env.features(ids) if len(ids) else None))
         t += 1
         new = done & ~finished
         success |= new & out.success
         error = torch.where(new, out.distance.float(), error)
         length = torch.where(new, float(t), length)
-        if e.checks:
+        if env.view.fields().collided is not None:
             collided |= new & (hit | out.collision)
         finished |= done
     return {"num_segments": num_segments, "episodes": num_arms, "success_rate": float(success.float().mean()),
@@ -520,9 +520,10 @@ def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rou
     for k in range(rounds):
         net = sg.load_net(torch.load(ckpt, map_location="cpu", weights_only=False), ckpt)
 
-        def coordinator(engine, net=net) -> torch.Tensor:  # base-frame sub-goals of every arm (the env keeps the
-            with torch.no_grad():  # ones of the arms not deciding)
-                return engine.tip_local + sg.displacement(net, sg.engine_features(engine)).to(engine.dtype)
+        def coordinator(env, net=net) -> torch.Tensor:  # base-frame sub-goals of every arm (the env keeps the
+            f = env.fields()  # ones of the arms not deciding)
+            with torch.no_grad():
+                return f.tip_local + sg.displacement(net, sg.field_features(f)).to(f.tip_local.dtype)
 
         out = Path(log_dir) / f"round_{k}"
         trained = local_recipe.train(num_envs=num_envs, num_segments=num_segments, iterations=ppo_iterations,

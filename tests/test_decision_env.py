@@ -1,0 +1,63 @@
+"""The coordinator's batched view and the named fields agents read (``fields()``)."""
+
+import pytest
+import torch
+
+from agents.evaluation.batched import evaluate_batched, reach_rollout
+from agents.experts.fabrik import GeometricCoordinator
+from agents.train import subgoals as recipe
+from segmented_arm_env.config import make_config
+from segmented_arm_env.decision_env import DecisionVecEnv
+from segmented_arm_env.observations import ArmFields
+from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+
+def still(obs: torch.Tensor) -> torch.Tensor:
+    return torch.zeros(*obs.shape[:2], 6)
+
+
+def test_fields_are_the_live_record_by_name():
+    env = DecisionVecEnv(3, 2, still, seed=0, num_obstacles=1)
+    f, e = env.fields(), env.engine
+    assert isinstance(f, ArmFields)
+    assert f.q.shape == (3, 2, 6) and f.tips.shape == (3, 2, 3) and f.goal.shape == (3, 3)
+    assert f.bases.shape[:3] == (3, 2, 3) and f.deciding.dtype == torch.bool
+    assert f.obstacles.shape == (3, 4, 4) and f.present.shape == (3, 4) and f.collided.shape == (3,)
+    assert f.q.data_ptr() == e.q.data_ptr() and f.tips.data_ptr() == e.tips.data_ptr()  # views, not copies
+    free = LocalSegmentsVecEnv(2, num_segments=2).fields()
+    assert free.obstacles is None and free.present is None and free.collided is None
+
+
+def test_subgoals_apply_at_decisions_only():
+    env = DecisionVecEnv(4, 2, still, seed=1, subgoal_period=3, max_cycles=50)
+    target = env.fields().tips.clone() * 0.9  # (inside the reach box)
+    _, reward, done, extras = env.step(target)
+    assert extras["decided"].all() and torch.equal(env.fields().subgoal_world, target)
+    assert set(extras) >= {"time_outs", "log", "outcome", "decided", "closed", "terminal", "collided"}
+    assert reward.shape == (4,) and extras["collided"] is None and "final_observation" not in extras
+    _, _, _, extras = env.step(target * 0.9)  # between decisions: ignored
+    assert not extras["decided"].any() and torch.equal(env.fields().subgoal_world, target)
+    env.final = lambda f: f.tips.clone()
+    assert env.step(None)[3]["final_observation"].shape == (4, 2, 3)
+    with pytest.raises(TypeError, match="local"):
+        DecisionVecEnv(1, 2)
+
+
+def test_auto_reset_off_keeps_stepping_finished_arms():
+    env = DecisionVecEnv(2, 2, still, seed=0, max_cycles=2, auto_reset=False)
+    for _ in range(3):
+        _, _, done, _ = env.step(None)
+    assert done.all() and (env.engine.steps == 3).all()
+
+
+def test_seeded_rollouts_match_the_engine_loops_they_replaced():
+    """Recorded from the loops that drove the engine directly (before the view): same seed, same numbers."""
+    arm = make_config(num_segments=3).arm
+    policy = recipe.actor(recipe.local_part("default"))[0]
+    fabrik = reach_rollout(GeometricCoordinator(arm), policy, 3, num_arms=8, seed=2, subgoal_frame="world",
+                           max_cycles=60)
+    assert fabrik["success_rate"] == 0.75 and fabrik["mean_steps"] == 30.0
+    assert fabrik["mean_final_error"] == pytest.approx(0.2377421111, abs=1e-7)
+    learned = evaluate_batched("default", num_arms=8, seed=1, num_segments=3)
+    assert learned["success_rate"] == 1.0 and learned["mean_steps"] == 32.625
+    assert learned["mean_final_error"] == pytest.approx(0.0337079875, abs=1e-7)
