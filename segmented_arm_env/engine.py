@@ -105,6 +105,14 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         self.coord_acc = zeros(b)
         self.prev_dist = zeros(b, n + 1)
         self._false = zeros(b, dtype=xp.bool)  # shared, never written: "no arm"
+        # (the hot path's constants: the clamp, the coordinator's record columns, arm 0's observation gather)
+        self._clip = maths.clip_of(xp)
+        sl = self.layout.slices
+        self._window_columns = (sl["acting"].start, sl["window"].start, 1.0 / config.subgoal_period)
+        self._both_one = (self.tables["both"], n * self.layout.segment.shape[1], (n, self.layout.segment.shape[1]))
+        # whether step_one serves this engine: one arm on numpy, coordinator sub-goals, no action costs
+        self.one_step_ok = (xp is np and b == 1 and self.coordinated and not config.action_penalty
+                            and not config.hold_penalty)
         self._chain = None
         hazards.init(self)
         self.refresh()

@@ -44,9 +44,8 @@ class ArmKinematics:
         return q
 
     def update(self, q: np.ndarray) -> None:
-        """Run FK and frame placements for q (no checks: the hot path)."""
-        pin.forwardKinematics(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
+        """Run FK and frame placements for q (no checks: the hot path; one call for both)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
 
     def current_chain_frames(self) -> np.ndarray:
         """(N + 1, 4, 4): the base (identity), then the tip frames of the last :meth:`update`."""

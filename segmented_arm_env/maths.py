@@ -37,6 +37,11 @@ def clip(xp, x: Array, lo, hi) -> Array:
     return _np_clip(x, lo, hi) if xp is np else xp.clip(x, lo, hi)
 
 
+def clip_of(xp):
+    """``clip(x, lo, hi)`` of the namespace ``xp`` (numpy's ufunc itself)."""
+    return _np_clip if xp is np else xp.clip
+
+
 def to_local(frames: Array, points: Array, out: Array | None = None) -> Array:
     """Points (..., 3) in world coordinates -> coordinates in ``frames`` (..., 4, 4): ``R^T (p - t)``, written into
     ``out`` when given."""

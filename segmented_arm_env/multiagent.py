@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import operator
 import warnings
 
 import numpy as np
@@ -49,7 +50,10 @@ class SegmentedArmParallelEnv(ParallelEnv):
         self._discrete = cfg.coordinator_action == "discrete"
         # the continuous action: (N, 3) tip targets, or the same flattened row-major ("continuous_flat")
         self._coord_shape = {"discrete": (), "continuous": (n, 3), "continuous_flat": (3 * n,)}[cfg.coordinator_action]
+        self._coord_batch = (1, n, 3)
         self._seg_shape = (n, 6)
+        # the segments' actions from the dict in one call (a tuple; one segment: None, a list of one)
+        self._segment_getter = operator.itemgetter(*self.segment_agents) if n > 1 else None
         self.agents: list[str] = []
         self._arm = NumpyArm(cfg)
         self._engine = self._arm.engine
@@ -114,22 +118,26 @@ class SegmentedArmParallelEnv(ParallelEnv):
         try:  # fast path: everything well formed (one array, one finiteness check)
             if not self._coordinator and isinstance(actions, dict) and len(actions) == len(self.agents) \
                     == len(self.possible_agents):
-                seg = np.array([actions[a] for a in self.segment_agents])
+                get = self._segment_getter
+                seg = np.array(get(actions) if get is not None else [actions[self.segment_agents[0]]])
                 if seg.dtype.kind in _REAL and seg.shape == self._seg_shape:
                     seg = seg.astype(np.float64)
                     if math.isfinite(np.vdot(seg, seg)):
                         return seg[None], None
             elif isinstance(actions, dict) and len(actions) == len(self.agents) == len(self.possible_agents):
-                seg = np.array([actions[a] for a in self.segment_agents])
+                get = self._segment_getter
+                seg = np.array(get(actions) if get is not None else [actions[self.segment_agents[0]]])
                 coord = np.asarray(actions[COORDINATOR])
                 if seg.dtype.kind in _REAL and coord.dtype.kind in _REAL:  # (complex, text...: the slow path says so)
                     seg, coord = seg.astype(np.float64), coord.astype(np.float64, copy=False)
                     # (the finiteness of both from two dot products: a NaN, an inf or an overflow of huge values
                     # takes the slow path, which says which or accepts them)
                     if seg.shape == self._seg_shape and coord.shape == self._coord_shape \
-                            and math.isfinite(np.vdot(seg, seg) + np.vdot(coord, coord)) and self._coord_ok(coord):
-                        coord = coord.astype(np.int64) if self._discrete else coord.reshape(self.num_segments, 3)
-                        return seg[None], coord[None]
+                            and math.isfinite(np.vdot(seg, seg) + np.vdot(coord, coord)) \
+                            and (not self._discrete or self._coord_ok(coord)):
+                        # (one reshape to the engine's (1, N, 3); the discrete index as (1,) int64)
+                        coord = coord.astype(np.int64)[None] if self._discrete else coord.reshape(self._coord_batch)
+                        return seg[None], coord
         except (KeyError, TypeError, ValueError):
             pass
         return self._parse_slowly(actions)
@@ -182,10 +190,14 @@ class SegmentedArmParallelEnv(ParallelEnv):
             collision, clearance, failed = out.collision, out.min_clearance, out.failed_joints
         common = {"distance_to_goal": dist, "is_success": success, "physics_unstable": unstable,
                   "collision": collision, "min_clearance": clearance, "failed_joints": failed}
-        infos = {COORDINATOR: {**common, "acting": acting, "decided": decided}} if self._coordinator else {}
+        infos = {}
+        if self._coordinator:
+            info = infos[COORDINATOR] = common.copy()
+            info["acting"], info["decided"] = acting, decided
         for a, d, r in zip(self.segment_agents, sub_d, sub_r, strict=True):
             info = infos[a] = common.copy()  # (a copy and two items: half the cost of a literal)
-            info["subgoal_distance"], info["subgoal_reached"] = d, r
+            info["subgoal_distance"] = d
+            info["subgoal_reached"] = r
         return infos
 
     def state(self) -> np.ndarray:

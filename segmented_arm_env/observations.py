@@ -43,13 +43,13 @@ class Gathers:
         return out
 
     def _coordinator_fields(self) -> None:
-        rec, sl = self.record, self.layout.slices
-        if self.xp is np and self.b == 1:  # (one arm: two item writes)
-            rec[0, sl["acting"].start] = self.coordinated and self.decision.item(0)
-            rec[0, sl["window"].start] = self.since_decision.item(0) * (1.0 / self.cfg.subgoal_period)
+        rec, (acting, window, per_step) = self.record, self._window_columns
+        if self.one_step_ok or (self.xp is np and self.b == 1):  # (one arm: two item writes)
+            rec[0, acting] = self.coordinated and self.decision.item(0)
+            rec[0, window] = self.since_decision.item(0) * per_step
             return
-        rec[:, sl["acting"].start] = self.decision if self.coordinated else self._false
-        rec[:, sl["window"].start] = self.since_decision * (1.0 / self.cfg.subgoal_period)
+        rec[:, acting] = self.decision if self.coordinated else self._false
+        rec[:, window] = self.since_decision * per_step
 
     def segment_observations(self) -> Array:
         """(B, N, D) every segment's observation (layout: :class:`~segmented_arm_env.record.Record`)."""
@@ -71,9 +71,9 @@ class Gathers:
         """Arm 0's (N, D) segment and (6N + 8,) coordinator observations, fresh float32 arrays (numpy: the single env's
         step, one gather from the record's row)."""
         self._coordinator_fields()
-        both = self.record[0].take(self.tables["both"]).astype(self.obs_dtype)
-        cut = self.n * self.layout.segment.shape[1]
-        return both[:cut].reshape(self.n, -1), both[cut:]
+        table, cut, shape = self._both_one
+        both = self.record[0].take(table).astype(self.obs_dtype)
+        return both[:cut].reshape(shape), both[cut:]
 
     def states(self) -> Array:
         """(B, 12N + 4) the centralised state: a view of the record (copy it to keep it)."""

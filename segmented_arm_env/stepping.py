@@ -77,7 +77,7 @@ class Stepping:
         one distance and reward for every segment's sub-goal and, in the last column, the global goal. Returns the
         clipped actions, the (B,) unstable flags, and the (B, N + 1) distances, reached flags and rewards."""
         cfg = self.cfg
-        action = maths.clip(self.xp, segment_actions, -1.0, 1.0)
+        action = self._clip(segment_actions, -1.0, 1.0)
         if self.failures_pending:
             hazards.activate(self)
         self.q_cmd = maths.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
@@ -89,7 +89,7 @@ class Stepping:
         self._frame_subgoals()
         if self.checks:
             hazards.check(self, self.points)
-        dists = self.target_distances()
+        dists = maths.norm(self._errors)  # (target_distances)
         reached = dists < cfg.goal_tolerance
         rewards = self._rewards(dists, reached, action)
         if self.progress:
@@ -156,22 +156,17 @@ class Stepping:
         return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
                           unstable, decided, collision, self.min_clearance)
 
-    @property
-    def one_step_ok(self) -> bool:
-        """Whether :meth:`step_one` serves this engine: one arm on numpy, coordinator sub-goals, no action costs."""
-        return (self.xp is np and self.b == 1 and self.coordinated and not self.cfg.action_penalty
-                and not self.cfg.hold_penalty)
-
     def step_one(self, segment_actions: Array, coordinator_action: Array | None = None) -> OneStep:
         """:meth:`step` of one arm on numpy (the single env's hot path, where small array operations on (1,) counters
         are a large part of a step): the same task maths and bookkeeping, the per-arm counters in Python scalars,
-        written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
+        written back in place. Only where :attr:`one_step_ok` (one arm on numpy, coordinator sub-goals, no action
+        costs); the tests hold it equal to :meth:`step`."""
         n = self.n
         since, decided = self.since_decision.item(0), False  # (item: a Python scalar in one call)
         if (coordinator_action is not None or self.oracle is not None) and self.decision.item(0):
             decided, since = True, 0
             self._apply_subgoals(self._decided_subgoals(coordinator_action))
-        unstable, dists, reached, rewards = self._advance(segment_actions)[1:]
+        _, unstable, dists, reached, rewards = self._advance(segment_actions)
         (d,), (r,), (hit,) = dists.tolist(), rewards.tolist(), reached.tolist()
         collision, clearance = (bool(self.collision[0]), float(self.min_clearance[0])) if self.checks else (False, _INF)
         success = self.task.success(hit[n], not (self.checks and self.collided[0]))
@@ -179,5 +174,5 @@ class Stepping:
         steps, since, decision, acc, c_reward, terminated, truncated = self._bookkeeping(
             self.steps.item(0), since, self.coord_acc.item(0), True, success, all(hit[:n]), r[n], unstable, collision)
         self.steps[0], self.since_decision[0], self.decision[0], self.coord_acc[0] = steps, since, decision, acc
-        return OneStep(r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated, unstable, decided,
-                       decision, collision, clearance, self.failed_joints)
+        return _tuple_new(OneStep, (r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated,
+                                    unstable, decided, decision, collision, clearance, self.failed_joints))
