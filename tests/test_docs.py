@@ -19,7 +19,7 @@ README = (ROOT / "README.md").read_text()
 BLOCKS = re.findall(r"```python\n(.*?)```", README, flags=re.S)
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 DOCS = [ROOT / "README.md", ROOT / "benchmarks" / "RESULTS.md", *sorted((ROOT / "docs").glob("**/*.md"))]
-MAX_PROSE_WORDS = 1600
+MAX_PROSE_WORDS = 1500
 
 
 def _run(args: list[str], cwd: Path) -> None:
