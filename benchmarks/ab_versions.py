@@ -1,11 +1,12 @@
 """The env step and the batched step of this code against an earlier commit's, in one process (alternating
 rounds, so that the shared machine's drifts hit both alike).
 
-    python benchmarks/ab_versions.py [--rev d30121c] [--rounds 21]
+    python benchmarks/ab_versions.py [--rev d30121c] [--rounds 21] [--clock {wall,cpu}]
 
 The earlier ``segmented_arm_env`` is extracted with ``git archive`` into a scratch folder and imported under
 another name (its modules import each other relatively). Reported: per-step medians (us for ``parallel_env``,
-ms for ``LocalSegmentsVecEnv`` with one CPU thread) and new / old.
+ms for ``LocalSegmentsVecEnv`` with one CPU thread) and new / old. ``--clock cpu`` times this thread's CPU time
+instead of wall-clock (on a shared machine, the time other jobs hold the core is left out of both).
 """
 
 import argparse
@@ -14,6 +15,7 @@ import json
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -62,15 +64,17 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rev", default="d30121c")
     p.add_argument("--rounds", type=int, default=21)
+    p.add_argument("--clock", choices=("wall", "cpu"), default="wall")
     args = p.parse_args()
+    clock = time.perf_counter if args.clock == "wall" else time.thread_time
     torch.set_num_threads(1)
     old = load_old(args.rev)
     rows = {}
     for n in (1, 4, 16):
-        t = paired_medians([single(old, n), single(new, n)], args.rounds, calls=300, warmup=True)
+        t = paired_medians([single(old, n), single(new, n)], args.rounds, calls=300, warmup=True, clock=clock)
         rows[f"parallel_env.step N={n} (us)"] = [t[0] * 1e6, t[1] * 1e6]
     for b, n in ((4096, 4), (256, 16)):
-        t = paired_medians([batched(old, b, n), batched(new, b, n)], args.rounds, warmup=True)
+        t = paired_medians([batched(old, b, n), batched(new, b, n)], args.rounds, warmup=True, clock=clock)
         rows[f"LocalSegmentsVecEnv.step {b}x{n} (ms)"] = [t[0] * 1e3, t[1] * 1e3]
     print(f"| step | {args.rev} | now | now / {args.rev} |\n|---|---|---|---|")
     for name, (a, b) in rows.items():

@@ -21,9 +21,12 @@ from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 
 def paired_medians(fns: list[Callable[[], object]], rounds: int, calls: int = 1, warmup: bool = False,
-                   sync: Callable[[], object] = lambda: None) -> list[float]:
+                   sync: Callable[[], object] = lambda: None,
+                   clock: Callable[[], float] = time.perf_counter) -> list[float]:
     """Median over ``rounds`` of the mean time (s) of ``calls`` calls of each callable, timed in alternating rounds
-    (``warmup``: after one untimed call each; ``sync`` after each timed batch, e.g. ``torch.cuda.synchronize``)."""
+    (``warmup``: after one untimed call each; ``sync`` after each timed batch, e.g. ``torch.cuda.synchronize``;
+    ``clock``: wall-clock by default, ``time.thread_time`` for this thread's CPU time, which leaves out the time
+    other processes hold the core)."""
     times: list[list[float]] = [[] for _ in fns]
     if warmup:
         for fn in fns:
@@ -31,11 +34,11 @@ def paired_medians(fns: list[Callable[[], object]], rounds: int, calls: int = 1,
         sync()
     for _ in range(rounds):
         for fn, out in zip(fns, times, strict=True):
-            t0 = time.perf_counter()
+            t0 = clock()
             for _ in range(calls):
                 fn()
             sync()
-            out.append((time.perf_counter() - t0) / calls)
+            out.append((clock() - t0) / calls)
     return [float(np.median(t)) for t in times]
 
 
