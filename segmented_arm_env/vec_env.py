@@ -135,10 +135,10 @@ class ArmVecEnv(VecEnv):
                                           else value[:, -1:]).float().mean()
         self._steps += 1
         self.engine.log_terms = self._steps % LOG_TERMS_EVERY == 0
-        if done.any():
+        if done.any():  # (no arm finished: nothing to reset)
             log["/episode_success"] = out.success[done].float().mean()
-        if reset:
-            self.engine.reset(torch.nonzero(done)[:, 0])
+            if reset:
+                self.engine.reset(torch.nonzero(done)[:, 0])
         return done, time_outs, log
 
     def reset(self) -> tuple[TensorDict, dict]:
