@@ -24,6 +24,7 @@ from ..policies.coordinators import DQNCoordinator, continuous_observation, step
 from ..policies.flat import greedy_actor
 from ..policies.local import local_actions
 from ..policies.subgoals import load_net
+from ..train.marl import SegmentsReachVecEnv, first_episodes  # (the view lives with its trainer)
 from ..train.subgoals import evaluate as subgoal_rollout
 
 EVAL_TOLERANCE = 0.05  # the local task's tolerance (the policy is trained on a tighter one)
@@ -177,8 +178,6 @@ def _flat(checkpoint, kind: str, num_arms: int, seed: int, num_segments: int | N
 
 
 def _marl(checkpoint, num_arms: int, seed: int, num_segments: int | None, device: str, env_cfg: dict) -> dict:
-    from ..train.marl import SegmentsReachVecEnv, first_episodes  # (the view lives with its trainer)
-
     policy, meta = policy_from_checkpoint(checkpoint, device, "marl")
     n = num_segments or int(meta["num_segments_trained"])  # (the shared segment policy runs on any N)
     env = SegmentsReachVecEnv(num_arms, num_segments=n, device=device, seed=seed, critic="local",
