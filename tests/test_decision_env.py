@@ -61,3 +61,16 @@ def test_seeded_rollouts_match_the_engine_loops_they_replaced():
     learned = evaluate_batched("default", num_arms=8, seed=1, num_segments=3)
     assert learned["success_rate"] == 1.0 and learned["mean_steps"] == 32.625
     assert learned["mean_final_error"] == pytest.approx(0.0337079875, abs=1e-7)
+
+
+def test_seeded_goal_setter_dagger_matches_the_engine_loop_it_replaced():
+    """A short seeded DAgger run of the goal-setter: recorded when SubgoalEnv drove the engine in its own loop."""
+    config = recipe.ImitationConfig(rounds=2, steps=12, num_arms=8, sizes=(3,), updates=3, batch=16, teacher_rounds=2)
+    torch.manual_seed(0)
+    history = recipe.imitate(seed=3, config=config, log_dir=None, progress=False)["history"]
+    assert [h["arm_steps"] for h in history] == [384, 768]
+    assert history[0]["distance_to_goal"] == pytest.approx(2.0460011661, abs=1e-6)  # (the teacher acts everywhere)
+    assert [h["success_3_2"] for h in history] == [0.0, 1.0]
+    assert history[0]["loss"] == pytest.approx(0.3263184031, rel=1e-5)
+    assert history[1]["loss"] == pytest.approx(0.3083425065, rel=1e-5)
+    assert history[1]["distance_to_goal"] == pytest.approx(1.3333142549, rel=1e-5)
