@@ -1,81 +1,35 @@
 """B arms stepped together: numpy for the single envs, torch for the batch.
 
 The PettingZoo, Gymnasium and rsl-rl views all drive an :class:`ArmEngine`; it owns the episode state (joint
-angles, goals, sub-goals, counters) in one record (:mod:`.record`), the FK and frames, resets and gathers; the
-task (:mod:`.tasks`) supplies the reward terms, success, termination and goal sampling, a backend the physics.
+angles, goals, sub-goals, counters) in one record (:mod:`.record`). Its jobs live in one module each, as mixins:
+FK and frames (:mod:`.frames`), resets (:mod:`.episodes`), sub-goals at decisions (:mod:`.subgoals`), the step and
+its bookkeeping (:mod:`.stepping`), observation gathers and named fields (:mod:`.observations`); the task
+(:mod:`.tasks`) supplies the reward terms, success, termination and goal sampling, a backend the physics.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
-from . import hazards, maths, oracle
+from . import hazards, maths
 from .config import EnvConfig
+from .episodes import Episodes
+from .frames import Frames
 from .kinematics import ArmKinematics
+from .observations import ArmFields, Gathers
 from .record import Shape, record_layout
+from .stepping import OneStep, Stepping, StepResult
+from .subgoals import Subgoals
 from .tasks import base as terms
-from .tasks import local as random_subgoals
 from .tasks import task_class
 
 Array = Any
-_INF = float("inf")
-_tuple_new = tuple.__new__
 
 
-@dataclass
-class StepResult:
-    """Per-arm (B,) and per-segment (B, N) outcome of one engine step."""
-
-    global_reward: Array
-    segment_reward: Array
-    coordinator_reward: Array
-    distance: Array
-    success: Array
-    subgoal_distance: Array
-    subgoal_reached: Array
-    terminated: Array
-    truncated: Array
-    unstable: Array
-    decided: Array  # the coordinator's action was applied this step
-    collision: Array  # (B,) a link touched an obstacle, the floor or (self_collision) another link this step
-    min_clearance: Array  # (B,) smallest link surface to obstacle surface distance (inf: no obstacle)
-
-    def first(self, engine: ArmEngine) -> OneStep:
-        """Arm 0's outcome in Python values (what the single envs report)."""
-        sub_d, sub_r, s_reward = ([], [], []) if self.subgoal_distance is None else (
-            self.subgoal_distance[0].tolist(), self.subgoal_reached[0].tolist(), self.segment_reward[0].tolist())
-        return OneStep(s_reward, float(self.coordinator_reward[0]), float(self.global_reward[0]),
-                       float(self.distance[0]), bool(self.success[0]), sub_d, sub_r, bool(self.terminated[0]),
-                       bool(self.truncated[0]), bool(self.unstable[0]), bool(self.decided[0]),
-                       engine.coordinated and bool(engine.decision[0]), bool(self.collision[0]),
-                       float(self.min_clearance[0]), engine.failed_joints)
-
-
-class OneStep(NamedTuple):
-    """One arm's step in Python values: per-segment lists, per-arm floats and flags."""
-
-    segment_reward: list
-    coordinator_reward: float
-    global_reward: float
-    distance: float
-    success: bool
-    subgoal_distance: list
-    subgoal_reached: list
-    terminated: bool
-    truncated: bool
-    unstable: bool
-    decided: bool  # the coordinator's action was applied this step
-    acting: bool  # ... and its next one will be
-    collision: bool
-    min_clearance: float
-    failed_joints: tuple
-
-
-class ArmEngine:
+class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
     """B arms of one :class:`EnvConfig`, stepped together.
 
     ``chain_frames(q)`` maps (K, 6N) joint angles to the chain (K, N + 1, 4, 4): the arm base (identity), then
@@ -151,6 +105,14 @@ class ArmEngine:
         self.coord_acc = zeros(b)
         self.prev_dist = zeros(b, n + 1)
         self._false = zeros(b, dtype=xp.bool)  # shared, never written: "no arm"
+        # (the hot path's constants: the clamp, the coordinator's record columns, arm 0's observation gather)
+        self._clip = maths.clip_of(xp)
+        sl = self.layout.slices
+        self._window_columns = (sl["acting"].start, sl["window"].start, 1.0 / config.subgoal_period)
+        self._both_one = (self.tables["both"], n * self.layout.segment.shape[1], (n, self.layout.segment.shape[1]))
+        # whether step_one serves this engine: one arm on numpy, coordinator sub-goals, no action costs
+        self.one_step_ok = (xp is np and b == 1 and self.coordinated and not config.action_penalty
+                            and not config.hold_penalty)
         self._chain = None
         hazards.init(self)
         self.refresh()
@@ -191,337 +153,5 @@ class ArmEngine:
         self._views()
         self._kinematics(self.q)
 
-    # ------------------------------------------------------------------ state
-    def _kinematics(self, q: Array, ids: Array | None = None, goal_q: Array | None = None) -> None:
-        """FK of the angles ``q`` (B, N, 6), just written into the record: every segment's frames and tip; with
-        ``ids``, of those arms only (a reset of some arms: the others did not move), and with ``goal_q`` (k, 6N)
-        their new goals too, the end effectors of those angles (in the same FK call)."""
-        if ids is not None:
-            k, q = ids.shape[0], q[ids].reshape(ids.shape[0], 6 * self.n)
-            chain, local = self.chain_frames_fn(q if goal_q is None else self.xp.concat([q, goal_q]))
-            if goal_q is not None:
-                self.goal[ids] = chain[k:, -1, :3, 3]
-                chain, local = chain[:k], None if local is None else local[:k]
-            self._chain[ids] = chain
-            self.tips[ids] = chain[:, 1:, :3, 3]
-            self.tip_local[ids] = maths.to_local(self.bases[ids], self.tips[ids]) if local is None else local
-            return
-        if self.checks:
-            chain, local, self.points = self.chain_frames_fn(q.reshape(self.b, 6 * self.n), joints=True)
-        else:
-            chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
-        if chain is not self._chain:  # (the single env's FK returns the same live view every time)
-            self._chain, self.frames, self.bases = chain, chain[:, 1:], chain[:, :-1]
-            self._chain_tips = chain[:, 1:, :3, 3]
-            if local is None:  # (Pinocchio: the base frames' R and t for the world -> base transform below)
-                self._base_rt = self.bases[:, None, :, :3, :3], self.bases[:, None, :, :3, 3]
-        self.tips[...] = self._chain_tips
-        self._fk_local = local is not None
-        if self._fk_local:
-            self.tip_local[...] = local
-        elif self.local_subgoals:  # (world-frame sub-goals: transformed with them, in _frame_subgoals)
-            maths.to_local(self.bases, self.tips, out=self.tip_local)
 
-    def refresh(self) -> None:
-        """Recompute everything derived from the angles and sub-goals after editing them in place."""
-        self._kinematics(self.q)
-        self._frame_subgoals()
-        if self.checks:
-            hazards.check(self, self.points, count=False)
-
-    def _frame_subgoals(self, ids: Array | None = None) -> None:
-        """Tips and sub-goals into the frames they are not held in; the errors (sub-goal - tip, goal - end effector);
-        with ``ids``, of those arms only (their local tips already known).
-
-        World-frame sub-goals go to the segments' base frames with the tips, in one transform (the two are
-        adjacent in the record)."""
-        if ids is not None:
-            if self.subgoals:
-                if self.local_subgoals:
-                    self.subgoal_world[ids] = maths.to_world(self.bases[ids], self.subgoal_local[ids])
-                else:
-                    self.subgoal_local[ids] = maths.to_local(self.bases[ids], self.subgoal_world[ids])
-                self.error[ids] = self.subgoal_local[ids] - self.tip_local[ids]
-            self.goal_error[ids] = self.goal[ids] - self.tips[ids, -1]
-            return
-        subtract = np.subtract if self.xp is np else maths.subtract  # (numpy's ufunc itself on the hot path)
-        if self.subgoals:
-            if self.local_subgoals:
-                self.subgoal_world[...] = maths.to_world(self.bases, self.subgoal_local)
-            elif self._fk_local:
-                maths.to_local(self.bases, self.subgoal_world, out=self.subgoal_local)
-            else:  # no local tips from the FK (Pinocchio, numpy): R^T (p - t) of tips and sub-goals, in place
-                (world, world_rows, rel, rel_rows, local_rows), (rot, trans) = self._numpy_buffers, self._base_rt
-                self.record.take(self.tables["world"], axis=1, out=world)
-                np.subtract(world_rows, trans, out=rel)
-                np.matmul(rel_rows, rot, out=local_rows)
-            subtract(self.subgoal_local, self.tip_local, out=self.error)
-        subtract(self.goal, self._end_effector, out=self.goal_error)
-
-    def sample_q(self, k: int, dof: int) -> Array:
-        """(k, dof) joint angles uniform in the joint range (dof a multiple of 6)."""
-        lo, hi = self.xp.tile(self.lower, (dof // 6,)), self.xp.tile(self.upper, (dof // 6,))
-        return lo + self.uniform((k, dof)) * (hi - lo)
-
-    def start_angles(self, k: int) -> Array:
-        """(k, N, 6) initial joint angles: uniform within ``init_noise`` of straight, clipped to the range."""
-        noise = self.cfg.init_noise
-        return maths.clip(self.xp, (self.uniform((k, self.n, 6)) * 2.0 - 1.0) * noise, *self.limits)
-
-    def end_effectors(self, q: Array) -> Array:
-        """(k, 3) end-effector positions of the configurations ``q`` (k, 6N)."""
-        return self.chain_frames_fn(q)[0][:, -1, :3, 3]
-
-    def reset(self, ids: Array | None = None, goal: Array | None = None, q: Array | None = None,
-              spheres: Array | None = None, failed: Array | None = None) -> None:
-        """Start new episodes in rows ``ids`` (all rows when None); optional fixed goal (k, 3), angles (k, N, 6),
-        obstacles (k, M, 4) in place of the random ones, failed joints (k, 6N) mask in place of the random ones."""
-        xp, n = self.xp, self.n
-        if ids is None:
-            ids = xp.arange(self.b, device=self.device)
-        k = ids.shape[0]
-        if k == 0:
-            return
-        if q is None:
-            q = self.start_angles(k)
-        self.q_cmd[ids] = q
-        self.q[ids] = q
-        if self.backend is not None:
-            self.backend.reset(q)
-        goal_q = self.task.goal_angles(self, k) if goal is None else None
-        rows = ids if k < self.b else None  # (some arms: the FK and frames of those only, their goals in one call)
-        if goal is not None:
-            self.goal[ids] = goal
-        elif rows is None:
-            self.goal[ids] = self.end_effectors(goal_q)
-        self.steps[ids] = 0
-        self.since_decision[ids] = 0
-        self.decision[ids] = True
-        self.coord_acc[ids] = 0.0
-        self.subgoal_age[ids] = 0
-        self.subgoal_streak[ids] = 0
-        self.subgoal_met[ids] = False
-        if self.random_subgoals:
-            random_subgoals.reset(self, ids)
-        self._kinematics(self.q, rows, None if rows is None else goal_q)
-        if not self.random_subgoals:  # hold the pose until the coordinator speaks
-            if self.local_subgoals:
-                self.subgoal_local[ids] = maths.to_local(self.bases[ids], self.tips[ids])
-            else:
-                self.subgoal_world[ids] = self.tips[ids]
-        self._frame_subgoals(rows)
-        cfg = self.cfg
-        if (spheres is not None or cfg.num_obstacles or self.obstacles_any or cfg.joint_failures or failed is not None
-                or self.any_failed):  # (free space with no failures: nothing to do)
-            points = None  # (the start pose's link points: to place obstacles clear of them, and to check it)
-            if spheres is None and cfg.num_obstacles:
-                points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
-            if failed is None and not cfg.joint_failures:
-                hazards.clear_failures(self, ids)
-            hazards.reset(self, ids, points, spheres, failed)
-            if self.checks:  # (the new episodes' clearances and obstacle slots)
-                if points is None:
-                    points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
-                hazards.check(self, points, count=False, rows=rows)
-        if self.progress:
-            self._measure_targets(rows)
-
-    # ------------------------------------------------------------------ step
-    def coordinator_subgoals(self, action: Array) -> Array:
-        """Sub-goals (B, N, 3) from a continuous (B, N, 3) or discrete (B,) coordinator action: world-frame, or
-        in every segment's base frame with ``subgoal_frame="base"`` (the continuous action is then given so)."""
-        base = self.cfg.subgoal_frame == "base"
-        if self.cfg.coordinator_action == "discrete":
-            action = maths.discrete_subgoals(self.tips, self.directions[action], self.fractions, self.cfg.subgoal_step)
-            if base:
-                action = maths.to_local(self.bases, action)
-        reach = self.segment_reach if base else self.reach
-        return maths.clip(self.xp, action, -reach, reach)  # targets stay inside the reach box
-
-    def _decided_subgoals(self, coordinator_action: Array | None) -> Array:
-        """The sub-goals of a decision: the coordinator's action's, or the IK oracle's (``subgoal_source="ik"``)."""
-        if self.oracle is not None:
-            return oracle.subgoals(self, self.oracle)
-        return self.coordinator_subgoals(coordinator_action)
-
-    def _apply_subgoals(self, new: Array, arms: Array | None = None) -> None:
-        """Hold the coordinator's new sub-goals (in the arms where the mask ``arms`` is set; all when None)."""
-        held = self.subgoal_local if self.local_subgoals else self.subgoal_world
-        held[...] = new if arms is None else self.xp.where(arms[:, None, None], new, held)
-        if self.progress:
-            self._frame_subgoals()
-            self._measure_targets()
-
-    def _advance(self, segment_actions: Array) -> tuple[Array, Array, Array, Array, Array]:
-        """The step's physics and task maths once the sub-goals are set: joint commands (relative to the measured
-        angles: on MuJoCo the pose lags the command, no wind-up; kinematic: q = q_cmd), the backend, FK, frames, then
-        one distance and reward for every segment's sub-goal and, in the last column, the global goal. Returns the
-        clipped actions, the (B,) unstable flags, and the (B, N + 1) distances, reached flags and rewards."""
-        cfg = self.cfg
-        action = maths.clip(self.xp, segment_actions, -1.0, 1.0)
-        if self.failures_pending:
-            hazards.activate(self)
-        self.q_cmd = maths.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
-        if self.any_failed:
-            self.q_cmd = hazards.hold_failed(self, self.q_cmd)
-        q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
-        self.q[...] = q
-        self._kinematics(q)
-        self._frame_subgoals()
-        if self.checks:
-            hazards.check(self, self.points)
-        dists = self.target_distances()
-        reached = dists < cfg.goal_tolerance
-        rewards = self._rewards(dists, reached, action)
-        if self.progress:
-            self.prev_dist = dists
-        return action, unstable, dists, reached, rewards
-
-    def _rewards(self, dists: Array, reached: Array, action: Array) -> Array:
-        """(B, N + 1) rewards: the task's target terms for every sub-goal and the goal, then its segment terms added
-        to the segments' columns."""
-        log = self.reward_log if self.log_terms else None
-        if self.checks:  # (per segment its own links, for the goal any link)
-            collision = self.xp.concat([self.segment_collision, self.collision[:, None]], axis=1)[:, -dists.shape[1]:]
-            x = terms.Inputs(dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, collision)
-            rewards = terms.total(self.target_terms, x, None, log)
-        else:  # (tuple.__new__: the hot path skips the named tuple's Python-level constructor)
-            x = _tuple_new(terms.Inputs, (dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, None))
-            rewards = terms.total(self._free_terms, x, None, log)
-        if self.segment_terms:
-            n = self.n
-            x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1))
-            segments = terms.total(self.segment_terms, x, rewards[:, :n], log)
-            rewards = self.xp.concat([segments, rewards[:, n:]], axis=1)
-        return rewards
-
-    def _bookkeeping(self, steps, since, acc, decision, success, all_reached, g_reward, unstable, collision):
-        """One step of an arm's episode and decision counters, for arrays (:meth:`step`) and Python values
-        (:meth:`step_one`) alike: returns steps, steps since the decision, whether the coordinator decides next, its
-        accumulated and paid reward (the global reward summed over its window, paid when the window closes), and
-        the termination and truncation flags."""
-        cfg = self.cfg
-        steps = steps + 1
-        terminated = self.task.terminated(success, collision)
-        truncated = (steps >= cfg.max_cycles) | unstable
-        if self.coordinated:
-            since = since + 1
-            decision = (since >= cfg.subgoal_period) | all_reached
-        acc = acc + g_reward
-        paid = acc * (decision | terminated | truncated)
-        return steps, since, decision, acc - paid, paid, terminated, truncated
-
-    def step(self, segment_actions: Array, coordinator_action: Array | None = None) -> StepResult:
-        """Advance every arm one step. Actions are already validated; values are clipped to [-1, 1]."""
-        xp, n = self.xp, self.n
-        decided = self._false
-        # (on numpy, skip the sub-goal update between decisions; a device array is never synchronised for that)
-        if self.coordinated and (coordinator_action is not None or self.oracle is not None) and (
-                xp is not np or self.decision.any()):
-            decided = self.decision
-            self._apply_subgoals(self._decided_subgoals(coordinator_action), decided)
-            self.since_decision = self.since_decision * ~decided
-        action, unstable, dists, reached, rewards = self._advance(segment_actions)
-        collision = self.collision if self.checks else self._false
-        clean = ~self.collided if self.checks else True
-        dist, success, g_reward = dists[:, -1], self.task.success(reached[:, -1], clean), rewards[:, -1]
-        sub_dist = sub_reached = s_reward = None
-        if self.subgoals:
-            sub_dist, sub_reached, s_reward = dists[:, :n], reached[:, :n], rewards[:, :n]
-            if self.random_subgoals:
-                random_subgoals.after_step(self, sub_reached)
-        all_reached = sub_reached.all(-1) if self.coordinated else None
-        (self.steps, self.since_decision, self.decision, self.coord_acc, c_reward, terminated,
-         truncated) = self._bookkeeping(self.steps, self.since_decision, self.coord_acc, self.decision, success,
-                                        all_reached, g_reward, unstable, collision)
-        return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
-                          unstable, decided, collision, self.min_clearance)
-
-    @property
-    def one_step_ok(self) -> bool:
-        """Whether :meth:`step_one` serves this engine: one arm on numpy, coordinator sub-goals, no action costs."""
-        return (self.xp is np and self.b == 1 and self.coordinated and not self.cfg.action_penalty
-                and not self.cfg.hold_penalty)
-
-    def step_one(self, segment_actions: Array, coordinator_action: Array | None = None) -> OneStep:
-        """:meth:`step` of one arm on numpy (the single env's hot path, where small array operations on (1,) counters
-        are a large part of a step): the same task maths and bookkeeping, the per-arm counters in Python scalars,
-        written back in place. Only where :attr:`one_step_ok`; the tests hold it equal to :meth:`step`."""
-        n = self.n
-        since, decided = self.since_decision.item(0), False  # (item: a Python scalar in one call)
-        if (coordinator_action is not None or self.oracle is not None) and self.decision.item(0):
-            decided, since = True, 0
-            self._apply_subgoals(self._decided_subgoals(coordinator_action))
-        unstable, dists, reached, rewards = self._advance(segment_actions)[1:]
-        (d,), (r,), (hit,) = dists.tolist(), rewards.tolist(), reached.tolist()
-        collision, clearance = (bool(self.collision[0]), float(self.min_clearance[0])) if self.checks else (False, _INF)
-        success = self.task.success(hit[n], not (self.checks and self.collided[0]))
-        unstable = bool(unstable.item(0))
-        steps, since, decision, acc, c_reward, terminated, truncated = self._bookkeeping(
-            self.steps.item(0), since, self.coord_acc.item(0), True, success, all(hit[:n]), r[n], unstable, collision)
-        self.steps[0], self.since_decision[0], self.decision[0], self.coord_acc[0] = steps, since, decision, acc
-        return OneStep(r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated, unstable, decided,
-                       decision, collision, clearance, self.failed_joints)
-
-    def target_distances(self) -> Array:
-        """(B, N + 1): every tip to its sub-goal, then the end effector to the goal ((B, 1) without sub-goals)."""
-        return maths.norm(self._errors)
-
-    def _measure_targets(self, ids: Array | None = None) -> None:
-        """The baseline of the next progress reward: distances to the targets as they are now (of arms ``ids``)."""
-        if ids is None:
-            self.prev_dist = self.target_distances()
-        else:  # (a copy: prev_dist may be the distances the last step returned)
-            self.prev_dist = self.xp.asarray(self.prev_dist, copy=True)
-            self.prev_dist[ids] = maths.norm(self._errors[ids])
-
-    # ------------------------------------------------------------------ views
-    def _take(self, table: str) -> Array:
-        """Columns ``table`` of the record (numpy's method: its function wrapper costs as much as the gather)."""
-        if self.xp is np:
-            return self.record.take(self.tables[table], axis=1)
-        return self.xp.take(self.record, self.tables[table], axis=1)
-
-    def _gather(self, table: str) -> Array:
-        out = self._take(table)
-        if out.dtype != self.obs_dtype:
-            out = out.astype(self.obs_dtype) if self.xp is np else self.xp.astype(out, self.obs_dtype)
-        return out
-
-    def _coordinator_fields(self) -> None:
-        rec, sl = self.record, self.layout.slices
-        if self.xp is np and self.b == 1:  # (one arm: two item writes)
-            rec[0, sl["acting"].start] = self.coordinated and self.decision.item(0)
-            rec[0, sl["window"].start] = self.since_decision.item(0) * (1.0 / self.cfg.subgoal_period)
-            return
-        rec[:, sl["acting"].start] = self.decision if self.coordinated else self._false
-        rec[:, sl["window"].start] = self.since_decision * (1.0 / self.cfg.subgoal_period)
-
-    def segment_observations(self) -> Array:
-        """(B, N, D) every segment's observation (layout: :class:`~segmented_arm_env.record.Record`)."""
-        return self._gather("segment").reshape(self.b, self.n, -1)
-
-    def coordinator_observations(self) -> Array:
-        """(B, 6N + 8) the coordinator's observation."""
-        self._coordinator_fields()
-        return self._gather("coordinator")
-
-    def observations(self) -> tuple[Array, Array]:
-        """Both of the above from one gather (the single env's step)."""
-        self._coordinator_fields()
-        both = self._gather("both")
-        cut = self.n * self.layout.segment.shape[1]
-        return both[:, :cut].reshape(self.b, self.n, -1), both[:, cut:]
-
-    def observations_one(self) -> tuple[np.ndarray, np.ndarray]:
-        """Arm 0's (N, D) segment and (6N + 8,) coordinator observations, fresh float32 arrays (numpy: the single env's
-        step, one gather from the record's row)."""
-        self._coordinator_fields()
-        both = self.record[0].take(self.tables["both"]).astype(self.obs_dtype)
-        cut = self.n * self.layout.segment.shape[1]
-        return both[:cut].reshape(self.n, -1), both[cut:]
-
-    def states(self) -> Array:
-        """(B, 12N + 4) the centralised state: a view of the record (copy it to keep it)."""
-        self.record[:, self.layout.slices["progress"].start] = self.steps * (1.0 / self.cfg.max_cycles)
-        return self.record[:, : self.layout.state_size]
+__all__ = ["ArmEngine", "ArmFields", "OneStep", "StepResult"]
