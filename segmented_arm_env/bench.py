@@ -25,8 +25,8 @@ def paired_medians(fns: list[Callable[[], object]], rounds: int, calls: int = 1,
                    clock: Callable[[], float] = time.perf_counter) -> list[float]:
     """Median over ``rounds`` of the mean time (s) of ``calls`` calls of each callable, timed in alternating rounds
     (``warmup``: after one untimed call each; ``sync`` after each timed batch, e.g. ``torch.cuda.synchronize``;
-    ``clock``: wall time, or e.g. ``time.thread_time``, this thread's CPU time, on a machine shared with other
-    jobs)."""
+    ``clock``: wall-clock by default, ``time.thread_time`` for this thread's CPU time, which leaves out the time
+    other processes hold the core)."""
     times: list[list[float]] = [[] for _ in fns]
     if warmup:
         for fn in fns:
