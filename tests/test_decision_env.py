@@ -65,7 +65,8 @@ def test_seeded_rollouts_match_the_engine_loops_they_replaced():
 
 def test_seeded_goal_setter_dagger_matches_the_engine_loop_it_replaced():
     """A short seeded DAgger run of the goal-setter: recorded when SubgoalEnv drove the engine in its own loop."""
-    config = recipe.ImitationConfig(rounds=2, steps=12, num_arms=8, sizes=(3,), updates=3, batch=16, teacher_rounds=2)
+    config = recipe.ImitationConfig(rounds=2, steps=12, num_arms=8, sizes=(3,), updates=3, batch=16, teacher_rounds=2,
+                                    teacher_influence=0.5)  # (the teacher's influence when it was recorded)
     torch.manual_seed(0)
     history = recipe.imitate(seed=3, config=config, log_dir=None, progress=False)["history"]
     assert [h["arm_steps"] for h in history] == [384, 768]

@@ -53,14 +53,16 @@ MIX = tuple(TASKS[k] for k in MIX_NAMES)
 class SubgoalEnv:
     """B arms driven by a frozen local policy, their sub-goals set at each arm's decisions (see the module)."""
 
-    def __init__(self, num_arms: int, num_segments: int, policy, seed: int = 0, **cfg):
+    def __init__(self, num_arms: int, num_segments: int, policy, seed: int = 0,
+                 teacher_influence: float | None = None, **cfg):
         cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, "collision_penalty": COLLISION_PENALTY,
                **cfg, "subgoal_frame": "base"}
         self.view = DecisionVecEnv(num_arms, num_segments, partial(local_actions, policy), seed=seed, **cfg)
         self.cfg = self.view.cfg
         self.b, self.n, self.policy = num_arms, num_segments, policy
         # (the teacher the shipped goal-setter was trained with: 0.5 m influence at every N)
-        self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP, influence=0.5)
+        # (the teacher's clearance influence: by default the reference's, 0.125 m per segment)
+        self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP, influence=teacher_influence)
         self.obstacles = self.cfg.obstacle_slots_exist
         self.episodes, self.successes, self.collisions = 0, 0, 0
 
@@ -112,8 +114,9 @@ class SubgoalEnv:
         return out
 
 
-def _envs(policy, sizes: tuple[int, ...], num_arms: int, seed: int, mix: tuple[dict, ...]) -> list[SubgoalEnv]:
-    return [SubgoalEnv(num_arms, n, policy, seed + 97 * i + 13 * j, **cfg)
+def _envs(policy, sizes: tuple[int, ...], num_arms: int, seed: int, mix: tuple[dict, ...],
+          teacher_influence: float | None = None) -> list[SubgoalEnv]:
+    return [SubgoalEnv(num_arms, n, policy, seed + 97 * i + 13 * j, teacher_influence, **cfg)
             for i, n in enumerate(sizes) for j, cfg in enumerate(mix)]
 
 
@@ -148,6 +151,7 @@ class ImitationConfig:
     teacher_rounds: int = 10  # the teacher's share of the arms decays from 1 to 0 over these rounds (0: none)
     near_weight: float = NEAR_WEIGHT  # the loss weight of decision states near an obstacle
     hidden: int = 128
+    teacher_influence: float | None = None  # (m) the teacher's clearance influence (None: 0.125 m per segment)
 
 
 class _Ring:
@@ -225,7 +229,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     else:
         net = sg.build(head, cfg.hidden)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
-    envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix)
+    envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix, cfg.teacher_influence)
     buffers = [_Ring(cfg.buffer, x=(e.n, sg.FEATURES), y=(e.n, 3)) for e in envs]
     writer = summary_writer(log_dir)
     history, start = [], time.time()
