@@ -125,10 +125,13 @@ def test_joint_phase_two_smoke(tiny, tmp_path):
 
 def test_subgoals_cli_smoke(tmp_path, capsys):
     code = main(["train", "subgoals", "--iterations", "1", "--env-steps", "5", "--num-envs", "4", "--sizes", "2",
-                 "--mix", "free", "--num-segments", "2", "--log-dir", str(tmp_path), "--threads", "1"])
+                 "--mix", "free", "--num-segments", "2", "--log-dir", str(tmp_path), "--threads", "1",
+                 "--teacher-influence", "0.5"])
     assert code == 0
     assert '"success_rate"' in capsys.readouterr().out
     assert (tmp_path / "subgoals_continuous.pt").is_file()
+    info = torch.load(tmp_path / "subgoals_imitation_continuous.pt", weights_only=False)["info"]
+    assert info["config"]["teacher_influence"] == 0.5
 
 
 def test_bad_goal_setter_checkpoints(tmp_path):

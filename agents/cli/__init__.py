@@ -80,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--teacher-rounds", type=NON_NEGATIVE, default=10,
                    help="subgoals: DAgger rounds over which the teacher's share of the arms decays to 0 (0: none)")
     t.add_argument("--learning-rate", type=float, default=1e-3, help="subgoals: DAgger's Adam learning rate")
+    t.add_argument("--teacher-influence", type=float, default=None, metavar="M",
+                   help="subgoals: the teacher's clearance influence (m; default 0.125 per segment)")
     t.add_argument("--near-weight", type=float, default=4.0,
                    help="subgoals: DAgger's loss weight of decisions within 0.3 m of an obstacle (1: none)")
     t.add_argument("--num-envs", type=POSITIVE, default=None,

@@ -128,7 +128,8 @@ def subgoals(args) -> int:
     if rounds:
         cfg = subgoal_recipes.ImitationConfig(rounds=rounds, num_arms=arms, sizes=sizes,
                                               teacher_rounds=args.teacher_rounds, learning_rate=args.learning_rate,
-                                              near_weight=args.near_weight)
+                                              near_weight=args.near_weight,
+                                              teacher_influence=args.teacher_influence)
         imitation = subgoal_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix, start=checkpoint)
         result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = imitation["checkpoint"]
