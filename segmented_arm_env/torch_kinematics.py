@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from . import kernels
 from .spec import NUM_JOINTS, ArmSpec, SegmentSpec
 
 
@@ -123,8 +124,6 @@ def _kernels(q: torch.Tensor):
     """The compiled kernels for ``q``'s device and dtype (CPU, float32 or float64), else None."""
     if q.device.type != "cpu" or q.dtype not in (torch.float32, torch.float64):
         return None
-    from . import kernels
-
     return kernels.compiled()
 
 

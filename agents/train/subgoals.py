@@ -60,7 +60,6 @@ class SubgoalEnv:
         self.view = DecisionVecEnv(num_arms, num_segments, partial(local_actions, policy), seed=seed, **cfg)
         self.cfg = self.view.cfg
         self.b, self.n, self.policy = num_arms, num_segments, policy
-        # (the teacher the shipped goal-setter was trained with: 0.5 m influence at every N)
         # (the teacher's clearance influence: by default the reference's, 0.125 m per segment)
         self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP, influence=teacher_influence)
         self.obstacles = self.cfg.obstacle_slots_exist
