@@ -2,6 +2,7 @@
 (blind to obstacles and failures) and the obstacle-aware scripted reference, on the same held-out episodes.
 
     python benchmarks/hazard_references.py [--segments 4 8 16] [--episodes 500] [--seed 5000] [--out DIR]
+        [--controllers default scripted avoid]
 
 Each row is ``segarm evaluate {default,scripted,avoid} --task obstacles --num-obstacles K`` or ``--task failures
 --joint-failures K`` (K = 1, 3 obstacles; 2, 6 stuck joints); the obstacle-free IK reach success under each
@@ -27,13 +28,14 @@ if __name__ == "__main__":
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=5000)
     p.add_argument("--out", default="benchmarks/hazards")
+    p.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for n in args.segments:
         for task, hazard in SCENES:
-            for checkpoint in CONTROLLERS:
+            for checkpoint in args.controllers:
                 make, env_cfg, info = reach_controller(checkpoint, n)
                 t0 = time.time()
                 r = hazard_reach(make, n, args.episodes, task, args.seed, progress=False, **hazard, **env_cfg)
@@ -52,6 +54,7 @@ if __name__ == "__main__":
           f"{100 * r['success_rate']:.1f}%", "" if r["collision_rate"] == "" else f"{100 * r['collision_rate']:.1f}%",
           r["episodes"]] for r in rows])
     command = (f"python benchmarks/hazard_references.py --segments {' '.join(map(str, args.segments))} "
-               f"--episodes {args.episodes} --seed {args.seed}")
+               f"--episodes {args.episodes} --seed {args.seed}"
+               + ("" if args.controllers == list(CONTROLLERS) else f" --controllers {' '.join(args.controllers)}"))
     (out / "hazards.md").write_text(f"{command}\n\n{table}\n")
     print(table)

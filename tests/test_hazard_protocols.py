@@ -6,11 +6,14 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 import segmented_arm_env as sae
 from agents.cli import main
 from agents.evaluation.protocols import hazard_reach, reach_controller
 from agents.evaluation.rollout import evaluate
+from agents.experts import avoid
+from agents.policies.hierarchical import avoiding
 
 
 def _json(capsys, argv: list[str]) -> dict:
@@ -64,3 +67,57 @@ def test_the_obstacle_aware_reference_avoids_what_the_blind_one_hits():
     blind, aware = results["scripted"], results["avoid"]
     assert blind["collision_rate"] >= 0.2 and aware["collision_rate"] <= 0.1
     assert aware["success_rate"] >= blind["success_rate"] + 0.15
+
+
+def _scene(n: int, seed: int):
+    scene = sae.parallel_env(num_segments=n, num_obstacles=1)
+    scene.reset(seed=seed)
+    return scene
+
+
+def test_the_avoid_plan_never_steps_into_the_safety_margin():
+    """Every bounded plan step keeps each link at least SAFETY from the obstacles (or no nearer than it was)."""
+    for seed in range(40, 60):
+        scene = _scene(4, seed)
+        planner = avoid.ClearancePlanner(scene.cfg.arm)
+        q = scene.joint_angles.copy()
+        for _ in range(25):
+            before = planner._clearance(q, scene.obstacles)
+            q = planner.plan_angles(q, scene.goal, spheres=scene.obstacles)
+            assert planner._clearance(q, scene.obstacles) >= min(avoid.SAFETY, before) - 1e-9
+
+
+def test_the_detour_lets_a_goal_near_a_sphere_be_reached():
+    """A goal closer to a sphere than the margin is still the target once the straight path clears the sphere."""
+    sphere = np.array([[0.0, 0.0, 0.0, 0.2]])
+    goal = np.array([0.3, 0.0, 0.0])  # 0.1 from the surface: inside the 0.25 margin
+    assert np.array_equal(avoid.detour(np.array([1.0, 0.0, 0.0]), goal, sphere, 0.25), goal)
+    blocked = avoid.detour(np.array([-1.0, 0.0, 0.0]), goal, sphere, 0.25)  # the path crosses the sphere
+    assert np.linalg.norm(blocked - sphere[0, :3]) > 0.2 and not np.array_equal(blocked, goal)
+
+
+def test_the_avoid_segments_track_the_planned_angles():
+    env = sae.parallel_env(num_segments=3, num_obstacles=1)
+    obs, _ = env.reset(seed=8)
+    controller = avoiding(env)
+    controller.reset()
+    obs, *_ = env.step(controller.act(obs))  # the first plan
+    plan = controller.coordinator.angles.copy()
+    obs, *_ = env.step(controller.act(obs))  # the segments move to it (a plan step is within one rate limit)
+    assert np.allclose(env.joint_angles, plan, atol=1e-9)
+    tips = avoiding(env, track="tips")
+    assert not isinstance(tips.segments, avoid.PlanTracker)
+    with pytest.raises(ValueError, match="track"):
+        avoiding(env, track="angles")
+
+
+def test_the_avoid_coordinator_relaxes_its_influence_when_stalled():
+    env = sae.parallel_env(num_segments=2, num_obstacles=1)
+    obs, _ = env.reset(seed=3)
+    coordinator = avoid.ClearanceCoordinator(env, patience=3)
+    start = coordinator.influence
+    for _ in range(4):  # the env does not move: no plan brings the end effector nearer
+        coordinator.plan(None, obs[sae.COORDINATOR])
+    assert coordinator.influence == 0.5 * start
+    coordinator.reset()
+    assert coordinator.influence == start and coordinator.angles is None

@@ -14,8 +14,8 @@ from ..evaluation.rollout import evaluate, run_episode, summary, table, video_pa
 WHAT = {"hierarchical": "shipped hierarchy: the learned goal-setter (one network sets every segment's sub-goal, in "
                         "its base frame; no IK while it acts) + the shared local policy in every segment",
         "scripted": "scripted reference: Pinocchio DLS-IK oracle coordinator + per-segment DLS tracking (no learning)",
-        "avoid": "obstacle-aware scripted reference: clearance-keeping DLS-IK oracle + per-segment DLS tracking (no "
-                 "learning)"}
+        "avoid": "obstacle-aware scripted reference: clearance-keeping DLS-IK oracle, every segment tracking its "
+                 "planned angles (no learning)"}
 
 
 def run(args) -> int:

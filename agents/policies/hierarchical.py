@@ -16,7 +16,7 @@ from segmented_arm_env import record
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
 from ..checkpoints import load_checkpoint
-from ..experts.avoid import ClearanceCoordinator
+from ..experts.avoid import ClearanceCoordinator, PlanTracker
 from ..experts.ik import DLSSegmentController, IKCoordinator
 from . import subgoals
 from .coordinators import DQNCoordinator
@@ -180,9 +180,14 @@ def scripted(env, subgoal_frame: str = "base") -> HierarchicalController:
     return ik_hierarchy(env, DLSSegmentController(env.cfg), subgoal_frame)
 
 
-def avoiding(env) -> HierarchicalController:
-    """The obstacle-aware classical reference: the clearance-keeping IK oracle (it reads the env's obstacles) + DLS
-    tracking in every segment, base-frame sub-goals (no learning)."""
+def avoiding(env, influence: float | None = None, track: str = "joints") -> HierarchicalController:
+    """The obstacle-aware classical reference (no learning): the clearance-keeping IK oracle (it reads the env's
+    obstacles; ``influence`` as in :class:`~agents.experts.avoid.ClearancePlanner`), base-frame sub-goals, and every
+    segment tracking its share of the planned angles (``track="joints"``) or, by DLS, only its tip (``"tips"``)."""
+    if track not in ("joints", "tips"):
+        raise ValueError(f"track: expected 'joints' or 'tips', got {track!r}")
     cfg = env.cfg
-    return HierarchicalController(ClearanceCoordinator(env), DLSSegmentController(cfg), cfg.num_segments, "base",
-                                  cfg.subgoal_frame, cfg.subgoal_period, cfg.goal_tolerance)
+    coordinator = ClearanceCoordinator(env, influence)
+    segments = PlanTracker(cfg, coordinator) if track == "joints" else DLSSegmentController(cfg)
+    return HierarchicalController(coordinator, segments, cfg.num_segments, "base", cfg.subgoal_frame,
+                                  cfg.subgoal_period, cfg.goal_tolerance)
