@@ -69,6 +69,14 @@ def test_the_obstacle_aware_reference_avoids_what_the_blind_one_hits():
     assert aware["success_rate"] >= blind["success_rate"] + 0.15
 
 
+def test_the_obstacle_aware_reference_reaches_past_the_spheres_at_any_size():
+    """Issue 13's reachability (>= 99% of 500 episodes, benchmarks/RESULTS.md), on a few held-out episodes."""
+    for n, k in ((4, 3), (8, 1), (16, 1)):
+        make, cfg, _ = reach_controller("avoid", n)
+        result = hazard_reach(make, n, 12, "obstacles", seed=9500, progress=False, num_obstacles=k, **cfg)
+        assert result["success_rate"] >= 11 / 12 and result["collision_rate"] <= 1 / 12, (n, k, result)
+
+
 def _scene(n: int, seed: int):
     scene = sae.parallel_env(num_segments=n, num_obstacles=1)
     scene.reset(seed=seed)
