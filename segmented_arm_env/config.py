@@ -47,6 +47,12 @@ class EnvConfig:
     progress_scale: float = 10.0  # reward_mode="progress": reward per metre of distance gained
     action_penalty: float = 0.0  # segment reward -= action_penalty * mean(action^2): move only when it pays
     hold_penalty: float = 0.0  # ... and -= hold_penalty * mean(action^2) while within tolerance: stay still there
+    # segment reward += precision_bonus * (1 - tanh(d / precision_radius)): a kernel peaking at zero error, so that the
+    # centre of the ball pays more than its edge; and -= still_penalty * mean(action^2) * the same kernel: the closer
+    # to the sub-goal, the more moving costs
+    precision_bonus: float = 0.0
+    precision_radius: float = 0.05
+    still_penalty: float = 0.0
     terminate_on_success: bool = True
     action_mode: str = "delta"
     max_joint_step: float = 0.1  # rad per env step (rate limit, and the scale of delta actions)
@@ -90,12 +96,12 @@ class EnvConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
-        for name in ("goal_tolerance", "max_joint_step", "subgoal_step"):
+        for name in ("goal_tolerance", "max_joint_step", "subgoal_step", "precision_radius"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
         for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty", "hold_penalty",
-                     "collision_penalty"):
+                     "precision_bonus", "still_penalty", "collision_penalty"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")

@@ -112,7 +112,7 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         self._both_one = (self.tables["both"], n * self.layout.segment.shape[1], (n, self.layout.segment.shape[1]))
         # whether step_one serves this engine: one arm on numpy, coordinator sub-goals, no action costs
         self.one_step_ok = (xp is np and b == 1 and self.coordinated and not config.action_penalty
-                            and not config.hold_penalty)
+                            and not config.hold_penalty and not config.precision_bonus and not config.still_penalty)
         self._chain = None
         hazards.init(self)
         self.refresh()

@@ -385,3 +385,28 @@ def test_hold_penalty_applies_only_within_tolerance():
         assert infos["segment_0"]["subgoal_reached"] is within
         expected = rewards[0] - 2.0 * float(np.mean(move**2)) * within
         assert rewards[1] == pytest.approx(expected, rel=1e-6)
+
+
+def test_precision_bonus_and_still_penalty_follow_the_kernel():
+    """precision_bonus * (1 - tanh(d / r)) is added, still_penalty * mean(a^2) * (1 - tanh(d / r)) subtracted, on the
+    segments' rewards only; the defaults leave the rewards as they were."""
+    assert sae.make_config().precision_bonus == 0.0 and sae.make_config().still_penalty == 0.0
+    for move in (np.full(6, 0.01, np.float32), np.ones(6, np.float32)):
+        out = {}
+        for cfg in ({}, {"precision_bonus": 1.5, "precision_radius": 0.1}, {"still_penalty": 3.0,
+                                                                             "precision_radius": 0.1}):
+            env = sae.parallel_env(num_segments=1, **cfg)
+            env.reset(seed=0, options={"q": np.zeros(6)})
+            _, rew, _, _, infos = env.step({COORDINATOR: env.tip_positions.astype(np.float32), "segment_0": move})
+            out[len(out)] = (rew, infos["segment_0"]["subgoal_distance"])
+        (base, d), (bonus, _), (still, _) = out[0], out[1], out[2]
+        k = 1.0 - np.tanh(d / 0.1)
+        assert bonus["segment_0"] == pytest.approx(base["segment_0"] + 1.5 * k, rel=1e-5)
+        assert still["segment_0"] == pytest.approx(base["segment_0"] - 3.0 * float(np.mean(move**2)) * k, rel=1e-5)
+        assert bonus[COORDINATOR] == still[COORDINATOR] == base[COORDINATOR]
+
+
+@pytest.mark.parametrize("bad", [{"precision_radius": 0.0}, {"precision_bonus": -1.0}, {"still_penalty": float("nan")}])
+def test_precision_settings_are_validated(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        sae.make_config(**bad)

@@ -79,6 +79,25 @@ def effort_at_target(x: Inputs) -> Array:
     return x.effort * x.reached
 
 
+def kernel(dist: Array, radius: float) -> Array:
+    """``1 - tanh(d / radius)``: 1 at zero error, falling off over ``radius``."""
+    return 1.0 - namespace(dist).tanh(dist / radius)
+
+
+def precision_term(radius: float) -> Callable[[Inputs], Array]:
+    """The precision bonus: :func:`kernel` of the distance (Isaac Lab's reach task's fine-grained term)."""
+    def precision(x: Inputs) -> Array:
+        return kernel(x.dist, radius)
+    return precision
+
+
+def still_term(radius: float) -> Callable[[Inputs], Array]:
+    """The effort weighted by :func:`kernel` of the distance: a cost of moving that grows towards the target."""
+    def effort_near_target(x: Inputs) -> Array:
+        return x.effort * kernel(x.dist, radius)
+    return effort_near_target
+
+
 def total(terms: tuple[Term, ...], x: Inputs, start: Array | None = None, log: dict | None = None) -> Array:
     """``start + sum(scale * fn(x))`` in the terms' order, leaving out terms that return None (``log``: each scaled
     term, by name)."""
@@ -124,7 +143,9 @@ class Task:
     def segment_terms(self) -> tuple[Term, ...]:
         cfg = self.cfg
         terms = (Term("action", -cfg.action_penalty, effort, "segment"),
-                 Term("hold", -cfg.hold_penalty, effort_at_target, "segment"))
+                 Term("hold", -cfg.hold_penalty, effort_at_target, "segment"),
+                 Term("precision", cfg.precision_bonus, precision_term(cfg.precision_radius), "segment"),
+                 Term("still", -cfg.still_penalty, still_term(cfg.precision_radius), "segment"))
         return tuple(t for t in terms if t.scale != 0.0)
 
     def goal_angles(self, engine, k: int) -> Array:
