@@ -114,6 +114,27 @@ def test_hold_or_reach_keeps_tips_or_draws_reachable_points():
         hold_or_reach(1.5)
 
 
+def test_hold_or_reach_in_the_base_frame():
+    """With subgoal_frame="base" the kept sub-goals are the tips in their own base frames, the others random points
+    of the segment's reach there; the world-frame draws (the same generator) are those sub-goals moved to the world."""
+    from agents.train.local import hold_or_reach
+    from segmented_arm_env import maths
+    from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+    def env(frame):
+        return LocalSegmentsVecEnv(32, num_segments=3, seed=0, coordinator=lambda e: e.fields().tips,
+                                   subgoal_frame=frame)
+
+    base, world = env("base"), env("world")
+    b = base.fields()
+    assert torch.equal(hold_or_reach(1.0)(base), b.tip_local)
+    assert torch.equal(hold_or_reach(1.0)(world), world.fields().tips)  # (both envs' generators drew alike)
+    local, moved = hold_or_reach(0.5, seed=3)(base), hold_or_reach(0.5, seed=3)(world)
+    kept = torch.isclose(local, b.tip_local).all(-1)
+    assert 0.3 < kept.float().mean() < 0.7
+    assert torch.allclose(maths.to_world(world.fields().bases, local)[~kept], moved[~kept], atol=1e-5)
+
+
 def test_cli_train_local_hold_subgoals(tmp_path, capsys):
     log_dir = tmp_path / "hold"
     assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "1", "--log-dir",

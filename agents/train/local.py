@@ -36,7 +36,9 @@ LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
 def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu"):
     """A training coordinator (``view -> (B, N, 3)`` world-frame sub-goals) like the ``hold`` evaluation: at each
     decision every segment keeps its tip where it is with probability ``hold`` (zero error: learn to stand still
-    there), else gets a random reachable point of its own (a random configuration of the segment, from its base)."""
+    there), else gets a random reachable point of its own (a random configuration of the segment, from its base).
+    In an env of ``subgoal_frame="base"`` the same sub-goals in each segment's base frame (held there: standing
+    still at zero error without the world-frame coupling of the segments below)."""
     if not 0.0 <= hold <= 1.0:
         raise ValueError(f"hold: expected a probability in [0, 1], got {hold!r}")
     generator = torch.Generator(device=device).manual_seed(seed)
@@ -44,9 +46,11 @@ def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu"):
     def coordinator(env) -> torch.Tensor:
         f = env.fields()
         b, n = f.tips.shape[:2]
-        reach = maths.to_world(f.bases, env.random_subgoals(b * n).reshape(b, n, 3))
-        keep = torch.rand((b, n, 1), generator=generator, device=reach.device) < hold
-        return torch.where(keep, f.tips, reach)
+        local = env.random_subgoals(b * n).reshape(b, n, 3)
+        keep = torch.rand((b, n, 1), generator=generator, device=local.device) < hold
+        if env.cfg.subgoal_frame == "base":
+            return torch.where(keep, f.tip_local, local)
+        return torch.where(keep, f.tips, maths.to_world(f.bases, local))
 
     coordinator.description = f"hold_or_reach(hold={hold})"  # (what the checkpoint's infos record)
     return coordinator
