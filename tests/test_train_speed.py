@@ -135,10 +135,24 @@ def test_hold_or_reach_in_the_base_frame():
     assert torch.allclose(maths.to_world(world.fields().bases, local)[~kept], moved[~kept], atol=1e-5)
 
 
+def test_hold_or_reach_top_is_the_hold_task():
+    from agents.train.local import hold_or_reach
+    from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+    env = LocalSegmentsVecEnv(16, num_segments=3, seed=0, coordinator=lambda e: e.fields().tips)
+    tips = env.fields().tips
+    out = hold_or_reach(0.0, top=True)(env)
+    assert torch.equal(out[:, :-1], tips[:, :-1]) and not torch.isclose(out[:, -1], tips[:, -1]).all(-1).any()
+    assert hold_or_reach(0.5, top=True).description == "hold_or_reach(hold=0.5, top=True)"
+
+
 def test_cli_train_local_hold_subgoals(tmp_path, capsys):
     log_dir = tmp_path / "hold"
     assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "1", "--log-dir",
                  str(log_dir), "--hold-subgoals", "0.5", "--env", "subgoal_period=40", "--threads", "1"]) == 0
+    assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "1", "--log-dir",
+                 str(tmp_path / "top"), "--hold-subgoals", "1", "--hold-top", "--threads", "1"]) == 0
+    assert load_checkpoint(tmp_path / "top" / "model_0.pt")["infos"]["subgoals"] == "hold_or_reach(hold=1.0, top=True)"
     infos = load_checkpoint(log_dir / "model_0.pt")["infos"]
     assert infos["subgoals"] == "hold_or_reach(hold=0.5)" and infos["env_cfg"]["subgoal_period"] == 40
 

@@ -125,7 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--hold-subgoals", type=float, default=None, metavar="P",
                    help="local: sub-goals like the hold task instead of the random ones (world frame, replanned at "
                         "each decision, --env subgoal_period=K): every segment keeps its tip where it is with "
-                        "probability P, else gets a random reachable point")
+                        "probability P, else gets a random reachable point (in the base frame with --env "
+                        "subgoal_frame=base)")
+    t.add_argument("--hold-top", action="store_true",
+                   help="local, with --hold-subgoals: the hold task's sub-goals (every segment but the last keeps "
+                        "its tip, the last gets a random point)")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
                         "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N; "

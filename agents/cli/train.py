@@ -104,7 +104,7 @@ def local(args) -> int:
                                 seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device,
                                 demonstrations=args.demonstrations, ppo={"algorithm": ppo} if ppo else None,
                                 coordinator=None if args.hold_subgoals is None else
-                                local_recipe.hold_or_reach(args.hold_subgoals, args.seed, args.device),
+                                local_recipe.hold_or_reach(args.hold_subgoals, args.seed, args.device, args.hold_top),
                                 **env_cfg)
     tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
     if args.demonstrations:

@@ -33,12 +33,14 @@ LOCAL_PPO = {"algorithm": {"num_learning_epochs": 2, "num_mini_batches": 8}}
 LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
 
 
-def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu"):
+def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu", top: bool = False):
     """A training coordinator (``view -> (B, N, 3)`` world-frame sub-goals) like the ``hold`` evaluation: at each
     decision every segment keeps its tip where it is with probability ``hold`` (zero error: learn to stand still
     there), else gets a random reachable point of its own (a random configuration of the segment, from its base).
     In an env of ``subgoal_frame="base"`` the same sub-goals in each segment's base frame (held there: standing
-    still at zero error without the world-frame coupling of the segments below)."""
+    still at zero error without the world-frame coupling of the segments below). ``top``: the hold task itself,
+    every segment but the last keeps its tip, the last always gets a random point (``hold`` unused): the segments
+    learn to hold world points while those below them move."""
     if not 0.0 <= hold <= 1.0:
         raise ValueError(f"hold: expected a probability in [0, 1], got {hold!r}")
     generator = torch.Generator(device=device).manual_seed(seed)
@@ -48,11 +50,15 @@ def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu"):
         b, n = f.tips.shape[:2]
         local = env.random_subgoals(b * n).reshape(b, n, 3)
         keep = torch.rand((b, n, 1), generator=generator, device=local.device) < hold
+        if top:
+            keep = torch.ones_like(keep)
+            keep[:, -1] = False
         if env.cfg.subgoal_frame == "base":
             return torch.where(keep, f.tip_local, local)
         return torch.where(keep, f.tips, maths.to_world(f.bases, local))
 
-    coordinator.description = f"hold_or_reach(hold={hold})"  # (what the checkpoint's infos record)
+    # (what the checkpoint's infos record)
+    coordinator.description = f"hold_or_reach(hold={hold}{', top=True' if top else ''})"
     return coordinator
 
 
