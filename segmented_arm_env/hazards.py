@@ -237,7 +237,6 @@ def check(engine, points: Array, count: bool = True, rows: Array | None = None) 
     r = engine.link_radius
     spheres = engine.geom_spheres if rows is None else engine.geom_spheres[rows]
     b = points.shape[0]
-    slots = engine.layout.shape.obstacle_slots and engine.subgoals
     if engine.fused:
         _store(engine, rows, count, *_fused_check(engine, points, spheres, rows))
         return
@@ -258,7 +257,7 @@ def check(engine, points: Array, count: bool = True, rows: Array | None = None) 
     collision = xp.any(segment_hit, axis=-1)
     clearance = nearest.min(-1) if xp is np else xp.min(nearest, axis=-1)
     _store(engine, rows, count, xp.concat([segment_hit, collision[:, None]], axis=1), clearance)
-    if slots:
+    if engine.layout.shape.obstacle_slots and engine.subgoals:
         _slots(engine, seg_clear, spheres, rows)
 
 

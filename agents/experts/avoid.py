@@ -93,8 +93,7 @@ class ClearancePlanner(IKPlanner):
                 null = (np.eye(len(q)) - pinv @ jac) @ push
                 dq = dq + null / max(1.0, float(np.abs(null).max()) / (PUSH_CAP * self.step))
                 dq = dq / max(1.0, float(np.abs(dq).max()) / self.step)
-                dq = self._safe(q, dq, push, spheres, min(SAFETY, clear))
-            dq = dq / max(1.0, float(np.abs(dq).max()) / self.step)
+                dq = self._safe(q, dq, push, spheres, min(SAFETY, clear))  # (within a step already)
             q = np.clip(q + dq, self.lo, self.hi)
             travelled += float(np.abs(dq).max())
             if travelled >= budget:
