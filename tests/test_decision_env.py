@@ -66,15 +66,15 @@ def test_seeded_rollouts_match_the_engine_loops_they_replaced():
 
 
 def test_seeded_goal_setter_dagger_matches_the_engine_loop_it_replaced():
-    """A short seeded DAgger run of the goal-setter: recorded when SubgoalEnv drove the engine in its own loop, and
-    re-recorded in session 10 for the teacher's safety floor, capped push and goal-aware detour (experts/avoid.py)."""
+    """A short seeded DAgger run of the goal-setter: recorded when SubgoalEnv drove the engine in its own loop (the
+    teacher is again that of the recording, avoid.TEACHER: session 10's reference changes are off for it)."""
     config = recipe.ImitationConfig(rounds=2, steps=12, num_arms=8, sizes=(3,), updates=3, batch=16, teacher_rounds=2,
                                     teacher_influence=0.5)  # (the teacher's influence when it was recorded)
     torch.manual_seed(0)
     history = recipe.imitate(seed=3, config=config, log_dir=None, progress=False)["history"]
     assert [h["arm_steps"] for h in history] == [384, 768]
-    assert history[0]["distance_to_goal"] == pytest.approx(2.0067094862, abs=1e-6)  # (the teacher acts everywhere)
+    assert history[0]["distance_to_goal"] == pytest.approx(2.0460011661, abs=1e-6)  # (the teacher acts everywhere)
     assert [h["success_3_2"] for h in history] == [0.0, 1.0]
-    assert history[0]["loss"] == pytest.approx(0.3617339333, rel=1e-5)
-    assert history[1]["loss"] == pytest.approx(0.3094596763, rel=1e-5)
-    assert history[1]["distance_to_goal"] == pytest.approx(1.4034073651, rel=1e-5)
+    assert history[0]["loss"] == pytest.approx(0.3263184031, rel=1e-5)
+    assert history[1]["loss"] == pytest.approx(0.3083425065, rel=1e-5)
+    assert history[1]["distance_to_goal"] == pytest.approx(1.3333142549, rel=1e-5)

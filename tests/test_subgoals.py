@@ -21,7 +21,8 @@ from segmented_arm_env.multiagent import COORDINATOR
 def tiny(tmp_path_factory):
     """A goal-setter imitated for one short round, then each head fine-tuned by RL for a few steps."""
     out = tmp_path_factory.mktemp("subgoals")
-    cfg = train.ImitationConfig(rounds=2, steps=8, num_arms=8, updates=5, sizes=(3,), teacher_rounds=1)
+    cfg = train.ImitationConfig(rounds=2, steps=8, num_arms=8, updates=5, sizes=(3,), teacher_rounds=1,
+                                final_learning_rate=1e-4, clearance_weight=1.0)
     first = train.imitate(config=cfg, log_dir=str(out), progress=False)
     rl = train.RLConfig(env_steps=40, num_arms=8, sizes=(3,), warmup=10, batch=16, log_every=20)
     paths = {head: train.reinforce(first["checkpoint"], config=rl, log_dir=str(out), progress=False, head=head)
@@ -30,12 +31,31 @@ def tiny(tmp_path_factory):
 
 
 def test_training_loops_write_loadable_checkpoints(tiny):
-    assert len(tiny["imitation"]["history"]) == 2
+    history = tiny["imitation"]["history"]
+    assert len(history) == 2
+    assert [row["learning_rate"] for row in history] == pytest.approx([1e-3, 1e-4])  # the cosine decay's two ends
     for head in ("continuous", "dqn"):
         data = load_checkpoint(tiny[head]["checkpoint"], "hierarchical")
         assert data["kind"] == "subgoals" and data["head"] == head
         assert "RL" in data["info"]["trained_by"]
         assert tiny[head]["history"] and tiny[head]["history"][-1]["updates"] > 0
+
+
+def test_clearance_loss_penalises_sub_goals_nearer_the_sphere_than_the_teachers():
+    """DAgger's optional clearance term: zero for the teacher's own sub-goals and for moving away from the sphere,
+    ((d / MAX_STEP) ** 2) per segment for moving d toward it from where the teacher keeps the tip."""
+    env = train.SubgoalEnv(4, 3, None, 1, **train.TASKS["obstacles"])
+    x, label = env.features(), torch.zeros(4, 3, 3)
+    centre = x[..., sg.SLOTS_AT : sg.SLOTS_AT + 3]  # (the nearest sphere's centre from every tip)
+    toward = 0.1 * centre / centre.norm(dim=-1, keepdim=True)
+    assert torch.allclose(train._closer(x, toward, label), torch.full((4,), 3 * (0.1 / sg.MAX_STEP) ** 2))
+    assert float(train._closer(x, -toward, label).abs().max()) == 0.0
+    assert float(train._closer(x, label, label).abs().max()) == 0.0
+    gap = centre.norm(dim=-1) - x[..., sg.SLOTS_AT + 6]  # each tip's gap to the sphere; counted from 0.05 m nearer:
+    within = train._closer(x[:1, :1], toward[:1, :1], label[:1, :1], within=float(gap[0, 0]) - 0.05)
+    assert float(within) == pytest.approx((0.05 / sg.MAX_STEP) ** 2, rel=1e-4)
+    free = train.SubgoalEnv(2, 3, None, 1)  # no obstacle slots filled: nothing to keep clear of
+    assert float(train._closer(free.features(), toward[:2], label[:2]).abs().max()) == 0.0
 
 
 @pytest.mark.parametrize("n", [1, 3, 7])

@@ -80,10 +80,18 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--teacher-rounds", type=NON_NEGATIVE, default=10,
                    help="subgoals: DAgger rounds over which the teacher's share of the arms decays to 0 (0: none)")
     t.add_argument("--learning-rate", type=float, default=1e-3, help="subgoals: DAgger's Adam learning rate")
+    t.add_argument("--final-learning-rate", type=float, default=None, metavar="LR",
+                   help="subgoals: decay DAgger's learning rate to this over the rounds (cosine; default: fixed)")
+    t.add_argument("--updates", type=POSITIVE, default=200, help="subgoals: DAgger's gradient steps per round")
     t.add_argument("--teacher-influence", type=float, default=None, metavar="M",
                    help="subgoals: the teacher's clearance influence (m; default 0.125 per segment)")
     t.add_argument("--near-weight", type=float, default=4.0,
                    help="subgoals: DAgger's loss weight of decisions within 0.3 m of an obstacle (1: none)")
+    t.add_argument("--clearance-weight", type=float, default=0.0,
+                   help="subgoals: DAgger's loss weight on sub-goals nearer an obstacle than the teacher's (0: none)")
+    t.add_argument("--clearance-within", type=float, default=0.2, metavar="M",
+                   help="subgoals: the clearance loss counts where the teacher's sub-goal is within M of a surface "
+                        "(default 0.2; inf: everywhere)")
     t.add_argument("--num-envs", type=POSITIVE, default=None,
                    help="arms simulated at once (local 256, coordinator 128, flat, mappo, ippo 512)")
     t.add_argument("--num-segments", type=POSITIVE, default=4)

@@ -128,7 +128,9 @@ def subgoals(args) -> int:
     if rounds:
         cfg = subgoal_recipes.ImitationConfig(rounds=rounds, num_arms=arms, sizes=sizes,
                                               teacher_rounds=args.teacher_rounds, learning_rate=args.learning_rate,
-                                              near_weight=args.near_weight,
+                                              final_learning_rate=args.final_learning_rate, updates=args.updates,
+                                              near_weight=args.near_weight, clearance_weight=args.clearance_weight,
+                                              clearance_within=args.clearance_within,
                                               teacher_influence=args.teacher_influence)
         imitation = subgoal_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix, start=checkpoint)
         result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}

@@ -22,17 +22,18 @@ from segmented_arm_env.record import SEGMENT_FIELDS
 from .ik import DLSSegmentController, IKCoordinator, IKPlanner
 
 
-def detour(ee: np.ndarray, goal: np.ndarray, spheres: np.ndarray, margin: float) -> np.ndarray:
+def detour(ee: np.ndarray, goal: np.ndarray, spheres: np.ndarray, margin: float, goal_aware: bool = True
+           ) -> np.ndarray:
     """The goal, or, when the segment ee -> goal crosses a sphere grown by ``margin``, the point beside the first
-    such sphere (on its grown surface, on the side the segment passes closest). A sphere grows by less where the
-    goal itself is nearer to it than ``margin`` (else the goal would stay behind its own detour)."""
+    such sphere (on its grown surface, on the side the segment passes closest). With ``goal_aware``, a sphere grows
+    by less where the goal itself is nearer to it than ``margin`` (else the goal would stay behind its own detour)."""
     d = goal - ee
     length = float(np.linalg.norm(d))
     if length < 1e-9 or not len(spheres):
         return goal
     u = d / length
-    grown = spheres[:, 3] + np.clip(0.9 * (np.linalg.norm(goal - spheres[:, :3], axis=1) - spheres[:, 3]), 0.0,
-                                    margin)
+    grown = spheres[:, 3] + (np.clip(0.9 * (np.linalg.norm(goal - spheres[:, :3], axis=1) - spheres[:, 3]), 0.0,
+                                     margin) if goal_aware else margin)
     along = np.clip((spheres[:, :3] - ee) @ u, 0.0, length)
     closest = ee + along[:, None] * u
     gap = np.linalg.norm(closest - spheres[:, :3], axis=1) - grown
@@ -51,14 +52,23 @@ def detour(ee: np.ndarray, goal: np.ndarray, spheres: np.ndarray, margin: float)
 INFLUENCE_PER_SEGMENT = 0.125  # m: the clearance within which links are pushed away, per segment (0.5 m at N = 4)
 PUSH_CAP = 2.0  # the null-space push moves the joints at most this many task steps
 SAFETY = 0.03  # m: no plan step brings a link nearer than this to an obstacle (unless it is already)
+# the goal-setter's teacher: uncapped push, no floor, the full detour margin. Those three keep the reference's own arm,
+# which follows the plan's angles, clear; a student imitating through the tip-tracking local policy learnt worse
+# from them (benchmarks/RESULTS.md, session 11): the stronger push gives its imitation errors more room
+TEACHER = {"push_cap": None, "safety": None, "goal_aware": False}
 
 
 class ClearancePlanner(IKPlanner):
-    """DLS IK with a null-space clearance term (see the module); ``plan_angles`` also takes the obstacles."""
+    """DLS IK with a null-space clearance term (see the module); ``plan_angles`` also takes the obstacles.
+    ``push_cap`` (task steps; None: uncapped), ``safety`` (m; None: no floor) and ``goal_aware`` (the detour's margin
+    near the goal) are the reference's defaults; the goal-setter's teacher turns them off (:data:`TEACHER`)."""
 
     def __init__(self, arm: ArmSpec, max_step: float = 0.1, influence: float | None = None, margin: float = 0.25,
-                 gain: float = 16.0, damping: float = 0.05, iters: int = 60, step: float = 0.05):
+                 gain: float = 16.0, damping: float = 0.05, iters: int = 60, step: float = 0.05,
+                 push_cap: float | None = PUSH_CAP, safety: float | None = SAFETY, goal_aware: bool = True):
         super().__init__(arm, max_step)
+        self.push_cap, self.safety, self.goal_aware = (
+            float("inf") if push_cap is None else push_cap, safety, goal_aware)
         if influence is None:  # (grows with the chain: the segments' tracking strays further from a longer plan)
             influence = INFLUENCE_PER_SEGMENT * arm.num_segments
         self.influence, self.margin, self.gain, self.damping, self.iters, self.step = (
@@ -70,7 +80,7 @@ class ClearancePlanner(IKPlanner):
     def plan_angles(self, q: np.ndarray, goal: np.ndarray, max_step: float | None = None,
                     spheres: np.ndarray | None = None, influence: float | None = None) -> np.ndarray:
         """Angles a bounded step from ``q`` along the flow (see the module); ``influence`` overrides the planner's.
-        A step that would bring a link nearer than ``SAFETY`` to an obstacle (and nearer than it was) is shortened,
+        A step that would bring a link nearer than ``safety`` to an obstacle (and nearer than it was) is shortened,
         or replaced by a step of the push alone, unprojected (:meth:`_safe`)."""
         kin: ArmKinematics = self.kin
         model, data = kin.model, kin.data
@@ -86,14 +96,15 @@ class ClearancePlanner(IKPlanner):
                 break
             jac = pin.getFrameJacobian(model, data, kin.ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
             pinv = jac.T @ np.linalg.inv(jac @ jac.T + self.damping**2 * np.eye(3))
-            dq = pinv @ (detour(ee, goal, spheres, self.margin) - ee)
+            dq = pinv @ (detour(ee, goal, spheres, self.margin, self.goal_aware) - ee)
             dq = dq / max(1.0, float(np.abs(dq).max()) / self.step)
-            if len(spheres):  # (at most PUSH_CAP task steps: a link that cannot get clearer must not swamp the task)
+            if len(spheres):  # (at most push_cap task steps: a link that cannot get clearer must not swamp the task)
                 clear, push = self._push(model, data, spheres, influence)
                 null = (np.eye(len(q)) - pinv @ jac) @ push
-                dq = dq + null / max(1.0, float(np.abs(null).max()) / (PUSH_CAP * self.step))
+                dq = dq + null / max(1.0, float(np.abs(null).max()) / (self.push_cap * self.step))
                 dq = dq / max(1.0, float(np.abs(dq).max()) / self.step)
-                dq = self._safe(q, dq, push, spheres, min(SAFETY, clear))  # (within a step already)
+                if self.safety is not None:
+                    dq = self._safe(q, dq, push, spheres, min(self.safety, clear))  # (within a step already)
             q = np.clip(q + dq, self.lo, self.hi)
             travelled += float(np.abs(dq).max())
             if travelled >= budget:

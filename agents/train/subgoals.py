@@ -34,7 +34,7 @@ from segmented_arm_env.tasks import task_class
 
 from ..checkpoints import actor, local_part, resolve
 from ..curves import summary_writer
-from ..experts.avoid import ClearancePlanner
+from ..experts.avoid import TEACHER, ClearancePlanner
 from ..policies import subgoals as sg
 from ..policies.local import local_actions
 from . import local as local_recipe
@@ -60,8 +60,9 @@ class SubgoalEnv:
         self.view = DecisionVecEnv(num_arms, num_segments, partial(local_actions, policy), seed=seed, **cfg)
         self.cfg = self.view.cfg
         self.b, self.n, self.policy = num_arms, num_segments, policy
-        # (the teacher's clearance influence: by default the reference's, 0.125 m per segment)
-        self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP, influence=teacher_influence)
+        # (the teacher's clearance influence: by default the reference's, 0.125 m per segment; its other settings:
+        # avoid.TEACHER)
+        self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP, influence=teacher_influence, **TEACHER)
         self.obstacles = self.cfg.obstacle_slots_exist
         self.episodes, self.successes, self.collisions = 0, 0, 0
 
@@ -146,9 +147,12 @@ class ImitationConfig:
     updates: int = 200  # gradient steps per round
     batch: int = 256
     learning_rate: float = 1e-3
+    final_learning_rate: float | None = None  # cosine decay of the learning rate to this over the rounds (None: fixed)
     buffer: int = 60_000  # decision states kept per env
     teacher_rounds: int = 10  # the teacher's share of the arms decays from 1 to 0 over these rounds (0: none)
     near_weight: float = NEAR_WEIGHT  # the loss weight of decision states near an obstacle
+    clearance_weight: float = 0.0  # the weight of a loss on sub-goals nearer an obstacle than the teacher's (0: none)
+    clearance_within: float = 0.2  # (m) ... within this of its surface (see _closer)
     hidden: int = 128
     teacher_influence: float | None = None  # (m) the teacher's clearance influence (None: 0.125 m per segment)
 
@@ -209,6 +213,27 @@ def _weights(x: torch.Tensor, weight: float = NEAR_WEIGHT) -> torch.Tensor:
     return 1.0 + (weight - 1.0) * near.float()
 
 
+def _cosine(start: float, end: float, r: int, rounds: int) -> float:
+    """Round ``r``'s learning rate of a cosine decay from ``start`` (first round) to ``end`` (last round)."""
+    return float(end + 0.5 * (start - end) * (1.0 + np.cos(np.pi * r / max(rounds - 1, 1))))
+
+
+def _closer(x: torch.Tensor, disp: torch.Tensor, label: torch.Tensor, within: float = float("inf")) -> torch.Tensor:
+    """(B,) how much nearer to the obstacles the sub-goals ``tip + disp`` are than the teacher's ``tip + label``
+    (B, N, 3): the sum over segments of the mean over present slots of ``relu(gap(label) - gap(disp)) / MAX_STEP``
+    squared, where ``gap`` is a sub-goal's distance to a sphere's surface (the slots hold each centre from the
+    segment's tip) and ``gap(label)`` counts as at most ``within``: farther out, nearer than the teacher is no
+    fault. Summed, not averaged, over the segments: one segment's sub-goal in the sphere is a collision."""
+    slots = x[..., sg.SLOTS_AT:].reshape(*x.shape[:2], sg.OBSTACLE_SLOTS, sg.SLOT)
+    centre, radius, present = slots[..., :3], slots[..., 6], slots[..., -1]
+
+    def gap(d: torch.Tensor) -> torch.Tensor:
+        return (d[:, :, None] - centre).norm(dim=-1) - radius
+
+    worse = (gap(label).clamp(max=within) - gap(disp)).clamp(min=0.0) / sg.MAX_STEP
+    return ((present * worse**2).sum(2) / present.sum(2).clamp(min=1.0)).sum(1)
+
+
 def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | None = None,
             log_dir: str | None = "runs/subgoals", progress: bool = True, head: str = "continuous",
             mix: tuple[dict, ...] = MIX, save_every: int | None = None, start: str | Path | None = None) -> dict:
@@ -249,6 +274,9 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
                     with torch.no_grad():
                         disp[ids] = torch.where(teacher[:, None, None], y, sg.displacement(net, x))
                 env.step(disp)
+        if cfg.final_learning_rate is not None:
+            for group in optim.param_groups:
+                group["lr"] = _cosine(cfg.learning_rate, cfg.final_learning_rate, r, cfg.rounds)
         losses = []
         for _ in range(cfg.updates):
             loss = 0.0
@@ -256,7 +284,11 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
                 x, y = buf.sample(cfg.batch, gen)
                 w = _weights(x, cfg.near_weight)
                 if head == "continuous":
-                    loss = loss + (w * ((net(x) - y / sg.MAX_STEP) ** 2).mean((1, 2))).mean()
+                    out = net(x)
+                    per = ((out - y / sg.MAX_STEP) ** 2).mean((1, 2))
+                    if cfg.clearance_weight:
+                        per = per + cfg.clearance_weight * _closer(x, sg.MAX_STEP * out, y, cfg.clearance_within)
+                    loss = loss + (w * per).mean()
                 else:
                     loss = loss + _margin_loss(net(x), _bins(y), MARGIN, w)
             optim.zero_grad()
@@ -265,6 +297,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
             losses.append(float(loss.detach()) / len(buffers))
         arm_steps = (r + 1) * cfg.steps * sum(e.b for e in envs)
         row = {"round": r, "arm_steps": arm_steps, "teacher_share": share, "loss": float(np.mean(losses)),
+               "learning_rate": optim.param_groups[0]["lr"],
                "distance_to_goal": _distance(envs), **_rates(envs, len(mix))}
         history.append(row)
         _log(writer, "subgoals", row, arm_steps)
