@@ -53,6 +53,10 @@ class EnvConfig:
     precision_bonus: float = 0.0
     precision_radius: float = 0.05
     still_penalty: float = 0.0
+    # segment reward -= limit_penalty * mean(((|u| - limit_margin)^+ / (1 - limit_margin))^2), u each joint angle
+    # scaled to [-1, 1] over its range: a soft barrier that keeps the joints off their limits
+    limit_penalty: float = 0.0
+    limit_margin: float = 0.8
     terminate_on_success: bool = True
     action_mode: str = "delta"
     max_joint_step: float = 0.1  # rad per env step (rate limit, and the scale of delta actions)
@@ -101,10 +105,12 @@ class EnvConfig:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
         for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty", "hold_penalty",
-                     "precision_bonus", "still_penalty", "collision_penalty"):
+                     "precision_bonus", "still_penalty", "limit_penalty", "collision_penalty"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+        if not (isinstance(self.limit_margin, (int, float)) and 0 <= self.limit_margin < 1):
+            raise ValueError(f"limit_margin: expected a number in [0, 1), got {self.limit_margin!r}")
         for name in ("terminate_on_collision", "self_collision", "observe_failures"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")

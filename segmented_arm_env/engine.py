@@ -73,6 +73,7 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         lo, hi = arm.segment.lower, arm.segment.upper
         uniform = bool(np.all(lo == lo[0]) and np.all(hi == hi[0]))
         self.limits = (float(lo[0]), float(hi[0])) if uniform else (self.lower, self.upper)
+        self.q_centre, self.q_half = (self.upper + self.lower) / 2, (self.upper - self.lower) / 2  # (limit_penalty)
         self.layout = record_layout(*Shape.of(config))
         # every observation as a gather from the record ("world": tips and world sub-goals, for one transform)
         self.tables = {name: self.asarray(table, dtype=xp.int64) for name, table in (
@@ -112,7 +113,8 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         self._both_one = (self.tables["both"], n * self.layout.segment.shape[1], (n, self.layout.segment.shape[1]))
         # whether step_one serves this engine: one arm on numpy, coordinator sub-goals, no action costs
         self.one_step_ok = (xp is np and b == 1 and self.coordinated and not config.action_penalty
-                            and not config.hold_penalty and not config.precision_bonus and not config.still_penalty)
+                            and not config.hold_penalty and not config.precision_bonus and not config.still_penalty
+                            and not config.limit_penalty)
         self._chain = None
         hazards.init(self)
         self.refresh()

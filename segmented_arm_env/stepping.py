@@ -109,7 +109,9 @@ class Stepping:
             rewards = terms.total(self._free_terms, x, None, log)
         if self.segment_terms:
             n = self.n
-            x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1))
+            joints = (self.q - self.q_centre) / self.q_half if self.cfg.limit_penalty else None
+            x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1),
+                             None, joints)
             segments = terms.total(self.segment_terms, x, rewards[:, :n], log)
             rewards = self.xp.concat([segments, rewards[:, n:]], axis=1)
         return rewards

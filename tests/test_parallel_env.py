@@ -406,7 +406,26 @@ def test_precision_bonus_and_still_penalty_follow_the_kernel():
         assert bonus[COORDINATOR] == still[COORDINATOR] == base[COORDINATOR]
 
 
-@pytest.mark.parametrize("bad", [{"precision_radius": 0.0}, {"precision_bonus": -1.0}, {"still_penalty": float("nan")}])
+def test_limit_penalty_is_a_soft_barrier_at_the_joint_limits():
+    """limit_penalty * mean(((|u| - margin)^+ / (1 - margin))^2) is subtracted from the segments' rewards only, u the
+    angles scaled to [-1, 1] over their ranges (after the step); 0 by default and inside the margin."""
+    assert sae.make_config().limit_penalty == 0.0
+    q = np.array([1.5, -1.5, 0.0, 0.5, 1.2, -1.4])
+    u = (q + 0.01 * np.sign(q)) / (np.pi / 2)  # (a delta action of 0.1 moves each joint 0.01 away from zero)
+    out = []
+    for cfg in ({}, {"limit_penalty": 2.0, "limit_margin": 0.5}):
+        env = sae.parallel_env(num_segments=2, **cfg)
+        env.reset(seed=0, options={"q": np.r_[q, np.zeros(6)]})
+        move = {f"segment_{i}": (0.1 * np.sign(q) * (1 - i)).astype(np.float32) for i in range(2)}
+        out.append(env.step({COORDINATOR: env.tip_positions.astype(np.float32), **move})[1])
+    over = np.clip((np.abs(u) - 0.5) / 0.5, 0, None)
+    assert out[1]["segment_0"] == pytest.approx(out[0]["segment_0"] - 2.0 * float(np.mean(over**2)), rel=1e-5)
+    assert out[1]["segment_1"] == pytest.approx(out[0]["segment_1"])  # (all joints at 0: inside the margin)
+    assert out[1][COORDINATOR] == out[0][COORDINATOR]
+
+
+@pytest.mark.parametrize("bad", [{"precision_radius": 0.0}, {"precision_bonus": -1.0}, {"still_penalty": float("nan")},
+                                 {"limit_penalty": -1.0}, {"limit_margin": 1.0}])
 def test_precision_settings_are_validated(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         sae.make_config(**bad)

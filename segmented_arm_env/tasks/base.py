@@ -14,7 +14,9 @@ Array = Any
 class Inputs(NamedTuple):
     """What a reward term sees: distances (B, T) to the targets and whether each is reached, the distances of the
     step before (progress rewards; None where unknown), the goal tolerance, each segment's effort
-    ``mean(action^2)`` (B, N) (segment terms only), and the collisions (None while nothing is checked). Target
+    ``mean(action^2)`` (B, N) (segment terms only), the collisions (None while nothing is checked), and the joint
+    angles (B, N, 6) as fractions of their half-range about its centre, -1 and 1 at the limits (segment terms only,
+    None unless a term needs them). Target
     terms get T = N + 1 columns: every segment's sub-goal, then the global goal (T = 1 without sub-goals); segment
     terms the first N."""
 
@@ -24,6 +26,7 @@ class Inputs(NamedTuple):
     tolerance: float
     effort: Array | None = None
     collision: Array | None = None  # (B, T): a collision this step (a segment's own links; any for the goal)
+    joints: Array | None = None  # (B, N, 6): the angles scaled to [-1, 1] over their ranges
 
 
 class Term(NamedTuple):
@@ -98,6 +101,16 @@ def still_term(radius: float) -> Callable[[Inputs], Array]:
     return effort_near_target
 
 
+def limit_term(margin: float) -> Callable[[Inputs], Array]:
+    """A soft barrier at the joint limits: ``mean(((|u| - margin)^+ / (1 - margin))^2)`` over the segment's joints,
+    ``u`` each angle scaled to [-1, 1] over its range: 0 inside ``margin``, 1 with every joint at a limit."""
+    def near_limits(x: Inputs) -> Array:
+        over = (abs(x.joints) - margin) / (1.0 - margin)
+        over = over * (over > 0)
+        return (over * over).mean(-1)
+    return near_limits
+
+
 def total(terms: tuple[Term, ...], x: Inputs, start: Array | None = None, log: dict | None = None) -> Array:
     """``start + sum(scale * fn(x))`` in the terms' order, leaving out terms that return None (``log``: each scaled
     term, by name)."""
@@ -145,7 +158,8 @@ class Task:
         terms = (Term("action", -cfg.action_penalty, effort, "segment"),
                  Term("hold", -cfg.hold_penalty, effort_at_target, "segment"),
                  Term("precision", cfg.precision_bonus, precision_term(cfg.precision_radius), "segment"),
-                 Term("still", -cfg.still_penalty, still_term(cfg.precision_radius), "segment"))
+                 Term("still", -cfg.still_penalty, still_term(cfg.precision_radius), "segment"),
+                 Term("limits", -cfg.limit_penalty, limit_term(cfg.limit_margin), "segment"))
         return tuple(t for t in terms if t.scale != 0.0)
 
     def goal_angles(self, engine, k: int) -> Array:
