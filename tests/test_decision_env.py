@@ -59,10 +59,10 @@ def test_seeded_rollouts_match_the_engine_loops_they_replaced():
     assert fabrik["success_rate"] == 0.75 and fabrik["mean_steps"] == 30.0
     assert fabrik["mean_final_error"] == pytest.approx(0.2377421111, abs=1e-7)
     # (the shipped goal-setter: checked against the engine loop with the session-8 network, 32.625 steps and
-    # 0.0337079875 m; re-recorded through the view for the network shipped since)
+    # 0.0337079875 m; re-recorded through the view for each network shipped since, session 11 the last)
     learned = evaluate_batched("default", num_arms=8, seed=1, num_segments=3)
-    assert learned["success_rate"] == 1.0 and learned["mean_steps"] == 36.0
-    assert learned["mean_final_error"] == pytest.approx(0.0313417688, abs=1e-7)
+    assert learned["success_rate"] == 1.0 and learned["mean_steps"] == 30.125
+    assert learned["mean_final_error"] == pytest.approx(0.0358192436, abs=1e-7)
 
 
 def test_seeded_goal_setter_dagger_matches_the_engine_loop_it_replaced():

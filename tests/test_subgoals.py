@@ -58,6 +58,16 @@ def test_clearance_loss_penalises_sub_goals_nearer_the_sphere_than_the_teachers(
     assert float(train._closer(free.features(), toward[:2], label[:2]).abs().max()) == 0.0
 
 
+@pytest.mark.parametrize("bad", [{"clearance_weight": -1.0}, {"clearance_weight": float("nan")},
+                                 {"clearance_within": 0.0}])
+def test_imitation_settings_are_validated(bad):
+    with pytest.raises(ValueError, match="clearance"):
+        train.imitate(config=train.ImitationConfig(rounds=1, **bad), log_dir=None, progress=False)
+    with pytest.raises(ValueError, match="continuous head"):
+        train.imitate(config=train.ImitationConfig(rounds=1, clearance_weight=1.0), log_dir=None, progress=False,
+                      head="dqn")
+
+
 @pytest.mark.parametrize("n", [1, 3, 7])
 def test_one_network_for_every_n(tiny, n):
     """Shared per-segment heads and pooling: the same weights run on any N, with bounded displacements."""

@@ -89,9 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="subgoals: DAgger's loss weight of decisions within 0.3 m of an obstacle (1: none)")
     t.add_argument("--clearance-weight", type=float, default=0.0,
                    help="subgoals: DAgger's loss weight on sub-goals nearer an obstacle than the teacher's (0: none)")
-    t.add_argument("--clearance-within", type=float, default=0.2, metavar="M",
+    t.add_argument("--clearance-within", type=float, default=float("inf"), metavar="M",
                    help="subgoals: the clearance loss counts where the teacher's sub-goal is within M of a surface "
-                        "(default 0.2; inf: everywhere)")
+                        "(default inf: everywhere)")
     t.add_argument("--num-envs", type=POSITIVE, default=None,
                    help="arms simulated at once (local 256, coordinator 128, flat, mappo, ippo 512)")
     t.add_argument("--num-segments", type=POSITIVE, default=4)

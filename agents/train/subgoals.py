@@ -152,7 +152,7 @@ class ImitationConfig:
     teacher_rounds: int = 10  # the teacher's share of the arms decays from 1 to 0 over these rounds (0: none)
     near_weight: float = NEAR_WEIGHT  # the loss weight of decision states near an obstacle
     clearance_weight: float = 0.0  # the weight of a loss on sub-goals nearer an obstacle than the teacher's (0: none)
-    clearance_within: float = 0.2  # (m) ... within this of its surface (see _closer)
+    clearance_within: float = float("inf")  # (m) that loss counts where the teacher's sub-goal is this near a surface
     hidden: int = 128
     teacher_influence: float | None = None  # (m) the teacher's clearance influence (None: 0.125 m per segment)
 
@@ -244,6 +244,11 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     obstacle weigh ``NEAR_WEIGHT`` times more in the loss (a small imitation error there is a collision).
     Returns the checkpoint path and per-round success rates; TensorBoard's x axis is arm-steps."""
     cfg = config or ImitationConfig()
+    if not cfg.clearance_weight >= 0.0 or not cfg.clearance_within > 0.0:
+        raise ValueError(f"clearance_weight, clearance_within: expected >= 0 and > 0, got {cfg.clearance_weight!r}, "
+                         f"{cfg.clearance_within!r}")
+    if cfg.clearance_weight and head != "continuous":
+        raise ValueError("clearance_weight: the clearance loss is for the continuous head, not the DQN's")
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     policy = actor(local_part(local))[0]
