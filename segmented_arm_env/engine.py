@@ -111,10 +111,8 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         sl = self.layout.slices
         self._window_columns = (sl["acting"].start, sl["window"].start, 1.0 / config.subgoal_period)
         self._both_one = (self.tables["both"], n * self.layout.segment.shape[1], (n, self.layout.segment.shape[1]))
-        # whether step_one serves this engine: one arm on numpy, coordinator sub-goals, no action costs
-        self.one_step_ok = (xp is np and b == 1 and self.coordinated and not config.action_penalty
-                            and not config.hold_penalty and not config.precision_bonus and not config.still_penalty
-                            and not config.limit_penalty)
+        # whether step_one serves this engine: one arm on numpy, coordinator sub-goals, no segment reward terms
+        self.one_step_ok = xp is np and b == 1 and self.coordinated and not self.segment_terms
         self._chain = None
         hazards.init(self)
         self.refresh()

@@ -161,8 +161,8 @@ class Stepping:
     def step_one(self, segment_actions: Array, coordinator_action: Array | None = None) -> OneStep:
         """:meth:`step` of one arm on numpy (the single env's hot path, where small array operations on (1,) counters
         are a large part of a step): the same task maths and bookkeeping, the per-arm counters in Python scalars,
-        written back in place. Only where :attr:`one_step_ok` (one arm on numpy, coordinator sub-goals, no action
-        costs); the tests hold it equal to :meth:`step`."""
+        written back in place. Only where :attr:`one_step_ok` (one arm on numpy, coordinator sub-goals, no segment
+        reward terms); the tests hold it equal to :meth:`step`."""
         n = self.n
         since, decided = self.since_decision.item(0), False  # (item: a Python scalar in one call)
         if (coordinator_action is not None or self.oracle is not None) and self.decision.item(0):

@@ -191,9 +191,4 @@ class PlanTracker(DLSSegmentController):
         if plan is None:
             return super().act_batch(obs)
         q = obs[:, SEGMENT_FIELDS["q"]].astype(float)
-        target = plan.reshape(q.shape)
-        cfg = self.cfg
-        if cfg.action_mode == "absolute":
-            lo, hi = cfg.arm.segment.lower, cfg.arm.segment.upper
-            return (2 * (target - lo) / (hi - lo) - 1).astype(np.float32)
-        return np.clip((target - q) / cfg.max_joint_step, -1.0, 1.0).astype(np.float32)
+        return self.action(q, plan.reshape(q.shape) - q)

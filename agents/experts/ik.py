@@ -120,7 +120,11 @@ class DLSSegmentController:
 
     def act_one(self, obs: np.ndarray) -> np.ndarray:
         q, err = obs[SEGMENT_FIELDS["q"]].astype(float), obs[SEGMENT_FIELDS["error"]].astype(float)
-        dq = self.gain * dls_step(self.kin.jacobian(q), err, self.damping)
+        return self.action(q, self.gain * dls_step(self.kin.jacobian(q), err, self.damping))
+
+    def action(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The segment action (..., 6) that moves the angles ``q`` by ``dq`` (within the limits and the rate limit)
+        in the env's ``action_mode``."""
         if self.cfg.action_mode == "absolute":
             lo, hi = self.cfg.arm.segment.lower, self.cfg.arm.segment.upper
             target = np.clip(q + dq, lo, hi)
