@@ -1,6 +1,8 @@
 """The learned goal-setter: its features, its networks on any N, its training loops, and a shipped hierarchy that
 runs no IK solver, Jacobian or planner while it acts."""
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -56,6 +58,47 @@ def test_clearance_loss_penalises_sub_goals_nearer_the_sphere_than_the_teachers(
     assert float(within) == pytest.approx((0.05 / sg.MAX_STEP) ** 2, rel=1e-4)
     free = train.SubgoalEnv(2, 3, None, 1)  # no obstacle slots filled: nothing to keep clear of
     assert float(train._closer(free.features(), toward[:2], label[:2]).abs().max()) == 0.0
+    # the DQN's clearance margin: each branch's bins, the other axes at the teacher's (here 0)
+    bins = train._closer_bins(x, label)
+    assert bins.shape == (4, 3, 3, len(sg.BINS))
+    one = torch.zeros(4, 3, 3, 3, len(sg.BINS))  # every branch's bins as a whole displacement, like _closer's
+    for k in range(3):
+        one[:, :, k, k] = sg.BIN_VALUES
+    want = torch.stack([torch.stack([train._closer(x, one[..., a].select(2, k), label) for a in range(len(sg.BINS))],
+                                    -1) for k in range(3)], 1)  # (4, 3 axes, K): summed over segments, squared
+    assert torch.allclose((bins**2).sum(1), want, atol=1e-6)
+    assert float(bins[..., sg.BINS.index(0.0)].abs().max()) == 0.0
+
+
+def test_dqn_imitation_warm_starts_from_a_continuous_goal_setter(tiny):
+    """``imitate(head="dqn", start=continuous)``: a branching network whose encoder and hidden head layers start as
+    the continuous one's; its checkpoint names the start."""
+    start = tiny["imitation"]["checkpoint"]
+    source = sg.load_net(load_checkpoint(start, "hierarchical"), start)
+    cfg = train.ImitationConfig(rounds=1, steps=4, num_arms=4, updates=1, learning_rate=0.0, sizes=(3,),
+                                teacher_rounds=0)
+    out = train.imitate(config=cfg, log_dir=None, progress=False, head="dqn", start=start)
+    net = out["net"]
+    assert isinstance(net, sg.BranchQNet)
+    for a, b in ((net.encode, source.encode), (net.head[:-1], source.head[:-1])):
+        assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters(), strict=True))
+    assert load_checkpoint(tiny["dqn"]["checkpoint"], "hierarchical")["info"]["start"] == start
+    first = load_checkpoint(start, "hierarchical")["info"]
+    assert first["start"] is None and first["wall_time_s"] > 0
+
+
+def test_dqn_margin_grows_with_the_bins_distance():
+    """DQfD's margin loss over ordered bins: zero once the expert's bin leads every other by its margin; a Q-head
+    preferring a bin far from the expert's pays more than one preferring its neighbour."""
+    k, expert = len(sg.BINS), torch.full((1, 1, 1), float(sg.BINS.index(0.0)))
+    lead = torch.zeros(1, 1, 1, k)
+    lead[..., int(expert)] = train.MARGIN + 2 * train.MARGIN_SLOPE
+    assert float(train._margin_loss(lead, expert, train.MARGIN)) == 0.0
+    near, far = torch.zeros(1, 1, 1, k), torch.zeros(1, 1, 1, k)
+    near[..., int(expert) + 1] = far[..., k - 1] = 5.0  # (more than any margin: that bin sets the max)
+    cost_near, cost_far = (float(train._margin_loss(q, expert, train.MARGIN)) for q in (near, far))
+    assert cost_far - cost_near == pytest.approx(train.MARGIN_SLOPE * (sg.BINS[-1] - sg.BINS[int(expert) + 1])
+                                                 / sg.MAX_STEP, rel=1e-5)
 
 
 @pytest.mark.parametrize("bad", [{"clearance_weight": -1.0}, {"clearance_weight": float("nan")},
@@ -63,9 +106,6 @@ def test_clearance_loss_penalises_sub_goals_nearer_the_sphere_than_the_teachers(
 def test_imitation_settings_are_validated(bad):
     with pytest.raises(ValueError, match="clearance"):
         train.imitate(config=train.ImitationConfig(rounds=1, **bad), log_dir=None, progress=False)
-    with pytest.raises(ValueError, match="continuous head"):
-        train.imitate(config=train.ImitationConfig(rounds=1, clearance_weight=1.0), log_dir=None, progress=False,
-                      head="dqn")
 
 
 @pytest.mark.parametrize("n", [1, 3, 7])
@@ -122,10 +162,18 @@ def _forbid(monkeypatch):
             monkeypatch.setattr(owner, name, boom)
 
 
-@pytest.mark.parametrize("n, cfg", [(4, {}), (5, {"num_obstacles": 1}), (4, {"joint_failures": 2})])
-def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, n, cfg):
-    controller = agents.load("default", kind="hierarchical", num_segments=n)
+SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "hierarchical_dqn.pt")
+
+
+@pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
+                                            ("default", 4, {"joint_failures": 2}),
+                                            (SHIPPED_DQN, 6, {"num_obstacles": 1})])
+def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
+    """The shipped goal-setters (the default continuous one, and the paper's DQN) set every sub-goal with their
+    networks alone."""
+    controller = agents.load(source, kind="hierarchical", num_segments=n)
     assert isinstance(controller.coordinator, sg.LearnedCoordinator)
+    assert isinstance(controller.coordinator.net, sg.BranchQNet) == (source == SHIPPED_DQN)
     env = sae.parallel_env(num_segments=n, **cfg)
     obs, _ = env.reset(seed=11)
     controller.reset()
@@ -171,6 +219,11 @@ def test_bad_goal_setter_checkpoints(tmp_path):
         agents.load(str(bad), kind="hierarchical")
     torch.save({"kind": "subgoals", "state_dict": {}, "local": {}, "head": "continuous", "features": 3,
                 "bins": list(sg.BINS), "max_step": sg.MAX_STEP, "hidden": 8}, bad)
+    with pytest.raises(ValueError, match="another version"):
+        agents.load(str(bad), kind="hierarchical")
+    old_bins = {"kind": "subgoals", "state_dict": {}, "local": {}, "head": "dqn", "features": sg.FEATURES,
+                "bins": [-0.25, -0.08, -0.025, 0.0, 0.025, 0.08, 0.25], "max_step": sg.MAX_STEP, "hidden": 8}
+    torch.save(old_bins, bad)  # (session 10's DQN bins)
     with pytest.raises(ValueError, match="another version"):
         agents.load(str(bad), kind="hierarchical")
     with pytest.raises(ValueError, match="head"):

@@ -88,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--near-weight", type=float, default=4.0,
                    help="subgoals: DAgger's loss weight of decisions within 0.3 m of an obstacle (1: none)")
     t.add_argument("--clearance-weight", type=float, default=0.0,
-                   help="subgoals: DAgger's loss weight on sub-goals nearer an obstacle than the teacher's (0: none)")
+                   help="subgoals: DAgger's loss weight on sub-goals nearer an obstacle than the teacher's (0: none; "
+                        "the DQN head: more margin for the bins that would be nearer)")
     t.add_argument("--clearance-within", type=float, default=float("inf"), metavar="M",
                    help="subgoals: the clearance loss counts where the teacher's sub-goal is within M of a surface "
                         "(default inf: everywhere)")

@@ -30,7 +30,10 @@ from segmented_arm_env.torch_kinematics import TorchArmFK
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
-BINS = (-0.25, -0.08, -0.025, 0.0, 0.025, 0.08, 0.25)  # the DQN's displacements per axis (m)
+# the DQN's displacements per axis (m): a ladder from 0.01 m (a segment near its sub-goal holds still) to MAX_STEP.
+# The teacher acting through its nearest bins reaches 100 / 98% (N = 8, free / one sphere); through session 10's 7
+# bins (0, +-0.025, +-0.08, +-0.25) 61 / 47% (benchmarks/RESULTS.md, session 12)
+BINS = (-0.25, -0.12, -0.06, -0.03, -0.01, 0.0, 0.01, 0.03, 0.06, 0.12, 0.25)
 OBSTACLE_SLOTS = 2  # obstacles each segment sees, nearest to it and the segments after it first
 FOLLOWING = 7  # segments after this one that a segment tells apart (more look the same: a long arm generalises)
 SLOT = 11  # per obstacle: centre from the tip (3) and from the end effector (3), radius, the gaps to its own link,
@@ -164,6 +167,15 @@ class BranchQNet(_Pooled):
 BIN_VALUES = torch.tensor(BINS)
 
 
+def branch_from(net: SubgoalNet) -> BranchQNet:
+    """A branching Q-network warm-started from a continuous goal-setter: its encoder and its head's hidden layers
+    copied, the Q outputs and the dueling value fresh."""
+    dqn = BranchQNet(net.encode[0].out_features)
+    dqn.encode.load_state_dict(net.encode.state_dict())
+    dqn.head[:-1].load_state_dict(net.head[:-1].state_dict())
+    return dqn
+
+
 def displacement(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
     """(B, N, 3) greedy displacements (m) of either head."""
     if isinstance(net, BranchQNet):
@@ -188,7 +200,8 @@ def save(path: str | Path, net: nn.Module, head: str, local: dict, info: dict) -
 
 
 def load_net(data: dict, source: str | Path) -> nn.Module:
-    if data.get("features") != FEATURES or data.get("bins") != list(BINS) or data.get("max_step") != MAX_STEP:
+    dqn_bins = data.get("head") == "dqn" and data.get("bins") != list(BINS)  # (the continuous head has none)
+    if data.get("features") != FEATURES or dqn_bins or data.get("max_step") != MAX_STEP:
         raise ValueError(f"checkpoint {source}: a goal-setter of another version (features {data.get('features')}, "
                          f"bins {data.get('bins')}); retrain it (segarm train subgoals)")
     net = build(data["head"], int(data["hidden"]))

@@ -44,6 +44,7 @@ COLLISION_PENALTY = 1.0  # per step in contact (the window reward sums it)
 TEACHER_STEP = 0.25  # (rad) the teacher's joint travel per decision
 NEAR, NEAR_WEIGHT = 0.3, 4.0  # (m) an arm this close to an obstacle: its decision weighs this much more (DAgger)
 MARGIN = 0.8  # DQfD's large margin (the DQN head's imitation and demonstration loss)
+MARGIN_SLOPE = 2.0  # its growth with the distance between a bin and the expert's (per MAX_STEP)
 # the settings the goal-setter trains on: free space, one sphere in the way, four stuck joints (unobserved)
 TASKS = {"free": {}, **{name: dict(task_class(name).defaults) for name in ("obstacles", "failures")}}
 MIX_NAMES = ("free", "obstacles", "obstacles", "failures")  # one env per entry and arm size (obstacles weigh twice)
@@ -151,7 +152,7 @@ class ImitationConfig:
     buffer: int = 60_000  # decision states kept per env
     teacher_rounds: int = 10  # the teacher's share of the arms decays from 1 to 0 over these rounds (0: none)
     near_weight: float = NEAR_WEIGHT  # the loss weight of decision states near an obstacle
-    clearance_weight: float = 0.0  # the weight of a loss on sub-goals nearer an obstacle than the teacher's (0: none)
+    clearance_weight: float = 0.0  # a loss on sub-goals nearer an obstacle than the teacher's (0: none; DQN: a margin)
     clearance_within: float = float("inf")  # (m) that loss counts where the teacher's sub-goal is this near a surface
     hidden: int = 128
     teacher_influence: float | None = None  # (m) the teacher's clearance influence (None: 0.125 m per segment)
@@ -195,12 +196,18 @@ def _bins(disp: torch.Tensor) -> torch.Tensor:
     return (disp[..., None] - sg.BIN_VALUES).abs().argmin(-1).float()
 
 
-def _margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float, weights: torch.Tensor | None = None
-                 ) -> torch.Tensor:
-    """DQfD's large-margin loss: ``max_a [Q(a) + margin (a != a_E)] - Q(a_E)`` per branch, averaged (each arm's
-    sample weighted by ``weights`` (B,) when given)."""
+def _margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float, weights: torch.Tensor | None = None,
+                 slope: float = MARGIN_SLOPE, extra: torch.Tensor | None = None) -> torch.Tensor:
+    """DQfD's large-margin loss: ``max_a [Q(a) + l(a_E, a)] - Q(a_E)`` per branch, averaged (each arm's sample
+    weighted by ``weights`` (B,) when given), with the margin ``l(a_E, a) = margin (a != a_E) + slope |v_a - v_E| /
+    MAX_STEP`` growing with how far bin ``a``'s displacement is from the expert's: the bins are ordered, and a
+    flat margin (``slope=0``) taught the teacher's bins 2-3x less precisely (RESULTS, session 12). ``extra``
+    (like ``q``): more margin for some wrong bins (:func:`_closer_bins`)."""
     expert = expert.long()[..., None]
-    bonus = margin * (torch.arange(q.shape[-1]) != expert).float()
+    gap = (sg.BIN_VALUES - sg.BIN_VALUES[expert]).abs() / sg.MAX_STEP
+    bonus = margin * (gap > 0).float() + slope * gap
+    if extra is not None:
+        bonus = bonus + extra * (gap > 0)
     per = ((q + bonus).amax(-1) - q.gather(-1, expert)[..., 0]).mean((1, 2))
     return per.mean() if weights is None else (weights * per).mean()
 
@@ -218,20 +225,42 @@ def _cosine(start: float, end: float, r: int, rounds: int) -> float:
     return float(end + 0.5 * (start - end) * (1.0 + np.cos(np.pi * r / max(rounds - 1, 1))))
 
 
-def _closer(x: torch.Tensor, disp: torch.Tensor, label: torch.Tensor, within: float = float("inf")) -> torch.Tensor:
-    """(B,) how much nearer to the obstacles the sub-goals ``tip + disp`` are than the teacher's ``tip + label``
-    (B, N, 3): the sum over segments of the mean over present slots of ``relu(gap(label) - gap(disp)) / MAX_STEP``
-    squared, where ``gap`` is a sub-goal's distance to a sphere's surface (the slots hold each centre from the
-    segment's tip) and ``gap(label)`` counts as at most ``within``: farther out, nearer than the teacher is no
-    fault. Summed, not averaged, over the segments: one segment's sub-goal in the sphere is a collision."""
+def _gap(x: torch.Tensor):
+    """The sphere slots of decision states ``x`` (B, N, FEATURES): ``gap(d)``, the distance of the sub-goals ``tip + d``
+    (B, N, ..., 3) to each observed sphere's surface (B, N, ..., S) (the slots hold each centre from the segment's
+    tip), and the slots' presence (B, N, S)."""
     slots = x[..., sg.SLOTS_AT:].reshape(*x.shape[:2], sg.OBSTACLE_SLOTS, sg.SLOT)
     centre, radius, present = slots[..., :3], slots[..., 6], slots[..., -1]
 
     def gap(d: torch.Tensor) -> torch.Tensor:
-        return (d[:, :, None] - centre).norm(dim=-1) - radius
+        lead = (1,) * (d.dim() - 3)  # (d's axes between (B, N) and its last)
+        c = centre.reshape(*centre.shape[:2], *lead, *centre.shape[2:])
+        return (d[..., None, :] - c).norm(dim=-1) - radius.reshape(*radius.shape[:2], *lead, radius.shape[-1])
 
+    return gap, present
+
+
+def _closer(x: torch.Tensor, disp: torch.Tensor, label: torch.Tensor, within: float = float("inf")) -> torch.Tensor:
+    """(B,) how much nearer to the obstacles the sub-goals ``tip + disp`` are than the teacher's ``tip + label``
+    (B, N, 3): the sum over segments of the mean over present slots of ``relu(gap(label) - gap(disp)) / MAX_STEP``
+    squared, where ``gap`` is a sub-goal's distance to a sphere's surface and ``gap(label)`` counts as at most
+    ``within``: farther out, nearer than the teacher is no fault. Summed, not averaged, over the segments: one
+    segment's sub-goal in the sphere is a collision."""
+    gap, present = _gap(x)
     worse = (gap(label).clamp(max=within) - gap(disp)).clamp(min=0.0) / sg.MAX_STEP
     return ((present * worse**2).sum(2) / present.sum(2).clamp(min=1.0)).sum(1)
+
+
+def _closer_bins(x: torch.Tensor, label: torch.Tensor, within: float = float("inf")) -> torch.Tensor:
+    """(B, N, 3, len(BINS)) the DQN's clearance margin: how much nearer to the obstacles each branch's bin would put
+    its segment's sub-goal than the teacher's (the bin on its axis, the teacher's displacement on the other two), as
+    :func:`_closer` measures it but unsquared (in MAX_STEP units, like the graded margin)."""
+    gap, present = _gap(x)
+    axis = torch.eye(3)[:, None, :]  # (3, 1, 3): branch k moves axis k
+    cand = label[:, :, None, None] * (1.0 - axis) + axis * sg.BIN_VALUES[:, None]  # (B, N, 3, K, 3)
+    worse = (gap(label).clamp(max=within)[:, :, None, None] - gap(cand)).clamp(min=0.0) / sg.MAX_STEP
+    p = present[:, :, None, None]
+    return (p * worse).sum(-1) / p.sum(-1).clamp(min=1.0)
 
 
 def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | None = None,
@@ -240,20 +269,21 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     """DAgger of the teacher into a goal-setter (``head``: continuous, regression on the teacher's displacements;
     dqn, DQfD's large-margin loss on their nearest bins); ``local``: the frozen local policy (``"default"``: the
     shipped hierarchy's). ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many rounds;
-    ``start``: go on from this goal-setter checkpoint (its head) instead of a fresh network. Decision states near an
+    ``start``: go on from this goal-setter checkpoint (its head; a continuous one with ``head="dqn"``: a branching
+    network warm-started from it, :func:`~agents.policies.subgoals.branch_from`). Decision states near an
     obstacle weigh ``NEAR_WEIGHT`` times more in the loss (a small imitation error there is a collision).
     Returns the checkpoint path and per-round success rates; TensorBoard's x axis is arm-steps."""
     cfg = config or ImitationConfig()
     if not cfg.clearance_weight >= 0.0 or not cfg.clearance_within > 0.0:
         raise ValueError(f"clearance_weight, clearance_within: expected >= 0 and > 0, got {cfg.clearance_weight!r}, "
                          f"{cfg.clearance_within!r}")
-    if cfg.clearance_weight and head != "continuous":
-        raise ValueError("clearance_weight: the clearance loss is for the continuous head, not the DQN's")
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     policy = actor(local_part(local))[0]
     if start is not None:
         net = sg.load_net(torch.load(start, map_location="cpu", weights_only=False), start).train()
+        if head == "dqn" and not isinstance(net, sg.BranchQNet):
+            net = sg.branch_from(net).train()
         head = "dqn" if isinstance(net, sg.BranchQNet) else "continuous"
     else:
         net = sg.build(head, cfg.hidden)
@@ -261,7 +291,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix, cfg.teacher_influence)
     buffers = [_Ring(cfg.buffer, x=(e.n, sg.FEATURES), y=(e.n, 3)) for e in envs]
     writer = summary_writer(log_dir)
-    history, start = [], time.time()
+    history, began = [], time.time()
     rounds = range(cfg.rounds)
     if progress:
         from tqdm import tqdm
@@ -295,7 +325,9 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
                         per = per + cfg.clearance_weight * _closer(x, sg.MAX_STEP * out, y, cfg.clearance_within)
                     loss = loss + (w * per).mean()
                 else:
-                    loss = loss + _margin_loss(net(x), _bins(y), MARGIN, w)
+                    extra = cfg.clearance_weight * _closer_bins(x, y, cfg.clearance_within) if cfg.clearance_weight \
+                        else None
+                    loss = loss + _margin_loss(net(x), _bins(y), MARGIN, w, extra=extra)
             optim.zero_grad()
             loss.backward()
             optim.step()
@@ -314,7 +346,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
             return {"trained_by": "imitation (DAgger of the clearance IK teacher)", "local_source": str(local),
                     "start": None if start is None else str(start),
                     "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed,
-                    "history": history, "wall_time_s": time.time() - start, "arm_steps": done}
+                    "history": history, "wall_time_s": time.time() - began, "arm_steps": done}
 
         if log_dir is not None and save_every and ((r + 1) % save_every == 0 or r + 1 == cfg.rounds):
             sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net, head, local_part(local), info())
@@ -323,7 +355,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
         path = sg.save(Path(log_dir) / f"subgoals_imitation_{head}.pt", net, head, local_part(local), info())
     if writer is not None:
         writer.close()
-    return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - start,
+    return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - began,
             "net": net}
 
 
@@ -432,9 +464,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
     head = head or data["head"]
     before = int(data["info"].get("arm_steps", 0))
     if head == "dqn" and data["head"] != "dqn":
-        dqn = sg.BranchQNet(net.encode[0].out_features)
-        dqn.encode.load_state_dict(net.encode.state_dict())
-        net = dqn
+        net = sg.branch_from(net).train()
     policy = actor(local_part(local))[0]
     mix = tuple({**m, "terminate_on_collision": True} if m.get("num_obstacles") else m for m in mix)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed + 1, mix)
