@@ -135,6 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "each decision, --env subgoal_period=K): every segment keeps its tip where it is with "
                         "probability P, else gets a random reachable point (in the base frame with --env "
                         "subgoal_frame=base)")
+    t.add_argument("--replay-hard", type=float, default=None, metavar="P",
+                   help="local, with --hold-subgoals: prioritised goal replay; each missed random sub-goal (base "
+                        "frame, tip still beyond goal_tolerance at the next decision) enters a FIFO buffer of 4096, "
+                        "and each random sub-goal is drawn from it with probability P instead of fresh "
+                        "(agents/train/local.py HardReplay)")
     t.add_argument("--hold-top", action="store_true",
                    help="local, with --hold-subgoals: the hold task's sub-goals (every segment but the last keeps "
                         "its tip, the last gets a random point)")

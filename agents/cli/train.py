@@ -100,11 +100,17 @@ def local(args) -> int:
                                               "use_clipped_value_loss"}
     if set(ppo) - ppo_keys:
         raise ValueError(f"--ppo: unknown setting(s) {sorted(set(ppo) - ppo_keys)}; known: {sorted(ppo_keys)}")
+    coordinator = None
+    if args.replay_hard is not None:
+        if args.hold_subgoals is None or args.hold_top:
+            raise ValueError("--replay-hard: needs --hold-subgoals P (without --hold-top)")
+        coordinator = local_recipe.HardReplay(args.hold_subgoals, args.replay_hard, args.seed, args.device)
+    elif args.hold_subgoals is not None:
+        coordinator = local_recipe.hold_or_reach(args.hold_subgoals, args.seed, args.device, args.hold_top)
     result = local_recipe.train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=iterations,
                                 seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device,
                                 demonstrations=args.demonstrations, ppo={"algorithm": ppo} if ppo else None,
-                                coordinator=None if args.hold_subgoals is None else
-                                local_recipe.hold_or_reach(args.hold_subgoals, args.seed, args.device, args.hold_top),
+                                coordinator=coordinator,
                                 **env_cfg)
     tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
     if args.demonstrations:

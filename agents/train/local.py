@@ -62,6 +62,69 @@ def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu", top: bool = F
     return coordinator
 
 
+class HardReplay:
+    """A training coordinator: :func:`hold_or_reach`'s sub-goals, with the missed random ones replayed (prioritised
+    goal replay). At each decision of an arm, each of its segments whose last random sub-goal (fresh or replayed) was
+    in force for at least ``min_age`` steps and missed (its tip farther than the env's ``goal_tolerance`` after the
+    last step, ``env.last_subgoal_distance``) adds that sub-goal, in its base frame, to a FIFO buffer of
+    ``capacity``; each new random sub-goal is then drawn from that buffer with probability ``replay`` instead of
+    fresh. Hold sub-goals (probability ``hold``) are as in :func:`hold_or_reach`. ``min_age`` (default
+    ``subgoal_period // 2``) keeps sub-goals cut short by an early decision or an episode's end out of the buffer."""
+
+    def __init__(self, hold: float, replay: float, seed: int = 0, device: str = "cpu", capacity: int = 4096,
+                 min_age: int | None = None):
+        for name, p in (("hold", hold), ("replay", replay)):
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name}: expected a probability in [0, 1], got {p!r}")
+        self.hold, self.replay, self.capacity, self.min_age = hold, replay, capacity, min_age
+        self.generator = torch.Generator(device=device).manual_seed(seed)
+        self.buffer = torch.zeros((capacity, 3), device=device)
+        self.size = self.next = 0  # filled rows, the next row to write
+        self.added = self.replayed = 0  # (counts, for tests and logs)
+        self._issued = self._random = self._at = None  # per (B, N): last sub-goals (base frame), random?, issued at
+        self.description = f"hard_replay(hold={hold}, replay={replay}, capacity={capacity})"
+
+    def push(self, goals: torch.Tensor) -> None:
+        """Add (k, 3) base-frame sub-goals to the buffer (oldest overwritten first)."""
+        self.added += goals.shape[0]
+        goals = goals[-self.capacity:]
+        rows = (self.next + torch.arange(goals.shape[0], device=goals.device)) % self.capacity
+        self.buffer[rows] = goals.to(self.buffer)
+        self.next = (self.next + goals.shape[0]) % self.capacity
+        self.size = min(self.capacity, self.size + goals.shape[0])
+
+    def __call__(self, env) -> torch.Tensor:
+        f, e = env.fields(), env.engine
+        b, n = f.tips.shape[:2]
+        deciding = f.deciding.bool().reshape(b, 1).expand(b, n)
+        steps = e.steps.reshape(b, 1).expand(b, n)
+        if self._issued is None:
+            self._issued = torch.zeros((b, n, 3), dtype=f.tip_local.dtype, device=f.tip_local.device)
+            self._random = torch.zeros((b, n), dtype=torch.bool, device=f.tip_local.device)
+            self._at = torch.zeros((b, n), dtype=steps.dtype, device=steps.device)
+        distance = getattr(env, "last_subgoal_distance", None)
+        if distance is not None:  # (steps 0: the arm was reset after its last step, at max_cycles)
+            age = torch.where(steps == 0, env.cfg.max_cycles, steps) - self._at
+            min_age = env.cfg.subgoal_period // 2 if self.min_age is None else self.min_age
+            missed = deciding & self._random & (age >= min_age) & (distance > env.cfg.goal_tolerance)
+            if bool(missed.any()):
+                self.push(self._issued[missed])
+        local = env.random_subgoals(b * n).reshape(b, n, 3)
+        if self.size:
+            use = torch.rand((b, n), generator=self.generator, device=local.device) < self.replay
+            pick = torch.randint(self.size, (b, n), generator=self.generator, device=local.device)
+            local = torch.where(use.unsqueeze(-1), self.buffer[pick].to(local), local)
+            self.replayed += int((use & deciding).sum())
+        keep = torch.rand((b, n, 1), generator=self.generator, device=local.device) < self.hold
+        goals_local = torch.where(keep, f.tip_local, local)
+        self._issued = torch.where(deciding.unsqueeze(-1), goals_local, self._issued)
+        self._random = torch.where(deciding, ~keep[..., 0], self._random)
+        self._at = torch.where(deciding, steps, self._at)
+        if env.cfg.subgoal_frame == "base":
+            return goals_local
+        return torch.where(keep, f.tips, maths.to_world(f.bases, local))
+
+
 def local_ppo_config(seed: int, ppo: dict | None = None) -> dict:
     """The local policy's rsl-rl config: :data:`LOCAL_PPO` over ``TRAIN_CFG``, then ``ppo`` (``{"algorithm": {...}}``
     for PPO's own keys, top-level keys such as ``num_steps_per_env`` beside it)."""
