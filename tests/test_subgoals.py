@@ -204,10 +204,13 @@ def test_joint_phase_two_smoke(tiny, tmp_path):
 def test_subgoals_cli_smoke(tmp_path, capsys):
     code = main(["train", "subgoals", "--iterations", "1", "--env-steps", "5", "--num-envs", "4", "--sizes", "2",
                  "--mix", "free", "--num-segments", "2", "--log-dir", str(tmp_path), "--threads", "1",
-                 "--teacher-influence", "0.5"])
+                 "--teacher-influence", "0.5", "--save-every", "2"])
     assert code == 0
     assert '"success_rate"' in capsys.readouterr().out
     assert (tmp_path / "subgoals_continuous.pt").is_file()
+    # snapshots: the last DAgger round's (240 arm-steps), then RL's every 2 env steps and its last
+    assert sorted(p.name for p in tmp_path.glob("subgoals_at_*.pt")) == [f"subgoals_at_{k}.pt" for k in (240, 248, 256,
+                                                                                                         260)]
     info = torch.load(tmp_path / "subgoals_imitation_continuous.pt", weights_only=False)["info"]
     assert info["config"]["teacher_influence"] == 0.5
 

@@ -71,7 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "subgoals: td3 (default: continuous displacements, TD3 + BC) or dqn (a branch per segment "
                         "and axis over discrete displacements, double DQN + DQfD margin)")
     t.add_argument("--start", default=None,
-                   help="subgoals: go on from this goal-setter checkpoint (DAgger, or RL alone with --iterations 0)")
+                   help="subgoals: go on from this goal-setter checkpoint (DAgger, or RL alone with --iterations 0; "
+                        "a continuous one with --algo dqn: a branching network warm-started from it)")
+    t.add_argument("--save-every", type=POSITIVE, default=None, metavar="K",
+                   help="subgoals: also write subgoals_at_{arm-steps}.pt every K DAgger rounds (every K env steps "
+                        "of RL)")
     t.add_argument("--sizes", type=POSITIVE, nargs="+", default=[4, 8],
                    help="subgoals: the arm sizes it trains on at once (default 4 8)")
     t.add_argument("--mix", nargs="+", choices=["free", "obstacles", "failures"],

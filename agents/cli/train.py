@@ -138,7 +138,8 @@ def subgoals(args) -> int:
                                               near_weight=args.near_weight, clearance_weight=args.clearance_weight,
                                               clearance_within=args.clearance_within,
                                               teacher_influence=args.teacher_influence)
-        imitation = subgoal_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix, start=checkpoint)
+        imitation = subgoal_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix, start=checkpoint,
+                                            save_every=args.save_every)
         result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = imitation["checkpoint"]
     if checkpoint is None:
@@ -146,7 +147,7 @@ def subgoals(args) -> int:
     env_steps = args.env_steps or 0
     if env_steps:
         rl = subgoal_recipes.reinforce(checkpoint, args.local, args.seed, subgoal_recipes.RLConfig(
-            env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head, mix=mix)
+            env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head, mix=mix, save_every=args.save_every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = rl["checkpoint"]
     tags = ["subgoals/loss", "subgoals/distance_to_goal", f"subgoals/success_{sizes[0]}_0"]

@@ -201,7 +201,7 @@ def _margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float, weights: 
     """DQfD's large-margin loss: ``max_a [Q(a) + l(a_E, a)] - Q(a_E)`` per branch, averaged (each arm's sample
     weighted by ``weights`` (B,) when given), with the margin ``l(a_E, a) = margin (a != a_E) + slope |v_a - v_E| /
     MAX_STEP`` growing with how far bin ``a``'s displacement is from the expert's: the bins are ordered, and a
-    flat margin (``slope=0``) taught the teacher's bins 2-3x less precisely (RESULTS, session 12). ``extra``
+    flat margin (``slope=0``) taught the teacher's bins about half as precisely (RESULTS, session 12). ``extra``
     (like ``q``): more margin for some wrong bins (:func:`_closer_bins`)."""
     expert = expert.long()[..., None]
     gap = (sg.BIN_VALUES - sg.BIN_VALUES[expert]).abs() / sg.MAX_STEP
