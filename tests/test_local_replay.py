@@ -26,9 +26,9 @@ def test_missed_subgoals_enter_the_buffer_and_replays_come_from_it():
         env.step(zero)
     missed = env.last_subgoal_distance > env.cfg.goal_tolerance
     assert replay.size == int(missed.sum()) > 0
-    assert torch.allclose(replay.buffer[: replay.size].sort(0).values, first[missed].float().sort(0).values)
+    assert torch.allclose(replay.buffer.data[0][: replay.size].sort(0).values, first[missed].float().sort(0).values)
     now = env.fields().subgoal_local.reshape(-1, 1, 3).float()
-    assert (now - replay.buffer[: replay.size]).norm(dim=-1).min(1).values.max() < 1e-5  # every one a replay
+    assert (now - replay.buffer.data[0][: replay.size]).norm(dim=-1).min(1).values.max() < 1e-5  # every one a replay
 
 
 def test_hold_subgoals_and_short_windows_stay_out_of_the_buffer():
@@ -46,7 +46,7 @@ def test_buffer_is_a_bounded_fifo():
     replay = HardReplay(0.5, 0.5, capacity=4)
     replay.push(torch.arange(18.0).reshape(6, 3))
     assert replay.size == 4 and replay.added == 6
-    assert set(replay.buffer[:, 0].tolist()) == {6.0, 9.0, 12.0, 15.0}
+    assert set(replay.buffer.data[0][:, 0].tolist()) == {6.0, 9.0, 12.0, 15.0}
 
 
 def test_replay_hard_smoke_train(tmp_path, capsys):

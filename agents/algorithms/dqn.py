@@ -91,6 +91,27 @@ class Replay:
         return self.s[idx], self.a[idx], self.r[idx], self.s2[idx], self.d[idx]
 
 
+class Ring:
+    """A FIFO ring buffer of named tensors, one row per sample (the oldest overwritten first): ``add`` and ``sample``
+    in the order of ``shapes``."""
+
+    def __init__(self, size: int, device: str | torch.device = "cpu", **shapes: tuple[int, ...]):
+        self.data = [torch.zeros(size, *shape, device=device) for shape in shapes.values()]
+        self.size, self.len, self.pos = size, 0, 0
+
+    def add(self, *rows: torch.Tensor) -> None:
+        rows = tuple(row[-self.size:] for row in rows)  # (more rows than fit: the newest)
+        k = rows[0].shape[0]
+        idx = (self.pos + torch.arange(k, device=self.data[0].device)) % self.size
+        for store, row in zip(self.data, rows, strict=True):
+            store[idx] = row.to(store)
+        self.pos, self.len = (self.pos + k) % self.size, min(self.len + k, self.size)
+
+    def sample(self, k: int, gen: torch.Generator) -> list[torch.Tensor]:
+        idx = torch.randint(self.len, (k,), generator=gen, device=self.data[0].device)
+        return [store[idx] for store in self.data]
+
+
 def update(qnet, target, optim, batch, cfg: DQNConfig) -> float:
     s, a, r, s2, d = batch
     with torch.no_grad():

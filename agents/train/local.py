@@ -15,6 +15,7 @@ from segmented_arm_env import maths, record
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import dagger
+from ..algorithms.dqn import Ring
 from ..algorithms.ppo import TRAIN_CFG, SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint
 from ..curves import summary_writer
@@ -78,20 +79,20 @@ class HardReplay:
                 raise ValueError(f"{name}: expected a probability in [0, 1], got {p!r}")
         self.hold, self.replay, self.capacity, self.min_age = hold, replay, capacity, min_age
         self.generator = torch.Generator(device=device).manual_seed(seed)
-        self.buffer = torch.zeros((capacity, 3), device=device)
-        self.size = self.next = 0  # filled rows, the next row to write
+        self.buffer = Ring(capacity, device, goal=(3,))
         self.added = self.replayed = 0  # (counts, for tests and logs)
         self._issued = self._random = self._at = None  # per (B, N): last sub-goals (base frame), random?, issued at
         self.description = f"hard_replay(hold={hold}, replay={replay}, capacity={capacity})"
 
+    @property
+    def size(self) -> int:
+        """Sub-goals in the buffer."""
+        return self.buffer.len
+
     def push(self, goals: torch.Tensor) -> None:
         """Add (k, 3) base-frame sub-goals to the buffer (oldest overwritten first)."""
         self.added += goals.shape[0]
-        goals = goals[-self.capacity:]
-        rows = (self.next + torch.arange(goals.shape[0], device=goals.device)) % self.capacity
-        self.buffer[rows] = goals.to(self.buffer)
-        self.next = (self.next + goals.shape[0]) % self.capacity
-        self.size = min(self.capacity, self.size + goals.shape[0])
+        self.buffer.add(goals)
 
     def __call__(self, env) -> torch.Tensor:
         f, e = env.fields(), env.engine
@@ -112,8 +113,8 @@ class HardReplay:
         local = env.random_subgoals(b * n).reshape(b, n, 3)
         if self.size:
             use = torch.rand((b, n), generator=self.generator, device=local.device) < self.replay
-            pick = torch.randint(self.size, (b, n), generator=self.generator, device=local.device)
-            local = torch.where(use.unsqueeze(-1), self.buffer[pick].to(local), local)
+            pick = self.buffer.sample(b * n, self.generator)[0].reshape(b, n, 3)
+            local = torch.where(use.unsqueeze(-1), pick.to(local), local)
             self.replayed += int((use & deciding).sum())
         keep = torch.rand((b, n, 1), generator=self.generator, device=local.device) < self.hold
         goals_local = torch.where(keep, f.tip_local, local)

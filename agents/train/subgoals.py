@@ -32,6 +32,7 @@ from segmented_arm_env import oracle
 from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.tasks import task_class
 
+from ..algorithms.dqn import Ring
 from ..checkpoints import actor, local_part, resolve
 from ..curves import summary_writer
 from ..experts.avoid import TEACHER, ClearancePlanner
@@ -158,25 +159,6 @@ class ImitationConfig:
     teacher_influence: float | None = None  # (m) the teacher's clearance influence (None: 0.125 m per segment)
 
 
-class _Ring:
-    """A ring buffer of named tensors, one row per arm sample: ``add`` and ``sample`` in the order of ``shapes``."""
-
-    def __init__(self, size: int, **shapes: tuple[int, ...]):
-        self.data = [torch.zeros(size, *shape) for shape in shapes.values()]
-        self.size, self.len, self.pos = size, 0, 0
-
-    def add(self, *rows: torch.Tensor) -> None:
-        k = rows[0].shape[0]
-        idx = (self.pos + torch.arange(k)) % self.size
-        for store, row in zip(self.data, rows, strict=True):
-            store[idx] = row
-        self.pos, self.len = (self.pos + k) % self.size, min(self.len + k, self.size)
-
-    def sample(self, k: int, gen: torch.Generator) -> list[torch.Tensor]:
-        idx = torch.randint(self.len, (k,), generator=gen)
-        return [store[idx] for store in self.data]
-
-
 def _act(net: nn.Module, env: SubgoalEnv, ids: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     disp = torch.zeros(env.b, env.n, 3)
     if len(ids):
@@ -289,7 +271,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
         net = sg.build(head, cfg.hidden)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix, cfg.teacher_influence)
-    buffers = [_Ring(cfg.buffer, x=(e.n, sg.FEATURES), y=(e.n, 3)) for e in envs]
+    buffers = [Ring(cfg.buffer, x=(e.n, sg.FEATURES), y=(e.n, 3)) for e in envs]
     writer = summary_writer(log_dir)
     history, began = [], time.time()
     rounds = range(cfg.rounds)
@@ -442,7 +424,7 @@ class _Windows:
     def start(self, ids, s, a, y) -> None:
         self.s[ids], self.a[ids], self.y[ids], self.open[ids] = s, a, y, True
 
-    def close(self, replay: _Ring, closing: torch.Tensor, reward, final, terminal) -> None:
+    def close(self, replay: Ring, closing: torch.Tensor, reward, final, terminal) -> None:
         ids = torch.nonzero(closing & self.open)[:, 0]
         if len(ids):
             replay.add(self.s[ids], self.a[ids], self.y[ids], reward[ids], final[ids], terminal[ids].float())
@@ -468,7 +450,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
     policy = actor(local_part(local))[0]
     mix = tuple({**m, "terminate_on_collision": True} if m.get("num_obstacles") else m for m in mix)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed + 1, mix)
-    replays = [_Ring(cfg.buffer, s=(e.n, sg.FEATURES), a=(e.n, 3), y=(e.n, 3), r=(), s2=(e.n, sg.FEATURES), d=())
+    replays = [Ring(cfg.buffer, s=(e.n, sg.FEATURES), a=(e.n, 3), y=(e.n, 3), r=(), s2=(e.n, sg.FEATURES), d=())
                for e in envs]
     windows = [_Windows(e) for e in envs]
     target = copy.deepcopy(net).requires_grad_(False)
