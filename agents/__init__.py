@@ -24,7 +24,8 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
     ``kind="marl"``: a MAPPO or IPPO checkpoint (one shared segment policy on the global reward, no sub-goals; any N)
     playing every agent (:class:`agents.policies.marl.MarlController`).
     ``options`` go to the hierarchical controller: the ``subgoal_frame`` (default ``"world"``),
-    ``subgoal_period`` and ``goal_tolerance`` of the env it plays, if not the defaults.
+    ``subgoal_period`` and ``goal_tolerance`` of the env it plays, if not the defaults, and ``local``: a local-policy
+    checkpoint for its segments in place of the one it embeds.
     """
     if isinstance(num_segments, bool) or not isinstance(num_segments, int) or num_segments < 1:
         raise ValueError(f"num_segments: expected an integer >= 1, got {num_segments!r}")

@@ -57,6 +57,9 @@ class EnvConfig:
     # scaled to [-1, 1] over its range: a soft barrier that keeps the joints off their limits
     limit_penalty: float = 0.0
     limit_margin: float = 0.8
+    # segment reward -= overdrive_penalty * mean(w^2), w each joint's raw command (units of max_joint_step) minus the
+    # motion it got: what clipping to [-1, 1] and the joint limits absorbed
+    overdrive_penalty: float = 0.0
     terminate_on_success: bool = True
     action_mode: str = "delta"
     max_joint_step: float = 0.1  # rad per env step (rate limit, and the scale of delta actions)
@@ -105,7 +108,7 @@ class EnvConfig:
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
         for name in ("success_bonus", "init_noise", "progress_scale", "action_penalty", "hold_penalty",
-                     "precision_bonus", "still_penalty", "limit_penalty", "collision_penalty"):
+                     "precision_bonus", "still_penalty", "limit_penalty", "overdrive_penalty", "collision_penalty"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")

@@ -81,6 +81,9 @@ class Stepping:
         if self.failures_pending:
             hazards.activate(self)
         self.q_cmd = maths.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
+        if cfg.overdrive_penalty:  # (what the joints cannot follow: the command beyond [-1, 1] or into a limit)
+            moved = (self.q_cmd - self.q) / cfg.max_joint_step if cfg.action_mode == "delta" else action
+            self._overdrive = ((segment_actions - moved) ** 2).mean(-1)
         if self.any_failed:
             self.q_cmd = hazards.hold_failed(self, self.q_cmd)
         q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
@@ -110,8 +113,9 @@ class Stepping:
         if self.segment_terms:
             n = self.n
             joints = (self.q - self.q_centre) / self.q_half if self.cfg.limit_penalty else None
+            overdrive = self._overdrive if self.cfg.overdrive_penalty else None
             x = terms.Inputs(dists[:, :n], reached[:, :n], None, self.cfg.goal_tolerance, (action * action).mean(-1),
-                             None, joints)
+                             None, joints, overdrive)
             segments = terms.total(self.segment_terms, x, rewards[:, :n], log)
             rewards = self.xp.concat([segments, rewards[:, n:]], axis=1)
         return rewards

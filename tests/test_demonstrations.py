@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -56,3 +57,42 @@ def test_dagger_then_ppo_smoke(tmp_path):
     assert load_checkpoint(cloned["checkpoint"])["infos"]["demonstrations"] == 1
     out = policy(TensorDict({"policy": torch.zeros(3, data["infos"]["obs_dim"])}, batch_size=[3]))
     assert out.shape == (3, 6) and torch.isfinite(out).all()
+
+
+def test_demonstration_loss_pulls_ppo_towards_the_expert_and_anneals_away(tmp_path):
+    """PPO with the decaying behaviour-cloning term (agents.algorithms.dagger.DemonstrationLoss): every iteration the
+    expert labels states of the rollout, the actor's mean moves towards its actions, the rate decays by ``decay``,
+    and below the floor the term stops (PPO alone)."""
+    from agents.algorithms.dagger import DemonstrationLoss, clone_loss, weights
+    from agents.train.local import make_runner
+
+    torch.manual_seed(0)
+    runner, env = make_runner(16, 2, 0, None, subgoal_frame="base", max_cycles=20, goal_tolerance=0.03)
+    expert = SegmentIKExpert(env.cfg.arm.segment, env.cfg.max_joint_step)
+    x = env.get_observations()["policy"].clone()
+    y = expert.act_on_observations(x.double()).float()
+    with torch.no_grad():
+        before = float(clone_loss(runner.alg.actor, x, y, weights(y)))
+    term = DemonstrationLoss(runner.alg, expert, 3e-3, decay=0.5, steps=20, batch_size=256, labels=256, floor=5e-4)
+    runner.learn(2)
+    assert term.updates == 2 and term.ring.len == 512 and np.isfinite(term.loss)
+    assert term.learning_rate == pytest.approx(3e-3 * 0.25) and term.active
+    with torch.no_grad():
+        assert float(clone_loss(runner.alg.actor, x, y, weights(y))) < 0.7 * before
+    runner.learn(2)  # 3.75e-4 < floor after the first: then PPO alone, no labels
+    assert term.updates == 3 and term.ring.len == 768 and not term.active
+    with pytest.raises(ValueError, match="decay"):
+        DemonstrationLoss(runner.alg, expert, 1e-3, decay=1.5)
+
+
+def test_demo_loss_smoke_train_records_it(tmp_path):
+    from agents.cli import main
+
+    assert main(["train", "local", "--num-envs", "8", "--num-segments", "2", "--iterations", "2", "--threads", "1",
+                 "--demo-loss", "1e-3", "--demo-decay", "0.9", "--log-dir", str(tmp_path)]) == 0
+    infos = load_checkpoint(str(tmp_path / "model_1.pt"))["infos"]
+    assert infos["demonstration_loss"] == {"learning_rate": 1e-3, "decay": 0.9, "from_iteration": 0}
+    assert main(["train", "local", "--num-envs", "8", "--num-segments", "2", "--iterations", "1", "--threads", "1",
+                 "--resume", str(tmp_path / "model_1.pt"), "--log-dir", str(tmp_path / "more")]) == 0
+    infos = load_checkpoint(str(tmp_path / "more" / "model_2.pt"))["infos"]  # PPO alone on top: its teaching stays
+    assert infos["demonstration_loss"]["decay"] == 0.9 and infos["resumed_from"] == str(tmp_path / "model_1.pt")

@@ -104,6 +104,23 @@ def test_evaluate_default_reach_json(capsys):
     assert result["episodes"] == 3 and result["num_segments"] == 4 and result["coordinator"] == "learned"
 
 
+def test_a_hierarchy_over_another_local_policy(capsys):
+    """``local=`` (``segarm evaluate --local``): the goal-setter's sub-goals, driven by another local policy."""
+    rl = str(SHIPPED / "local_rl.pt")
+    own, other = agents.load("default", "hierarchical", 4), agents.load("default", "hierarchical", 4, local=rl)
+    env = sae.parallel_env(num_segments=4)
+    obs, _ = env.reset(seed=3)
+    a, b, ref = own.act(obs), other.act(obs), agents.load(rl, "local", 4).act(obs)
+    assert np.allclose(a[COORDINATOR], b[COORDINATOR])  # the same goal-setter
+    assert all(np.allclose(b[k], ref[k]) for k in ref) and not all(np.allclose(a[k], ref[k]) for k in ref)
+    assert main(["evaluate", "default", "--task", "reach", "--local", rl, "--episodes", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["local"] == rl
+    assert main(["evaluate", "default", "--task", "hold", "--local", rl]) != 0
+    assert "--local" in capsys.readouterr().err
+    assert main(["evaluate", rl, "--task", "reach", "--local", rl]) != 0  # (a local checkpoint has no goal-setter)
+    assert "is not one" in capsys.readouterr().err
+
+
 def test_ik_planner_steps_toward_the_solution():
     cfg = sae.make_config(num_segments=3)
     env = DecisionVecEnv(2, 3, lambda obs: torch.zeros(*obs.shape[:2], 6), seed=0)

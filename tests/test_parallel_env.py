@@ -424,8 +424,28 @@ def test_limit_penalty_is_a_soft_barrier_at_the_joint_limits():
     assert out[1][COORDINATOR] == out[0][COORDINATOR]
 
 
+def test_overdrive_penalty_costs_the_command_the_joints_do_not_follow():
+    """overdrive_penalty * mean(w^2), w each raw command (units of max_joint_step) minus the motion it got: the part
+    beyond [-1, 1] and the part a joint limit absorbed; segments only, 0 by default."""
+    assert sae.make_config().overdrive_penalty == 0.0
+    q = np.array([1.55, -1.5, 0.0, 0.5, 0.0, 0.0])  # joint 0 is 0.0208 from its upper limit
+    a = np.array([1.0, -3.0, 0.5, 0.0, 2.0, 0.0], dtype=np.float32)
+    out = []
+    for cfg in ({}, {"overdrive_penalty": 2.0}):
+        env = sae.parallel_env(num_segments=2, **cfg)
+        env.reset(seed=0, options={"q": np.r_[q, np.zeros(6)]})
+        out.append(env.step({COORDINATOR: env.tip_positions.astype(np.float32), "segment_0": a,
+                             "segment_1": np.zeros(6, np.float32)})[1])
+    moved = np.array([(np.pi / 2 - 1.55) / 0.1, -0.7079632679, 0.5, 0.0, 1.0, 0.0])  # (joint 1: to its lower limit)
+    w = a - moved
+    assert out[1]["segment_0"] == pytest.approx(out[0]["segment_0"] - 2.0 * float(np.mean(w**2)), rel=1e-5)
+    assert out[1]["segment_1"] == pytest.approx(out[0]["segment_1"])
+    assert out[1][COORDINATOR] == out[0][COORDINATOR]
+
+
 @pytest.mark.parametrize("bad", [{"precision_radius": 0.0}, {"precision_bonus": -1.0}, {"still_penalty": float("nan")},
-                                 {"limit_penalty": -1.0}, {"limit_margin": 1.0}])
+                                 {"limit_penalty": -1.0}, {"limit_margin": 1.0},
+                                 {"overdrive_penalty": -0.5}])
 def test_precision_settings_are_validated(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         sae.make_config(**bad)

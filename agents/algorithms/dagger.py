@@ -13,6 +13,19 @@ from tqdm import tqdm
 from ..experts.ik import SegmentIKExpert
 
 
+def weights(labels: torch.Tensor, small: float = 0.03) -> torch.Tensor:
+    """Per-label weights ``1 / (small + |label|_max)``, mean 1: small commands (holding, the last few millimetres)
+    matter as much as big ones."""
+    w = 1.0 / (small + labels.abs().amax(-1))
+    return w / w.mean()
+
+
+def clone_loss(actor, obs: torch.Tensor, labels: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """The weighted squared error of the actor's mean (before clipping) against the expert's actions."""
+    pred = actor.mlp(actor.obs_normalizer(obs))
+    return (w * ((pred - labels) ** 2).mean(-1)).mean()
+
+
 def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 48, epochs: int = 4,
            batch_size: int = 4096, learning_rate: float = 1e-3, small: float = 0.03, writer=None,
            progress: bool = True) -> list[float]:
@@ -52,16 +65,13 @@ def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 4
         actor.update_normalization({"policy": batch})
         obs_buf.append(batch)
         x, y = torch.cat(obs_buf), torch.cat(act_buf)
-        # relative accuracy: small commands (holding, the last few millimetres) matter as much as big ones
-        w = 1.0 / (small + y.abs().amax(-1))
-        w = w / w.mean()
+        w = weights(y, small)
         for _ in range(epochs):
             perm = torch.randperm(x.shape[0], generator=gen)
             total = 0.0
             for i in range(0, x.shape[0], batch_size):
                 idx = perm[i : i + batch_size]
-                pred = actor.mlp(actor.obs_normalizer(x[idx]))
-                loss = (w[idx] * ((pred - y[idx]) ** 2).mean(-1)).mean()
+                loss = clone_loss(actor, x[idx], y[idx], w[idx])
                 optim.zero_grad()
                 loss.backward()
                 optim.step()
@@ -75,3 +85,60 @@ def dagger(actor, env, expert: SegmentIKExpert, rounds: int = 30, steps: int = 4
             writer.add_scalar("dagger/subgoal_success", hits / max(1, hits + misses), r)  # round 0: the expert's
             writer.add_scalar("dagger/dataset", x.shape[0], r)
     return losses
+
+
+class DemonstrationLoss:
+    """Seed 003's demonstration term for rsl-rl PPO: a behaviour-cloning loss beside the RL one (Nair et al. 2018),
+    annealed to nothing (as in DAPG, Rajeswaran et al. 2018), so that what is left at the end is trained by PPO alone.
+
+    Wraps ``alg.update`` (an rsl-rl ``PPO``): after each PPO update the expert labels ``labels`` random observations of
+    the rollout the policy just collected (DAgger's states: the policy drives), they join a ring of ``capacity``, and
+    the actor's mean takes ``steps`` Adam steps of :func:`clone_loss` on batches of ``batch_size`` from it, at the
+    learning rate ``learning_rate * decay^k`` in the k-th update; below ``floor`` the term is switched off (no more
+    labels). ``active`` and ``updates`` say where it stands (checkpoints record them).
+    """
+
+    def __init__(self, alg, expert: SegmentIKExpert, learning_rate: float, decay: float = 0.99, steps: int = 8,
+                 batch_size: int = 2048, labels: int = 4096, capacity: int = 262144, floor: float = 1e-6,
+                 seed: int = 0):
+        from .dqn import Ring
+
+        if not (learning_rate > 0 and 0 < decay <= 1):
+            raise ValueError(f"demonstration loss: expected learning_rate > 0 and decay in (0, 1], got "
+                             f"{learning_rate!r}, {decay!r}")
+        self.alg, self.expert, self.decay, self.floor = alg, expert, decay, floor
+        self.steps, self.batch_size, self.labels = steps, batch_size, labels
+        self.optim = torch.optim.Adam(alg.actor.mlp.parameters(), lr=learning_rate)
+        self.ring = Ring(capacity, alg.device, obs=(alg.actor.obs_normalizer._mean.shape[-1],), label=(6,))
+        self.gen = torch.Generator().manual_seed(seed)
+        self.ppo_update, alg.update = alg.update, self.update
+        self.updates, self.loss = 0, float("nan")
+
+    @property
+    def learning_rate(self) -> float:
+        return self.optim.param_groups[0]["lr"]
+
+    @property
+    def active(self) -> bool:
+        return self.learning_rate >= self.floor
+
+    def update(self) -> dict[str, float]:
+        losses = self.ppo_update()  # (the rollout stays in the storage after its clear(): only the index resets)
+        if not self.active:
+            return losses
+        obs = self.alg.storage.observations["policy"].flatten(0, 1)
+        pick = torch.randint(obs.shape[0], (self.labels,), generator=self.gen).to(obs.device)
+        x = obs[pick].clone()
+        self.ring.add(x, self.expert.act_on_observations(x.double()).float())
+        total = 0.0
+        for _ in range(self.steps):
+            xb, yb = self.ring.sample(self.batch_size, self.gen)
+            loss = clone_loss(self.alg.actor, xb, yb, weights(yb))
+            self.optim.zero_grad()
+            loss.backward()
+            self.optim.step()
+            total += loss.item()
+        self.loss, self.updates = total / self.steps, self.updates + 1
+        for group in self.optim.param_groups:
+            group["lr"] *= self.decay
+        return {**losses, "demonstration": self.loss}

@@ -148,6 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--hold-top", action="store_true",
                    help="local, with --hold-subgoals: the hold task's sub-goals (every segment but the last keeps "
                         "its tip, the last gets a random point)")
+    t.add_argument("--demo-loss", type=float, default=0.0, metavar="LR",
+                   help="local: PPO with the IK expert's behaviour-cloning term beside it (seed 003's demonstration "
+                        "loss, on the states the policy visits), Adam at this learning rate (default 0: none)")
+    t.add_argument("--demo-decay", type=float, default=0.99, metavar="D",
+                   help="local, with --demo-loss: its learning rate is multiplied by D after each iteration (off "
+                        "below 1e-6: PPO alone from then on)")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
                         "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N; "
@@ -173,6 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the env's physics (the shipped policies were trained on the kinematic backend)")
     e.add_argument("--vec-steps", type=NON_NEGATIVE, default=0,
                    help="also evaluate this many batched steps (local task)")
+    e.add_argument("--local", default=None, metavar="CKPT",
+                   help="reach, obstacles, failures: this local-policy checkpoint drives the segments of the "
+                        "hierarchical one in place of the local policy it embeds")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     r = sub.add_parser("render", help="a GIF/MP4 of one reach episode (goal and sub-goal markers drawn)")
     r.add_argument("checkpoint", nargs="?", default="default",

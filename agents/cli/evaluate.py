@@ -14,6 +14,9 @@ from ..policies.local import LocalController
 def run(args) -> int:
     torch.set_num_threads(1)  # (single-env rollouts: small tensors, one thread is fastest)
     n, progress, backend = args.num_segments, not args.json, {"backend": args.backend}
+    if args.local is not None and args.task in ("local", "hold"):
+        raise ValueError(f"--local: replaces a hierarchical checkpoint's local policy (--task reach, obstacles, "
+                         f"failures); --task {args.task} evaluates the checkpoint itself")
     if args.task == "local":
         result = local_subgoals(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
                                 progress=progress, **backend)
@@ -24,10 +27,10 @@ def run(args) -> int:
         result = hold_and_move_last(LocalController(args.checkpoint, n), n, args.episodes, args.seed,
                                     progress=progress, **backend)
     elif args.task == "reach":  # see reach_controller for who plays which agent
-        make, env_cfg, info = reach_controller(args.checkpoint, n)
+        make, env_cfg, info = reach_controller(args.checkpoint, n, args.local)
         result = {**reach(make, n, args.episodes, args.seed, progress=progress, **env_cfg, **backend), **info}
     else:  # obstacles, failures: reach with them (observed by the learned goal-setter, the others blind)
-        make, env_cfg, info = reach_controller(args.checkpoint, n)
+        make, env_cfg, info = reach_controller(args.checkpoint, n, args.local)
         hazard = {"num_obstacles": args.num_obstacles} if args.task == "obstacles" else \
             {"joint_failures": args.joint_failures}
         result = {**hazard_reach(make, n, args.episodes, args.task, args.seed, info.get("observes_obstacles", False),

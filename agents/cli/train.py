@@ -110,7 +110,7 @@ def local(args) -> int:
     result = local_recipe.train(num_envs=args.num_envs or 256, num_segments=args.num_segments, iterations=iterations,
                                 seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device,
                                 demonstrations=args.demonstrations, ppo={"algorithm": ppo} if ppo else None,
-                                coordinator=coordinator,
+                                coordinator=coordinator, demo_loss=args.demo_loss, demo_decay=args.demo_decay,
                                 **env_cfg)
     tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
     if args.demonstrations:

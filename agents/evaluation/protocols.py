@@ -115,25 +115,28 @@ def hazard_reach(make_controller, num_segments: int, episodes: int, task: str = 
     return result
 
 
-def reach_controller(checkpoint: str, num_segments: int) -> tuple:
+def reach_controller(checkpoint: str, num_segments: int, local: str | None = None) -> tuple:
     """How a checkpoint plays the reach task: ``(make_controller(env), env settings, description)``.
 
     ``"scripted"``: the classical reference (IK-oracle coordinator + DLS in every segment); ``"avoid"``: its
     obstacle-aware variant (:mod:`agents.experts.avoid`); a hierarchical
     checkpoint (``"default"`` included), a flat one or a MAPPO / IPPO one plays every agent (a flat or MAPPO / IPPO
     one on its training episode length); a local one drives the segments under the IK-oracle coordinator.
+    ``local``: a local-policy checkpoint driving the segments of a hierarchical one in place of its own.
     """
     n = num_segments
+    if local is not None and (checkpoint in ("scripted", "avoid") or checkpoint_kind(checkpoint) != "hierarchical"):
+        raise ValueError(f"local: a local policy replaces a hierarchical checkpoint's own; {checkpoint!r} is not one")
     if checkpoint == "scripted":
         return scripted, {}, {"coordinator": "ik-oracle", "controller": "scripted"}
     if checkpoint == "avoid":
         return avoiding, {}, {"coordinator": "clearance-ik-oracle", "controller": "avoid"}
     kind = checkpoint_kind(checkpoint)
     if kind == "hierarchical":  # the learned goal-setter observes the obstacles; the IK-step DQN does not
-        controller = load(checkpoint, "hierarchical", n)
+        controller = load(checkpoint, "hierarchical", n, local=local)
         learned = isinstance(controller.coordinator, LearnedCoordinator)
-        return (lambda env: controller), {}, {"coordinator": "learned" if learned else "dqn-ik-steps",
-                                              "observes_obstacles": learned}
+        info = {"coordinator": "learned" if learned else "dqn-ik-steps", "observes_obstacles": learned}
+        return (lambda env: controller), {}, {**info, **({"local": str(local)} if local is not None else {})}
     if kind in ("flat", "flat_dqn"):
         controller = load(checkpoint, "flat", n)
         cycles = int(controller.env_cfg.get("max_cycles", 200))

@@ -140,23 +140,24 @@ class HierarchicalController:
 
 
 def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "cpu", subgoal_frame: str = "world",
-                      subgoal_period: int = 10, goal_tolerance: float = 0.05) -> HierarchicalController:
+                      subgoal_period: int = 10, goal_tolerance: float = 0.05,
+                      local: str | Path | None = None) -> HierarchicalController:
     """A hierarchical checkpoint (the learned goal-setter, or a DQN coordinator over IK plans) and the local policy
-    it embeds, for an env of ``subgoal_frame`` (and, with a relay, that env's ``subgoal_period`` and
-    ``goal_tolerance``, if not the defaults)."""
+    it embeds (or the local-policy checkpoint ``local`` in its place), for an env of ``subgoal_frame`` (and, with a
+    relay, that env's ``subgoal_period`` and ``goal_tolerance``, if not the defaults)."""
     _check_frame(subgoal_frame)
     data = load_checkpoint(checkpoint, "hierarchical", num_segments)
+    segments = LocalController(checkpoint if local is None else local, num_segments, device,
+                               kind="hierarchical" if local is None else "local")
     if data["kind"] == "subgoals":  # the learned goal-setter: base-frame sub-goals, any N
         coordinator = subgoals.LearnedCoordinator(subgoals.load_net(data, checkpoint), num_segments)
-        local = LocalController(checkpoint, num_segments, device, kind="hierarchical")
-        return HierarchicalController(coordinator, local, num_segments, "base", subgoal_frame, subgoal_period,
+        return HierarchicalController(coordinator, segments, num_segments, "base", subgoal_frame, subgoal_period,
                                       goal_tolerance)
     coordinator = DQNCoordinator(checkpoint, num_segments)
     if coordinator.num_segments != num_segments:
         raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {coordinator.num_segments} "
                          f"segments, got {num_segments}")
-    local = LocalController(checkpoint, num_segments, device, kind="hierarchical")
-    return HierarchicalController(coordinator, local, num_segments, coordinator.subgoal_frame, subgoal_frame,
+    return HierarchicalController(coordinator, segments, num_segments, coordinator.subgoal_frame, subgoal_frame,
                                   subgoal_period, goal_tolerance)
 
 

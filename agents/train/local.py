@@ -14,7 +14,7 @@ import torch
 from segmented_arm_env import maths, record
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
-from ..algorithms.dagger import dagger
+from ..algorithms.dagger import DemonstrationLoss, dagger
 from ..algorithms.dqn import Ring
 from ..algorithms.ppo import TRAIN_CFG, SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint
@@ -32,6 +32,8 @@ DEMO_STEPS = 48  # DAgger: env steps per round
 # before (TRAIN_CFG's own 5 epochs x 4 mini-batches), for benchmarks/train_throughput.py.
 LOCAL_PPO = {"algorithm": {"num_learning_epochs": 2, "num_mini_batches": 8}}
 LEGACY_PPO = {"algorithm": {"num_learning_epochs": 5, "num_mini_batches": 4}}
+# checkpoint infos that say how the actor was taught: kept through a resumed run
+TEACHING = ("demonstrations", "demonstration_arm_steps", "demonstration_segments", "demonstration_loss")
 
 
 def hold_or_reach(hold: float, seed: int = 0, device: str = "cpu", top: bool = False):
@@ -151,7 +153,8 @@ def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None
 def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, seed: int = 0,
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
           demonstrations: int = 0, progress: bool = True, also: dict | None = None, ppo: dict | None = None,
-          critic_warmup: int = 0, freeze_normalizer: bool = False, **env_cfg) -> dict:
+          critic_warmup: int = 0, freeze_normalizer: bool = False, demo_loss: float = 0.0, demo_decay: float = 0.99,
+          **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
     ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
@@ -163,7 +166,9 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     too, under their coordinators, with as many segment rows each as the main env. ``ppo``: rsl-rl config overrides
     (:func:`local_ppo_config`). Fine-tuning a trained actor (phase 2): ``critic_warmup`` iterations of PPO with the
     actor frozen first (a critic fresh for this N, or for these sub-goals, would steer the first updates at random),
-    ``freeze_normalizer`` keeps the actor's observation normalisation as it was trained.
+    ``freeze_normalizer`` keeps the actor's observation normalisation as it was trained. ``demo_loss`` (a learning
+    rate, 0: none): PPO with the IK expert's behaviour-cloning term beside it, decaying by ``demo_decay`` per
+    iteration (:class:`~agents.algorithms.dagger.DemonstrationLoss`).
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
@@ -173,9 +178,12 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     start = time.time()
     result = {}
     if resume:
-        trained_n = load_checkpoint(resume)["infos"].get("num_segments_trained")  # clear error if bad
+        before = load_checkpoint(resume)["infos"]  # (a clear error if bad)
+        trained_n = before.get("num_segments_trained")
         # the critic sees the arm's global state, sized by N: on another N only the actor carries over
         runner.load(resume, None if trained_n == num_segments else {"actor": True, "iteration": True})
+        # what taught the actor before stays on record (a resumed run's own settings win)
+        runner.meta = {**{k: before[k] for k in TEACHING if k in before}, **runner.meta, "resumed_from": str(resume)}
     if demonstrations:
         expert = SegmentIKExpert(env.cfg.arm.segment, env.cfg.max_joint_step, device=device, seed=seed)
         writer = summary_writer(log_dir)
@@ -192,6 +200,11 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
         runner.meta = {**runner.meta, "demonstrations": demonstrations, "ppo_iterations": iterations,
                        "demonstration_arm_steps": demonstrations * DEMO_STEPS * sum(e.num_arms for e in envs),
                        "demonstration_segments": [e.num_segments for e in envs]}
+    if demo_loss:
+        expert = SegmentIKExpert(env.cfg.arm.segment, env.cfg.max_joint_step, device=device, seed=seed)
+        term = DemonstrationLoss(runner.alg, expert, demo_loss, demo_decay, seed=seed)
+        runner.meta = {**runner.meta, "demonstration_loss": {"learning_rate": demo_loss, "decay": demo_decay,
+                                                             "from_iteration": runner.iterations_done}}
     if freeze_normalizer:
         runner.alg.actor.update_normalization = lambda obs: None
     if critic_warmup:  # (an optimizer of the critic alone: Adam moves every weight it holds by ~lr per step)

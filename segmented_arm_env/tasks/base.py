@@ -27,6 +27,7 @@ class Inputs(NamedTuple):
     effort: Array | None = None
     collision: Array | None = None  # (B, T): a collision this step (a segment's own links; any for the goal)
     joints: Array | None = None  # (B, N, 6): the angles scaled to [-1, 1] over their ranges
+    overdrive: Array | None = None  # (B, N): mean((command - motion)^2), see :func:`overdrive`
 
 
 class Term(NamedTuple):
@@ -111,6 +112,13 @@ def limit_term(margin: float) -> Callable[[Inputs], Array]:
     return near_limits
 
 
+def overdrive(x: Inputs) -> Array:
+    """``mean(w^2)`` over the segment's joints, ``w`` the part of each raw command (in units of ``max_joint_step``)
+    that the joint did not follow: beyond [-1, 1], or into its limit. Clipping hides both from every other term, so a
+    policy whose mean pushes past them gets no gradient back; this one gives it."""
+    return x.overdrive
+
+
 def total(terms: tuple[Term, ...], x: Inputs, start: Array | None = None, log: dict | None = None) -> Array:
     """``start + sum(scale * fn(x))`` in the terms' order, leaving out terms that return None (``log``: each scaled
     term, by name)."""
@@ -159,7 +167,8 @@ class Task:
                  Term("hold", -cfg.hold_penalty, effort_at_target, "segment"),
                  Term("precision", cfg.precision_bonus, precision_term(cfg.precision_radius), "segment"),
                  Term("still", -cfg.still_penalty, still_term(cfg.precision_radius), "segment"),
-                 Term("limits", -cfg.limit_penalty, limit_term(cfg.limit_margin), "segment"))
+                 Term("limits", -cfg.limit_penalty, limit_term(cfg.limit_margin), "segment"),
+                 Term("overdrive", -cfg.overdrive_penalty, overdrive, "segment"))
         return tuple(t for t in terms if t.scale != 0.0)
 
     def goal_angles(self, engine, k: int) -> Array:
