@@ -216,6 +216,8 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
             group["lr"] = alg.learning_rate = lr
     if iterations:
         runner.learn(iterations)
+    if demo_loss:
+        result["demonstration_updates"] = term.updates  # (PPO iterations with the term still on)
     wall = time.time() - start
     samples = iterations * runner.cfg["num_steps_per_env"] * env.num_envs
     path = None
