@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import agents
+import agents.policies.subgoals
 import segmented_arm_env as sae
 from agents.algorithms.dqn import DQNConfig, epsilon
 from agents.checkpoints import SHIPPED, load_checkpoint
@@ -21,6 +22,8 @@ from agents.train.coordinator import train
 from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.multiagent import COORDINATOR
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+PREVIOUS_IK_DQN = SHIPPED / "hierarchical_ik_dqn.pt"
 
 TINY = DQNConfig(num_arms=8, env_steps=40, learning_starts=16, batch_size=16, target_update=10, eps_decay=20)
 
@@ -119,6 +122,20 @@ def test_a_hierarchy_over_another_local_policy(capsys):
     assert "--local" in capsys.readouterr().err
     assert main(["evaluate", rl, "--task", "reach", "--local", rl]) != 0  # (a local checkpoint has no goal-setter)
     assert "is not one" in capsys.readouterr().err
+
+
+def test_train_subgoals_with_no_training_pairs_the_goal_setter_with_another_local_policy(tmp_path, capsys):
+    rl = str(SHIPPED / "local_rl.pt")
+    assert main(["train", "subgoals", "--start", "default", "--iterations", "0", "--local", rl, "--num-envs", "4",
+                 "--log-dir", str(tmp_path)]) == 0
+    out = tmp_path / "subgoals_continuous.pt"
+    new, old = load_checkpoint(out, "hierarchical"), load_checkpoint("default", "hierarchical")
+    assert new["info"]["local_from"] == rl and new["head"] == old["head"]
+    assert all(torch.equal(new["state_dict"][k], v) for k, v in old["state_dict"].items())  # the same goal-setter
+    ref = load_checkpoint(rl)["actor_state_dict"]
+    assert all(torch.equal(new["local"]["actor_state_dict"][k], v) for k, v in ref.items())
+    with pytest.raises(ValueError, match="not a learned goal-setter"):
+        agents.policies.subgoals.with_local(PREVIOUS_IK_DQN, rl, tmp_path / "x.pt")
 
 
 def test_ik_planner_steps_toward_the_solution():

@@ -109,7 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--env-steps", type=NON_NEGATIVE, default=None,
                    help="DQN (coordinator, flat dqn: default 6000), subgoals RL after the imitation (default 0: "
                         "none): batched env steps")
-    t.add_argument("--local", default="default", help="coordinator: the frozen local policy checkpoint")
+    t.add_argument("--local", default="default",
+                   help="coordinator, subgoals: the frozen local policy checkpoint (subgoals with --iterations 0 and "
+                        "no --env-steps: the --start goal-setter is written over this local policy, no training)")
     t.add_argument("--agnostic", action="store_true",
                    help="coordinator: N-agnostic input (goal - end effector, end effector, goal): runs on any N")
     t.add_argument("--eps-schedule", choices=["linear", "exponential"], default="linear",

@@ -189,6 +189,22 @@ def build(head: str, hidden: int = 128) -> nn.Module:
     return SubgoalNet(hidden) if head == "continuous" else BranchQNet(hidden)
 
 
+def with_local(checkpoint: str | Path, local: str | Path, path: str | Path) -> Path:
+    """The goal-setter of ``checkpoint`` over the local policy of ``local`` (a local checkpoint, or the one another
+    hierarchical checkpoint embeds), written to ``path``; its ``info`` records where that policy came from."""
+    from ..checkpoints import load_checkpoint, local_part
+
+    data = load_checkpoint(checkpoint, "hierarchical")
+    if data.get("kind") != "subgoals":
+        raise ValueError(f"checkpoint {checkpoint}: not a learned goal-setter (kind {data.get('kind')!r})")
+    part = local_part(local)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({**data, "info": {**data.get("info", {}), "local_from": str(local)},
+                "local": {"actor_state_dict": part["actor_state_dict"], "infos": part["infos"]}}, path)
+    return path
+
+
 def save(path: str | Path, net: nn.Module, head: str, local: dict, info: dict) -> Path:
     """A self-contained hierarchical checkpoint: the goal-setter and the local policy (rsl-rl actor) it drives."""
     path = Path(path)
