@@ -42,7 +42,7 @@ def misses(checkpoint: str, arms: int, n: int, seed: int, steps: int = 40) -> di
                                       float(miss[(radius >= lo) & (radius < hi)].float().mean()))
              for lo, hi in zip(BANDS[:-1], BANDS[1:], strict=True)}
     return {"success": float(reached.float().mean()), "subgoals": goal.shape[0], "missed_by_distance": bands,
-            "joints_at_limit": (float(at_limit[miss].sum(1).float().mean()), float(at_limit[reached].sum(1).float().mean())),
+            "joints_at_limit": tuple(float(at_limit[m].sum(1).float().mean()) for m in (miss, reached)),
             "pushing_into_limit": float(pushing[miss].sum() / at_limit[miss].sum().clamp(min=1)),
             "raw_beyond_1": float((raw[miss].abs() > 1).float().mean()),
             "dls_from_start_converges": float((err < 1e-3).double().mean())}

@@ -3,6 +3,7 @@
 import pytest
 import torch
 
+from agents.checkpoints import SHIPPED
 from agents.evaluation.batched import evaluate_batched, reach_rollout
 from agents.experts.fabrik import GeometricCoordinator
 from agents.train import subgoals as recipe
@@ -10,6 +11,9 @@ from segmented_arm_env.config import make_config
 from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.observations import ArmFields
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+
+# the shipped default hierarchy until session 13: the goal-setter over the local policy these runs were recorded with
+CLONE_LOCAL = str(SHIPPED / "hierarchical_clone_local.pt")
 
 
 def still(obs: torch.Tensor) -> torch.Tensor:
@@ -53,14 +57,14 @@ def test_auto_reset_off_keeps_stepping_finished_arms():
 def test_seeded_rollouts_match_the_engine_loops_they_replaced():
     """Recorded from the loops that drove the engine directly (before the view): same seed, same numbers."""
     arm = make_config(num_segments=3).arm
-    policy = recipe.actor(recipe.local_part("default"))[0]
+    policy = recipe.actor(recipe.local_part(CLONE_LOCAL))[0]
     fabrik = reach_rollout(GeometricCoordinator(arm), policy, 3, num_arms=8, seed=2, subgoal_frame="world",
                            max_cycles=60)
     assert fabrik["success_rate"] == 0.75 and fabrik["mean_steps"] == 30.0
     assert fabrik["mean_final_error"] == pytest.approx(0.2377421111, abs=1e-7)
     # (the shipped goal-setter: checked against the engine loop with the session-8 network, 32.625 steps and
     # 0.0337079875 m; re-recorded through the view for each network shipped since, session 11 the last)
-    learned = evaluate_batched("default", num_arms=8, seed=1, num_segments=3)
+    learned = evaluate_batched(CLONE_LOCAL, num_arms=8, seed=1, num_segments=3)
     assert learned["success_rate"] == 1.0 and learned["mean_steps"] == 30.125
     assert learned["mean_final_error"] == pytest.approx(0.0358192436, abs=1e-7)
 
@@ -71,7 +75,7 @@ def test_seeded_goal_setter_dagger_matches_the_engine_loop_it_replaced():
     config = recipe.ImitationConfig(rounds=2, steps=12, num_arms=8, sizes=(3,), updates=3, batch=16, teacher_rounds=2,
                                     teacher_influence=0.5)  # (the teacher's influence when it was recorded)
     torch.manual_seed(0)
-    history = recipe.imitate(seed=3, config=config, log_dir=None, progress=False)["history"]
+    history = recipe.imitate(CLONE_LOCAL, seed=3, config=config, log_dir=None, progress=False)["history"]
     assert [h["arm_steps"] for h in history] == [384, 768]
     assert history[0]["distance_to_goal"] == pytest.approx(2.0460011661, abs=1e-6)  # (the teacher acts everywhere)
     assert [h["success_3_2"] for h in history] == [0.0, 1.0]

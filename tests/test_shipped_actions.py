@@ -22,6 +22,8 @@ STEPS = 30
 CASES = {
     "local_n4": ({"kind": "local", "num_segments": 4}, {"num_segments": 4}),
     "local_n8": ({"kind": "local", "num_segments": 8}, {"num_segments": 8}),
+    "local_ppo_demo_n8": ({"checkpoint": str(SHIPPED / "local_ppo_demo.pt"), "kind": "local", "num_segments": 8},
+                          {"num_segments": 8}),
     "hierarchical_n4_world": ({"kind": "hierarchical", "num_segments": 4}, {"num_segments": 4}),
     "hierarchical_n8_world": ({"kind": "hierarchical", "num_segments": 8}, {"num_segments": 8}),
     "hierarchical_n4_base": ({"kind": "hierarchical", "num_segments": 4, "subgoal_frame": "base"},
@@ -30,6 +32,9 @@ CASES = {
                              {"num_segments": 8, "subgoal_frame": "base"}),
     "previous_hierarchical_n4_world": ({"checkpoint": str(PREVIOUS), "kind": "hierarchical", "num_segments": 4},
                                        {"num_segments": 4}),
+    "clone_local_hierarchical_n4_obstacle": ({"checkpoint": str(SHIPPED / "hierarchical_clone_local.pt"),
+                                              "kind": "hierarchical", "num_segments": 4},
+                                             {"num_segments": 4, "num_obstacles": 1}),
     "hierarchical_n4_obstacle": ({"kind": "hierarchical", "num_segments": 4}, {"num_segments": 4, "num_obstacles": 1}),
     "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
     "scripted_n4_world": ("scripted", {"num_segments": 4}),

@@ -164,3 +164,15 @@ def test_shipped_rl_local_policy_evaluates(capsys):
     assert main(["evaluate", str(path), "--task", "local", "--num-segments", "8", "--episodes", "2", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["task"] == "local" and 0.0 <= result["success_rate"] <= 1.0
+
+
+def test_shipped_ppo_demo_local_policy_records_its_teaching_and_drives_the_default_hierarchy():
+    path = ROOT / "agents" / "shipped" / "local_ppo_demo.pt"
+    infos = load_checkpoint(path)["infos"]
+    assert infos["kind"] == "local" and infos.get("demonstrations", 0) == 0  # no DAgger pre-training
+    assert infos["demonstration_loss"] == {"learning_rate": 1e-3, "decay": 0.99, "from_iteration": 0}
+    assert infos["iterations_done"] == 1500  # (the term fell below 1e-6 after 688: 812 of PPO alone)
+    hierarchy = load_checkpoint("default", "hierarchical")
+    assert hierarchy["info"]["local_from"] == "agents/shipped/local_ppo_demo.pt"
+    ours = load_checkpoint(path)["actor_state_dict"]
+    assert all(torch.equal(hierarchy["local"]["actor_state_dict"][k], v) for k, v in ours.items())

@@ -147,18 +147,18 @@ def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "
     relay, that env's ``subgoal_period`` and ``goal_tolerance``, if not the defaults)."""
     _check_frame(subgoal_frame)
     data = load_checkpoint(checkpoint, "hierarchical", num_segments)
-    segments = LocalController(checkpoint if local is None else local, num_segments, device,
-                               kind="hierarchical" if local is None else "local")
     if data["kind"] == "subgoals":  # the learned goal-setter: base-frame sub-goals, any N
         coordinator = subgoals.LearnedCoordinator(subgoals.load_net(data, checkpoint), num_segments)
-        return HierarchicalController(coordinator, segments, num_segments, "base", subgoal_frame, subgoal_period,
-                                      goal_tolerance)
-    coordinator = DQNCoordinator(checkpoint, num_segments)
-    if coordinator.num_segments != num_segments:
-        raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {coordinator.num_segments} "
-                         f"segments, got {num_segments}")
-    return HierarchicalController(coordinator, segments, num_segments, coordinator.subgoal_frame, subgoal_frame,
-                                  subgoal_period, goal_tolerance)
+    else:
+        coordinator = DQNCoordinator(checkpoint, num_segments)
+        if coordinator.num_segments != num_segments:
+            raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {coordinator.num_segments} "
+                             f"segments, got {num_segments}")
+    segments = LocalController(checkpoint if local is None else local, num_segments, device,
+                               kind="hierarchical" if local is None else "local")
+    plan_frame = "base" if data["kind"] == "subgoals" else coordinator.subgoal_frame
+    return HierarchicalController(coordinator, segments, num_segments, plan_frame, subgoal_frame, subgoal_period,
+                                  goal_tolerance)
 
 
 def ik_hierarchy(env, segments: Segments, subgoal_frame: str = "base") -> HierarchicalController:
