@@ -62,11 +62,12 @@ if __name__ == "__main__":
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, col, name, target in ((axes[0], 2, "--task local", 0.97), (axes[1], 3, "--task hold", 0.95)):
-        for label in labels:
+        for label in dict.fromkeys(labels):  # (a label given to several runs: one curve through them, in order)
             pts = [(r[1], r[col]) for r in rows if r[0] == label]
             ax.plot(*zip(*pts, strict=True), marker=".", label=label)
         for (ref, *vals), style in zip(refs, ("--", "-."), strict=False):
-            ax.axhline(vals[col - 2], ls=style, color="grey", label=ref)
+            name_ = "default (the DAgger clone)" if ref == "default" else ref
+            ax.axhline(vals[col - 2], ls=style, color="grey", label=name_)
         ax.axhline(target, ls=":", color="black", label=f"target {target:.0%}")
         ax.set(title=f"{name}, N = {args.num_segments}, {args.episodes} episodes, seed {args.seed}",
                xlabel="PPO iteration", ylabel="success", ylim=(0.8, 1.0))
