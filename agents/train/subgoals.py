@@ -564,13 +564,14 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
 def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rounds: int = 2,
           ppo_iterations: int = 25, rl: RLConfig | None = None, num_envs: int = 64, num_segments: int = 8,
           log_dir: str = "runs/subgoals_joint", mix: tuple[dict, ...] = MIX, progress: bool = True,
-          critic_warmup: int = 50, ppo: dict | None = None) -> dict:
+          critic_warmup: int = 50, ppo: dict | None = None, **env_cfg) -> dict:
     """Phase 2, the goal-setter and the local policy trained together, in alternation: ``ppo_iterations`` of rsl-rl
     PPO of the local policy on its local reward under the goal-setter's sub-goals (``num_segments``, the goal-setter
     frozen; first ``critic_warmup`` iterations of its critic alone, the actor's observation normalisation kept),
     then RL of the goal-setter over that local policy (:func:`reinforce`, the local policy frozen); ``rounds`` times.
     ``local``: the full rsl-rl checkpoint it starts from (default: the shipped phase-1 one); ``ppo``: rsl-rl PPO
-    overrides of the local fine-tuning (a small fixed learning rate keeps a cloned policy's precision).
+    overrides of the local fine-tuning (a small fixed learning rate keeps a cloned policy's precision); ``env_cfg``:
+    settings of its training env (the reward terms it was trained with, e.g. ``action_penalty``).
     Returns the final goal-setter checkpoint (it embeds the fine-tuned local policy) and every round's files."""
     local = str(resolve(local or "default", "local"))
     ckpt, history = str(start), []
@@ -587,7 +588,7 @@ def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rou
                                      seed=seed + k, log_dir=str(out / "local"), resume=local,
                                      coordinator=coordinator, task="reach", subgoal_frame="base",
                                      terminate_on_success=True, progress=progress, critic_warmup=critic_warmup,
-                                     freeze_normalizer=True, ppo=ppo)
+                                     freeze_normalizer=True, ppo=ppo, **env_cfg)
         local = trained["checkpoint"]
         ckpt = reinforce(ckpt, local, seed + k, rl, str(out), progress, mix)["checkpoint"]
         history.append({"round": k, "local": local, "subgoals": ckpt})
