@@ -11,6 +11,7 @@ import torch
 from tqdm import tqdm
 
 from ..experts.ik import SegmentIKExpert
+from .dqn import Ring
 
 
 def weights(labels: torch.Tensor, small: float = 0.03) -> torch.Tensor:
@@ -95,21 +96,19 @@ class DemonstrationLoss:
     the rollout the policy just collected (DAgger's states: the policy drives), they join a ring of ``capacity``, and
     the actor's mean takes ``steps`` Adam steps of :func:`clone_loss` on batches of ``batch_size`` from it, at the
     learning rate ``learning_rate * decay^k`` in the k-th update; below ``floor`` the term is switched off (no more
-    labels). ``active`` and ``updates`` say where it stands (checkpoints record them).
+    labels). ``active`` and ``updates`` (the PPO updates it followed) say where it stands.
     """
 
     def __init__(self, alg, expert: SegmentIKExpert, learning_rate: float, decay: float = 0.99, steps: int = 8,
                  batch_size: int = 2048, labels: int = 4096, capacity: int = 262144, floor: float = 1e-6,
                  seed: int = 0):
-        from .dqn import Ring
-
         if not (learning_rate > 0 and 0 < decay <= 1):
             raise ValueError(f"demonstration loss: expected learning_rate > 0 and decay in (0, 1], got "
                              f"{learning_rate!r}, {decay!r}")
         self.alg, self.expert, self.decay, self.floor = alg, expert, decay, floor
         self.steps, self.batch_size, self.labels = steps, batch_size, labels
         self.optim = torch.optim.Adam(alg.actor.mlp.parameters(), lr=learning_rate)
-        self.ring = Ring(capacity, alg.device, obs=(alg.actor.obs_normalizer._mean.shape[-1],), label=(6,))
+        self.capacity, self.ring = capacity, None
         self.gen = torch.Generator().manual_seed(seed)
         self.ppo_update, alg.update = alg.update, self.update
         self.updates, self.loss = 0, float("nan")
@@ -129,6 +128,8 @@ class DemonstrationLoss:
         obs = self.alg.storage.observations["policy"].flatten(0, 1)
         pick = torch.randint(obs.shape[0], (self.labels,), generator=self.gen).to(obs.device)
         x = obs[pick].clone()
+        if self.ring is None:
+            self.ring = Ring(self.capacity, obs.device, obs=(x.shape[-1],), label=(6,))
         self.ring.add(x, self.expert.act_on_observations(x.double()).float())
         total = 0.0
         for _ in range(self.steps):

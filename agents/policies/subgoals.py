@@ -27,6 +27,7 @@ from segmented_arm_env import record
 from segmented_arm_env.config import make_config
 from segmented_arm_env.torch_kinematics import TorchArmFK
 
+from ..checkpoints import load_checkpoint, local_part
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
@@ -192,8 +193,6 @@ def build(head: str, hidden: int = 128) -> nn.Module:
 def with_local(checkpoint: str | Path, local: str | Path, path: str | Path) -> Path:
     """The goal-setter of ``checkpoint`` over the local policy of ``local`` (a local checkpoint, or the one another
     hierarchical checkpoint embeds), written to ``path``; its ``info`` records where that policy came from."""
-    from ..checkpoints import load_checkpoint, local_part
-
     data = load_checkpoint(checkpoint, "hierarchical")
     if data.get("kind") != "subgoals":
         raise ValueError(f"checkpoint {checkpoint}: not a learned goal-setter (kind {data.get('kind')!r})")
