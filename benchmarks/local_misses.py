@@ -34,8 +34,9 @@ def misses(checkpoint: str, arms: int, n: int, seed: int, steps: int = 40) -> di
         raw = policy(obs).reshape(-1, 6)  # (the command it gives where it ended)
     q, miss = e.q.reshape(-1, 6), ~reached
     radius = goal.norm(dim=-1)
-    at_limit = q.abs() > e.cfg.arm.segment.upper[0] - 0.02
-    pushing = at_limit & (torch.sign(raw) == torch.sign(q))
+    lo, hi = (torch.as_tensor(b, dtype=q.dtype) for b in (e.cfg.arm.segment.lower, e.cfg.arm.segment.upper))
+    at_limit = (q < lo + 0.02) | (q > hi - 0.02)  # (within 0.02 rad of either limit)
+    pushing = at_limit & (torch.sign(raw) == torch.sign(q - (lo + hi) / 2))
     expert = SegmentIKExpert(e.cfg.arm.segment, e.cfg.max_joint_step)
     _, err = expert._dls(torch.zeros(int(miss.sum()), 6, dtype=torch.float64), goal[miss].double())
     bands = {f"{lo:.1f}-{hi:.1f} m": (int(((radius >= lo) & (radius < hi)).sum()),

@@ -135,7 +135,7 @@ def test_train_subgoals_with_no_training_pairs_the_goal_setter_with_another_loca
     ref = load_checkpoint(rl)["actor_state_dict"]
     assert all(torch.equal(new["local"]["actor_state_dict"][k], v) for k, v in ref.items())
     with pytest.raises(ValueError, match="not a learned goal-setter"):
-        agents.policies.subgoals.with_local(PREVIOUS_IK_DQN, rl, tmp_path / "x.pt")
+        agents.policies.subgoals.with_local(PREVIOUS_IK_DQN, rl, tmp_path / "x")
 
 
 def test_ik_planner_steps_toward_the_solution():

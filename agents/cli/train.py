@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 
 import torch
 
@@ -12,7 +11,7 @@ from segmented_arm_env.config import EnvConfig
 
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import TRAIN_CFG
-from ..checkpoints import load_checkpoint, ship
+from ..checkpoints import ship
 from ..curves import export
 from ..evaluation.batched import evaluate_batched
 from ..policies.subgoals import with_local
@@ -148,8 +147,7 @@ def subgoals(args) -> int:
         raise ValueError("--iterations 0 needs --start: the goal-setter RL starts from")
     env_steps = args.env_steps or 0
     if not rounds and not env_steps and args.local != "default":  # no training: the --start goal-setter over --local
-        head = load_checkpoint(checkpoint, "hierarchical")["head"]
-        checkpoint = str(with_local(checkpoint, args.local, Path(log_dir) / f"subgoals_{head}.pt"))
+        checkpoint = str(with_local(checkpoint, args.local, log_dir))
     if env_steps:
         rl = subgoal_recipes.reinforce(checkpoint, args.local, args.seed, subgoal_recipes.RLConfig(
             env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head, mix=mix, save_every=args.save_every)

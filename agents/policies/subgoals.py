@@ -190,14 +190,15 @@ def build(head: str, hidden: int = 128) -> nn.Module:
     return SubgoalNet(hidden) if head == "continuous" else BranchQNet(hidden)
 
 
-def with_local(checkpoint: str | Path, local: str | Path, path: str | Path) -> Path:
+def with_local(checkpoint: str | Path, local: str | Path, folder: str | Path) -> Path:
     """The goal-setter of ``checkpoint`` over the local policy of ``local`` (a local checkpoint, or the one another
-    hierarchical checkpoint embeds), written to ``path``; its ``info`` records where that policy came from."""
+    hierarchical checkpoint embeds), written to ``folder/subgoals_{head}.pt``; its ``info`` records where that policy
+    came from."""
     data = load_checkpoint(checkpoint, "hierarchical")
     if data.get("kind") != "subgoals":
         raise ValueError(f"checkpoint {checkpoint}: not a learned goal-setter (kind {data.get('kind')!r})")
     part = local_part(local)
-    path = Path(path)
+    path = Path(folder) / f"subgoals_{data['head']}.pt"
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save({**data, "info": {**data.get("info", {}), "local_from": str(local)},
                 "local": {"actor_state_dict": part["actor_state_dict"], "infos": part["infos"]}}, path)

@@ -184,8 +184,9 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
         runner.load(resume, None if trained_n == num_segments else {"actor": True, "iteration": True})
         # what taught the actor before stays on record (a resumed run's own settings win)
         runner.meta = {**{k: before[k] for k in TEACHING if k in before}, **runner.meta, "resumed_from": str(resume)}
-    if demonstrations:
+    if demonstrations or demo_loss:  # (the teacher of DAgger and of the demonstration term)
         expert = SegmentIKExpert(env.cfg.arm.segment, env.cfg.max_joint_step, device=device, seed=seed)
+    if demonstrations:
         writer = summary_writer(log_dir)
         envs = [env, *[LocalSegmentsVecEnv(max(1, num_envs * num_segments // n), num_segments=n, device=device,
                                            seed=seed + 1 + k, coordinator=c, **env_cfg)
@@ -201,7 +202,6 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
                        "demonstration_arm_steps": demonstrations * DEMO_STEPS * sum(e.num_arms for e in envs),
                        "demonstration_segments": [e.num_segments for e in envs]}
     if demo_loss:
-        expert = SegmentIKExpert(env.cfg.arm.segment, env.cfg.max_joint_step, device=device, seed=seed)
         term = DemonstrationLoss(runner.alg, expert, demo_loss, demo_decay, seed=seed)
         runner.meta = {**runner.meta, "demonstration_loss": {"learning_rate": demo_loss, "decay": demo_decay,
                                                              "from_iteration": runner.iterations_done}}
