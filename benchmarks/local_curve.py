@@ -70,7 +70,8 @@ if __name__ == "__main__":
             ax.axhline(vals[col - 2], ls=style, color="grey", label=name_)
         ax.axhline(target, ls=":", color="black", label=f"target {target:.0%}")
         ax.set(title=f"{name}, N = {args.num_segments}, {args.episodes} episodes, seed {args.seed}",
-               xlabel="PPO iteration", ylabel="success", ylim=(0.8, 1.0))
+               xlabel="PPO iteration", ylabel="success",
+               ylim=(min(0.8, 0.05 * int(20 * min(r[col] for r in rows))), 1.0))
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=7, loc="lower right")
     fig.tight_layout()

@@ -48,6 +48,35 @@ def test_cli_train_local_env_and_ppo_settings(tmp_path, capsys):
     assert infos["ppo"]["algorithm"]["num_learning_epochs"] == 1
 
 
+def test_cli_train_local_beta_actor_stays_in_bounds(tmp_path, capsys):
+    """--distribution beta: the checkpoint records rsl-rl's Beta distribution, and the loaded actor's actions (its
+    mean) and PPO's samples lie inside [-1, 1] whatever the observation."""
+    from agents.checkpoints import policy_from_checkpoint
+    from tensordict import TensorDict
+
+    log_dir = tmp_path / "beta"
+    assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "2", "--log-dir",
+                 str(log_dir), "--distribution", "beta", "--threads", "1"]) == 0
+    capsys.readouterr()
+    infos = load_checkpoint(log_dir / "model_1.pt")["infos"]
+    assert infos["actor_cfg"]["distribution_cfg"]["class_name"] == "BetaDistribution"
+    actor, _ = policy_from_checkpoint(log_dir / "model_1.pt")
+    obs = TensorDict({"policy": 50 * torch.randn(256, infos["obs_dim"])}, batch_size=[256])
+    with torch.no_grad():
+        for stochastic in (False, True):
+            action = actor(obs, stochastic_output=stochastic)
+            assert action.shape == (256, 6) and bool((action.abs() <= 1).all())
+    # the imitation losses compare the Beta's mean, not its raw (2, 6) parameters, with the expert's labels
+    from agents.algorithms.dagger import clone_loss
+
+    labels = torch.zeros(256, 6)
+    loss = clone_loss(actor, obs["policy"], labels, torch.ones(256))
+    with torch.no_grad():
+        assert torch.isclose(loss, (actor(obs) ** 2).mean())
+    with pytest.raises(ValueError, match="distribution"):
+        local_ppo_config(0, distribution="cauchy")
+
+
 @pytest.mark.parametrize("argv, message", [(["--env", "warp_speed=9"], "--env: unknown setting"),
                                            (["--ppo", "epochs=3"], "--ppo: unknown setting"),
                                            (["--env", "hold_penalty=-1"], "hold_penalty")])

@@ -24,6 +24,8 @@ def weights(labels: torch.Tensor, small: float = 0.03) -> torch.Tensor:
 def clone_loss(actor, obs: torch.Tensor, labels: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     """The weighted squared error of the actor's mean (before clipping) against the expert's actions."""
     pred = actor.mlp(actor.obs_normalizer(obs))
+    if actor.distribution is not None:  # (a Gaussian's mean is the MLP's output; a Beta's comes from its two)
+        pred = actor.distribution.deterministic_output(pred)
     return (w * ((pred - labels) ** 2).mean(-1)).mean()
 
 

@@ -22,18 +22,28 @@ TRAIN_CFG = {
     "critic": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu", "obs_normalization": True},
     "logger": "tensorboard",
 }
+# the actor's action distributions (rsl-rl's): "gaussian" (unbounded, clipped to [-1, 1] by the env) or "beta"
+# (samples and mean inside [-1, 1]: no mass beyond the bounds, where the clip hides a command's effect)
+DISTRIBUTIONS = {"gaussian": {"class_name": "GaussianDistribution", "init_std": 0.4},
+                 "beta": {"class_name": "BetaDistribution", "action_range": (-1.0, 1.0)}}
 
 
 def ppo_config(hidden_dims: list[int] | None = None, init_std: float | None = None, gamma: float | None = None,
-               algorithm: dict | None = None, **top) -> dict:
-    """A deep copy of :data:`TRAIN_CFG` with the actor's and critic's ``hidden_dims``, the actor's initial action
-    noise ``init_std``, the discount ``gamma``, the ``algorithm`` keys given (``num_learning_epochs``, ...) and any
-    top-level keys (``seed``, ``obs_groups``, ``num_steps_per_env``, ...) replaced."""
+               algorithm: dict | None = None, distribution: str = "gaussian", **top) -> dict:
+    """A deep copy of :data:`TRAIN_CFG` with the actor's and critic's ``hidden_dims``, the actor's action
+    ``distribution`` (a :data:`DISTRIBUTIONS` key) and its initial noise ``init_std`` (Gaussian), the discount
+    ``gamma``, the ``algorithm`` keys given (``num_learning_epochs``, ...) and any top-level keys (``seed``,
+    ``obs_groups``, ``num_steps_per_env``, ...) replaced."""
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"distribution: expected one of {sorted(DISTRIBUTIONS)}, got {distribution!r}")
     cfg = copy.deepcopy(TRAIN_CFG)
+    cfg["actor"]["distribution_cfg"] = copy.deepcopy(DISTRIBUTIONS[distribution])
     cfg["algorithm"].update(copy.deepcopy(algorithm or {}))
     if hidden_dims is not None:
         cfg["actor"]["hidden_dims"], cfg["critic"]["hidden_dims"] = list(hidden_dims), list(hidden_dims)
     if init_std is not None:
+        if distribution != "gaussian":
+            raise ValueError(f"init_std: only for the Gaussian distribution, not {distribution!r}")
         cfg["actor"]["distribution_cfg"]["init_std"] = init_std
     if gamma is not None:
         cfg["algorithm"]["gamma"] = gamma

@@ -156,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--demo-decay", type=float, default=0.99, metavar="D",
                    help="local, with --demo-loss: its learning rate is multiplied by D after each iteration (off "
                         "below 1e-6: PPO alone from then on)")
+    t.add_argument("--distribution", choices=["gaussian", "beta"], default="gaussian",
+                   help="local: the actor's action distribution (rsl-rl's); beta keeps samples and mean inside the "
+                        "action bounds [-1, 1], where the env's clip would hide a Gaussian's excess (default gaussian)")
     t.add_argument("--ship", action="store_true",
                    help="copy the final checkpoint into the package as 'default' (coordinator, hierarchical: for "
                         "this --num-segments, or for every N with an N-agnostic coordinator; flat: PPO, for its N; "

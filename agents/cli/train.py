@@ -112,6 +112,7 @@ def local(args) -> int:
                                 seed=args.seed, log_dir=log_dir, resume=args.resume, device=args.device,
                                 demonstrations=args.demonstrations, ppo={"algorithm": ppo} if ppo else None,
                                 coordinator=coordinator, demo_loss=args.demo_loss, demo_decay=args.demo_decay,
+                                distribution=args.distribution,
                                 **env_cfg)
     tags = ["/subgoal_distance", "/subgoal_hits", "/subgoal_misses", "Train/mean_reward"] if iterations else []
     if args.demonstrations:

@@ -16,7 +16,7 @@ from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import DemonstrationLoss, dagger
 from ..algorithms.dqn import Ring
-from ..algorithms.ppo import TRAIN_CFG, SegarmRunner, ppo_config
+from ..algorithms.ppo import SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint
 from ..curves import summary_writer
 from ..experts.ik import SegmentIKExpert
@@ -128,23 +128,25 @@ class HardReplay:
         return torch.where(keep, f.tips, maths.to_world(f.bases, local))
 
 
-def local_ppo_config(seed: int, ppo: dict | None = None) -> dict:
+def local_ppo_config(seed: int, ppo: dict | None = None, distribution: str = "gaussian") -> dict:
     """The local policy's rsl-rl config: :data:`LOCAL_PPO` over ``TRAIN_CFG``, then ``ppo`` (``{"algorithm": {...}}``
-    for PPO's own keys, top-level keys such as ``num_steps_per_env`` beside it)."""
+    for PPO's own keys, top-level keys such as ``num_steps_per_env`` beside it), with the actor's action
+    ``distribution`` (``"gaussian"`` or ``"beta"``, :data:`~agents.algorithms.ppo.DISTRIBUTIONS`)."""
     over = {**LOCAL_PPO, **(ppo or {})}
     algorithm = {**LOCAL_PPO["algorithm"], **over.pop("algorithm", {})}
-    return ppo_config(seed=seed, algorithm=algorithm, **over)
+    return ppo_config(seed=seed, algorithm=algorithm, distribution=distribution, **over)
 
 
 def make_runner(num_envs: int, num_segments: int, seed: int, log_dir: str | None, device: str = "cpu",
-                coordinator=None, ppo: dict | None = None, **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
+                coordinator=None, ppo: dict | None = None, distribution: str = "gaussian",
+                **env_cfg) -> tuple[SegarmRunner, LocalSegmentsVecEnv]:
     torch.manual_seed(seed)
     env = LocalSegmentsVecEnv(num_envs, num_segments=num_segments, device=device, seed=seed,
                               coordinator=coordinator, **env_cfg)
-    cfg = local_ppo_config(seed, ppo)
+    cfg = local_ppo_config(seed, ppo, distribution)
     meta = {"kind": "local", "num_segments_trained": num_segments, "num_envs": num_envs, "env_cfg": env_cfg,
             "subgoals": "random" if coordinator is None else getattr(coordinator, "description", "coordinator"),
-            "actor_cfg": TRAIN_CFG["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
+            "actor_cfg": cfg["actor"], "obs_dim": int(env.get_observations()["policy"].shape[-1]),
             "segment_obs": record.SEGMENT_LAYOUT,
             "ppo": {"algorithm": cfg["algorithm"], "num_steps_per_env": cfg["num_steps_per_env"]}}
     return SegarmRunner(env, cfg, log_dir, device, meta), env
@@ -154,7 +156,7 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
           log_dir: str | None = "runs/local", resume: str | None = None, device: str = "cpu", coordinator=None,
           demonstrations: int = 0, progress: bool = True, also: dict | None = None, ppo: dict | None = None,
           critic_warmup: int = 0, freeze_normalizer: bool = False, demo_loss: float = 0.0, demo_decay: float = 0.99,
-          **env_cfg) -> dict:
+          distribution: str = "gaussian", **env_cfg) -> dict:
     """Train (or resume) the shared local policy; returns the final checkpoint path, wall time and throughput.
 
     ``demonstrations``: first clone the IK expert into the actor (fresh, or the ``resume``d one) for this many
@@ -168,13 +170,14 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     actor frozen first (a critic fresh for this N, or for these sub-goals, would steer the first updates at random),
     ``freeze_normalizer`` keeps the actor's observation normalisation as it was trained. ``demo_loss`` (a learning
     rate, 0: none): PPO with the IK expert's behaviour-cloning term beside it, decaying by ``demo_decay`` per
-    iteration (:class:`~agents.algorithms.dagger.DemonstrationLoss`).
+    iteration (:class:`~agents.algorithms.dagger.DemonstrationLoss`). ``distribution``: the actor's, ``"gaussian"``
+    or ``"beta"`` (bounded to [-1, 1]; a resumed checkpoint must have the same).
     """
     env_cfg.setdefault("goal_tolerance", TRAIN_TOLERANCE)
     env_cfg.setdefault("action_penalty", TRAIN_ACTION_PENALTY)
     if demonstrations:
         env_cfg.setdefault("subgoal_hold", DEMO_HOLD)  # more states on a reached sub-goal: learn to hold still
-    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, ppo, **env_cfg)
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, coordinator, ppo, distribution, **env_cfg)
     start = time.time()
     result = {}
     if resume:
@@ -195,8 +198,9 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
                                          writer=writer, progress=progress)
         if writer is not None:
             writer.close()
-        with torch.no_grad():  # PPO explores around the cloned mean, not with the initial (large) noise
-            runner.alg.actor.distribution.std_param.fill_(DEMO_STD)
+        if hasattr(runner.alg.actor.distribution, "std_param"):  # (Gaussian)
+            with torch.no_grad():  # PPO explores around the cloned mean, not with the initial (large) noise
+                runner.alg.actor.distribution.std_param.fill_(DEMO_STD)
         result["dagger_wall_time_s"] = time.time() - start
         runner.meta = {**runner.meta, "demonstrations": demonstrations, "ppo_iterations": iterations,
                        "demonstration_arm_steps": demonstrations * DEMO_STEPS * sum(e.num_arms for e in envs),
