@@ -108,8 +108,9 @@ def test_evaluate_default_reach_json(capsys):
 
 
 def test_a_hierarchy_over_another_local_policy(capsys):
-    """``local=`` (``segarm evaluate --local``): the goal-setter's sub-goals, driven by another local policy."""
-    rl = str(SHIPPED / "local_rl.pt")
+    """``local=`` (``segarm evaluate --local``): the goal-setter's sub-goals, driven by another local policy (here
+    the Beta actor of ``local_ppo_beta.pt``: its mean, inside [-1, 1])."""
+    rl = str(SHIPPED / "local_ppo_beta.pt")
     own, other = agents.load("default", "hierarchical", 4), agents.load("default", "hierarchical", 4, local=rl)
     env = sae.parallel_env(num_segments=4)
     obs, _ = env.reset(seed=3)

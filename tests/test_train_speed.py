@@ -9,10 +9,12 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
 
-from agents.checkpoints import load_checkpoint
+from agents.algorithms.dagger import clone_loss
+from agents.checkpoints import load_checkpoint, policy_from_checkpoint
 from agents.cli import main
-from agents.train.local import LEGACY_PPO, LOCAL_PPO, local_ppo_config, make_runner
+from agents.train.local import LEGACY_PPO, LOCAL_PPO, TEACHING, local_ppo_config, make_runner
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,9 +53,6 @@ def test_cli_train_local_env_and_ppo_settings(tmp_path, capsys):
 def test_cli_train_local_beta_actor_stays_in_bounds(tmp_path, capsys):
     """--distribution beta: the checkpoint records rsl-rl's Beta distribution, and the loaded actor's actions (its
     mean) and PPO's samples lie inside [-1, 1] whatever the observation."""
-    from agents.checkpoints import policy_from_checkpoint
-    from tensordict import TensorDict
-
     log_dir = tmp_path / "beta"
     assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "2", "--log-dir",
                  str(log_dir), "--distribution", "beta", "--threads", "1"]) == 0
@@ -67,8 +66,6 @@ def test_cli_train_local_beta_actor_stays_in_bounds(tmp_path, capsys):
             action = actor(obs, stochastic_output=stochastic)
             assert action.shape == (256, 6) and bool((action.abs() <= 1).all())
     # the imitation losses compare the Beta's mean, not its raw (2, 6) parameters, with the expert's labels
-    from agents.algorithms.dagger import clone_loss
-
     labels = torch.zeros(256, 6)
     loss = clone_loss(actor, obs["policy"], labels, torch.ones(256))
     with torch.no_grad():
@@ -186,13 +183,19 @@ def test_cli_train_local_hold_subgoals(tmp_path, capsys):
     assert infos["subgoals"] == "hold_or_reach(hold=0.5)" and infos["env_cfg"]["subgoal_period"] == 40
 
 
-def test_shipped_rl_local_policy_evaluates(capsys):
-    path = ROOT / "agents" / "shipped" / "local_rl.pt"
+@pytest.mark.parametrize("name, distribution, at_least", [("local_rl.pt", "GaussianDistribution", 0.0),
+                                                           ("local_ppo_beta.pt", "BetaDistribution", 0.9)])
+def test_shipped_rl_local_policies_learned_by_ppo_alone(capsys, name, distribution, at_least):
+    """The PPO-from-scratch local policies: no DAgger, no demonstration term, nothing taught on record; the Beta
+    one (session 14) reaches its sub-goals on a held-out seed of the local protocol."""
+    path = ROOT / "agents" / "shipped" / name
     infos = load_checkpoint(path)["infos"]
-    assert infos["kind"] == "local" and infos.get("demonstrations", 0) == 0  # PPO from scratch
-    assert main(["evaluate", str(path), "--task", "local", "--num-segments", "8", "--episodes", "2", "--json"]) == 0
+    assert infos["kind"] == "local" and not set(TEACHING) & set(infos)  # PPO from scratch
+    assert infos["actor_cfg"]["distribution_cfg"]["class_name"] == distribution
+    assert main(["evaluate", str(path), "--task", "local", "--num-segments", "8", "--episodes", "20", "--seed", "321",
+                 "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["task"] == "local" and 0.0 <= result["success_rate"] <= 1.0
+    assert result["task"] == "local" and at_least <= result["success_rate"] <= 1.0
 
 
 def test_shipped_ppo_demo_local_policy_records_its_teaching_and_drives_the_default_hierarchy():
