@@ -72,6 +72,10 @@ def test_cli_train_local_beta_actor_stays_in_bounds(tmp_path, capsys):
         assert torch.isclose(loss, (actor(obs) ** 2).mean())
     with pytest.raises(ValueError, match="distribution"):
         local_ppo_config(0, distribution="cauchy")
+    # resuming it with the other distribution: a clear error, not a state-dict mismatch
+    assert main(["train", "local", "--num-envs", "4", "--num-segments", "2", "--iterations", "1", "--resume",
+                 str(log_dir / "model_1.pt"), "--log-dir", str(tmp_path / "again"), "--threads", "1"]) == 2
+    assert "--distribution beta" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv, message", [(["--env", "warp_speed=9"], "--env: unknown setting"),

@@ -182,6 +182,10 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     result = {}
     if resume:
         before = load_checkpoint(resume)["infos"]  # (a clear error if bad)
+        had = before.get("actor_cfg", {}).get("distribution_cfg", {}).get("class_name", "GaussianDistribution")
+        if had != runner.meta["actor_cfg"]["distribution_cfg"]["class_name"]:
+            raise ValueError(f"distribution: {resume} holds an actor with rsl-rl's {had}, not the "
+                             f"{distribution!r} asked for (--distribution {'beta' if 'Beta' in had else 'gaussian'})")
         trained_n = before.get("num_segments_trained")
         # the critic sees the arm's global state, sized by N: on another N only the actor carries over
         runner.load(resume, None if trained_n == num_segments else {"actor": True, "iteration": True})
