@@ -125,13 +125,13 @@ def reach_controller(checkpoint: str, num_segments: int, local: str | None = Non
     ``local``: a local-policy checkpoint driving the segments of a hierarchical one in place of its own.
     """
     n = num_segments
-    if local is not None and (checkpoint in ("scripted", "avoid") or checkpoint_kind(checkpoint) != "hierarchical"):
+    kind = "classical" if checkpoint in ("scripted", "avoid") else checkpoint_kind(checkpoint)
+    if local is not None and kind != "hierarchical":
         raise ValueError(f"local: a local policy replaces a hierarchical checkpoint's own; {checkpoint!r} is not one")
     if checkpoint == "scripted":
         return scripted, {}, {"coordinator": "ik-oracle", "controller": "scripted"}
     if checkpoint == "avoid":
         return avoiding, {}, {"coordinator": "clearance-ik-oracle", "controller": "avoid"}
-    kind = checkpoint_kind(checkpoint)
     if kind == "hierarchical":  # the learned goal-setter observes the obstacles; the IK-step DQN does not
         controller = load(checkpoint, "hierarchical", n, local=local)
         learned = isinstance(controller.coordinator, LearnedCoordinator)
@@ -147,5 +147,5 @@ def reach_controller(checkpoint: str, num_segments: int, local: str | None = Non
         cycles = int(controller.env_cfg.get("max_cycles", 200))
         return ((lambda env: controller), {"max_cycles": cycles},
                 {"coordinator": None, "controller": controller.algo, "max_cycles": cycles})
-    local = LocalController(checkpoint, n)
-    return (lambda env: ik_hierarchy(env, local)), {}, {"coordinator": "ik-oracle"}
+    segments = LocalController(checkpoint, n)
+    return (lambda env: ik_hierarchy(env, segments)), {}, {"coordinator": "ik-oracle"}
