@@ -119,6 +119,7 @@ class MujocoBackend:
         self._mocap = self.model.body_mocapid[self.model.geom_bodyid[self._slots]]
         self._mocap_pos = self.data.mocap_pos.copy()
         self._limp = np.zeros(spec.dof, dtype=bool)
+        self._stuck, self._stuck_at = np.zeros(0, dtype=np.int64), np.zeros(0)
         self._last = self.data.qpos.copy()
         self._n = spec.num_segments
         # MuJoCo resets the state itself on a NaN/huge position, velocity or acceleration, and counts a warning
@@ -133,13 +134,15 @@ class MujocoBackend:
         return {"spec": self.spec, "frame_skip": self.frame_skip, "state": state, "last": self._last,
                 "obstacle_slots": self.obstacle_slots, "slots": self._mocap_pos[self._mocap].copy(),
                 "sizes": self.model.geom_size[self._slots, 0].copy(),
-                "on": self.model.geom_contype[self._slots] > 0, "limp": self._limp}
+                "on": self.model.geom_contype[self._slots] > 0, "limp": self._limp, "stuck": self._stuck,
+                "stuck_at": self._stuck_at}
 
     def __setstate__(self, state):
         self.__init__(state["spec"], state["frame_skip"], state["obstacle_slots"])
         spheres = np.concatenate([state["slots"], state["sizes"][:, None]], axis=1)
         self.set_obstacles(spheres, state["on"])
         self.set_limp(state["limp"])
+        self._stuck, self._stuck_at = state["stuck"], state["stuck_at"]
         mujoco.mj_setState(self.model, self.data, state["state"], mujoco.mjtState.mjSTATE_INTEGRATION)
         mujoco.mj_forward(self.model, self.data)
         self._last = state["last"]
@@ -167,6 +170,12 @@ class MujocoBackend:
         self.model.jnt_actfrclimited[:] = self._limp
         self.model.jnt_actfrcrange[:] = 0.0
 
+    def set_stuck(self, stuck: np.ndarray, angles: np.ndarray) -> None:
+        """Joints ``stuck`` (6N,) bool keep their ``angles`` (6N,) exactly, like a brake: after every substep their
+        angle is put back and their velocity zeroed, whatever the actuators and the other joints do."""
+        self._stuck = np.flatnonzero(np.asarray(stuck, dtype=bool))
+        self._stuck_at = np.asarray(angles, dtype=float)[self._stuck]
+
     def reset(self, q: np.ndarray) -> None:
         mujoco.mj_resetData(self.model, self.data)
         self.data.mocap_pos[:] = self._mocap_pos
@@ -179,7 +188,13 @@ class MujocoBackend:
         d = self.data
         d.ctrl[:] = q_cmd.reshape(-1)
         warnings = sum(w.number for w in self._warnings)
-        mujoco.mj_step(self.model, d, self.frame_skip)
+        if self._stuck.size:
+            for _ in range(self.frame_skip):
+                mujoco.mj_step(self.model, d)
+                d.qpos[self._stuck], d.qvel[self._stuck] = self._stuck_at, 0.0
+            mujoco.mj_kinematics(self.model, d)  # (the bodies where the braked angles put them: rendering)
+        else:
+            mujoco.mj_step(self.model, d, self.frame_skip)
         # (one sum for both finiteness checks: a NaN, an inf or an overflow of huge values all count as unstable)
         unstable = sum(w.number for w in self._warnings) != warnings or not math.isfinite(d.qpos.sum() + d.qvel.sum())
         if unstable:

@@ -171,8 +171,7 @@ def _draw_failures(engine, ids: Array, failed: Array | None) -> None:
     engine.any_failed = bool(xp.any(engine.health < 0.5))
     if engine.b == 1:
         engine.failed_joints = ()
-    if engine.backend is not None and engine.cfg.failure_mode == "limp":
-        engine.backend.set_limp(np.zeros(dof, dtype=bool))
+    _to_backend(engine)
     activate(engine, at=0)
 
 
@@ -193,8 +192,7 @@ def activate(engine, at: int | None = None) -> None:
     failed = engine.health < 0.5
     if engine.b == 1:
         engine.failed_joints = tuple(int(j) for j in xp.nonzero(failed[0])[0].tolist())
-    if engine.backend is not None and engine.cfg.failure_mode == "limp":
-        engine.backend.set_limp(np.asarray(failed[0]))
+    _to_backend(engine)
 
 
 def clear_failures(engine, ids: Array) -> None:
@@ -205,8 +203,19 @@ def clear_failures(engine, ids: Array) -> None:
         engine.any_failed = bool(engine.xp.any(engine.health < 0.5))
         engine.failures_pending = bool(engine.xp.any(engine.fail_pending))
         engine.failed_joints = ()
-        if engine.backend is not None and engine.cfg.failure_mode == "limp":
-            engine.backend.set_limp(np.zeros(engine.cfg.arm.dof, dtype=bool))
+        _to_backend(engine)
+
+
+def _to_backend(engine) -> None:
+    """Tell the physics backend (MuJoCo: the single env's) which joints have failed: limp ones get no actuation,
+    stuck ones are braked at the angle they failed at."""
+    if engine.backend is None:
+        return
+    failed = np.asarray(engine.health[0] < 0.5)
+    if engine.cfg.failure_mode == "limp":
+        engine.backend.set_limp(failed)
+    else:
+        engine.backend.set_stuck(failed, np.asarray(engine.frozen[0]))
 
 
 def hold_failed(engine, q_cmd: Array) -> Array:

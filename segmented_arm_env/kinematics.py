@@ -41,6 +41,9 @@ class ArmKinematics:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.model.nq,):
             raise ValueError(f"q: expected shape ({self.model.nq},), got {q.shape}")
+        if not np.isfinite(q).all():
+            bad = np.flatnonzero(~np.isfinite(q)).tolist()
+            raise ValueError(f"q: joint angles must be finite, got NaN or inf at indices {bad}")
         return q
 
     def update(self, q: np.ndarray) -> None:

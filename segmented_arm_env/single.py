@@ -4,6 +4,7 @@ PettingZoo and Gymnasium views) share."""
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -44,7 +45,8 @@ class NumpyArm:
 
     def reset(self, seed: int | None, options: dict | None) -> None:
         """Reset; ``options`` may fix ``goal`` (3,), the initial joint angles ``q`` (6N,), the episode's ``obstacles``
-        (M, 4) in place of the random ones, and ``failed_joints`` (indices 0..6N-1); other keys are ignored."""
+        (M, 4) in place of the random ones, and ``failed_joints`` (indices 0..6N-1); other keys are ignored
+        (PettingZoo's API test passes its own), options other than a dict are a ``TypeError``."""
         opts = self.parse_options(options)
         old = self.np_random
         if seed is not None:
@@ -87,7 +89,10 @@ class NumpyArm:
 
     def parse_options(self, options: dict | None) -> ResetOptions:
         """The reset options, checked (a ``ValueError`` naming the field): see :meth:`reset`."""
-        options = options or {}
+        if options is None:
+            options = {}
+        if not isinstance(options, Mapping):
+            raise TypeError(f"reset options: expected a dict or None, got {type(options).__name__}")
         goal = q = obstacles = failed = None
         if options.get("goal") is not None:
             goal = as_point(options["goal"], "reset options['goal']", self.cfg.arm.reach)
@@ -132,7 +137,7 @@ class NumpyArm:
     def _parse_failed(self, value) -> np.ndarray:
         who, dof = "reset options['failed_joints']", self.cfg.arm.dof
         arr = np.asarray(value)
-        if arr.ndim > 1 or arr.dtype.kind not in "biuf" or (arr.size and not np.all(arr == np.round(arr))):
+        if arr.ndim > 1 or arr.dtype.kind not in "iuf" or (arr.size and not np.all(arr == np.round(arr))):
             raise ValueError(f"{who}: expected a list of joint indices in 0..{dof - 1}, got {value!r}")
         index = arr.reshape(-1).astype(np.int64)
         if ((index < 0) | (index >= dof)).any():

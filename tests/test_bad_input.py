@@ -120,7 +120,19 @@ def test_goal_outside_workspace_and_bad_reset_options():
         env.reset(options={"q": np.zeros(6)})
     with pytest.raises(ValueError, match="joint range"):
         env.reset(options={"q": np.full(12, 3.0)})
+    with pytest.raises(TypeError, match="reset options: expected a dict"):
+        env.reset(seed=1, options="goal")
+    with pytest.raises(ValueError, match="failed_joints"):
+        env.reset(options={"failed_joints": [True]})  # (indices, not a mask)
     assert snapshot(env) == before
+
+
+def test_kinematics_refuses_non_finite_angles():
+    kin = sae.ArmKinematics(sae.ArmSpec(num_segments=2))
+    q = np.zeros(12)
+    q[7] = np.nan
+    with pytest.raises(ValueError, match=r"q: joint angles must be finite.*\[7\]"):
+        kin.tip_positions(q)
 
 
 @pytest.mark.parametrize("n", [1, 3])

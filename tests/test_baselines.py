@@ -12,7 +12,7 @@ import agents
 import segmented_arm_env as sae
 from agents.algorithms.dqn import DQNConfig
 from agents.checkpoints import load_checkpoint
-from agents.cli import main
+from agents.cli import PAPER_METHODS, main
 from agents.evaluation import evaluate_batched
 from agents.experiments import paper
 from agents.policies.flat import action_table
@@ -62,7 +62,9 @@ def test_flat_controller_plays_a_parallel_env(tmp_path, algo, capsys):
     with pytest.raises(ValueError, match="missing"):
         controller.act({"segment_0": obs["segment_0"]})
     with pytest.raises(ValueError, match="joint angles"):
-        controller.act({**obs, "segment_1": obs["segment_1"][:3]})
+        controller.act({**obs, "segment_1": obs["segment_1"][:10]})
+    with pytest.raises(ValueError, match="not agents"):
+        controller.act({**obs, "segment_7": obs["segment_1"]})
     if algo == "ppo":
         with pytest.raises(ValueError, match="flat checkpoint, not local"):
             agents.load(checkpoint, kind="local", num_segments=2)
@@ -132,6 +134,7 @@ def test_paper_experiment_smoke(tmp_path):
     curve = list(csv.DictReader((tmp_path / "paper_curves.csv").open()))
     assert {c["method"] for c in curve} == set(paper.METHODS) | walls  # held-out success at several checkpoints
     assert len([c for c in curve if c["method"] == "hierarchical"]) >= 2
+    assert {"mappo", "ippo"} <= set(paper.METHODS) and PAPER_METHODS == paper.METHODS  # (the CLI's choices)
 
 
 def test_cli_train_coordinator_and_flat(tmp_path, capsys):
@@ -166,3 +169,17 @@ def test_shipped_flat_default_plays_its_arm():
         obs, *_ = env.step(controller.act(obs))
     with pytest.raises(ValueError, match="num_segments"):
         agents.load("default", kind="flat", num_segments=5)
+
+
+def test_shipped_flat_policy_plays_envs_with_obstacles_and_failures():
+    """The flat policy reads the arm's fields alone: obstacle slots and health flags after them change nothing."""
+    controller = agents.load("default", kind="flat", num_segments=4)
+    plain = sae.parallel_env(num_segments=4)
+    hazards = sae.parallel_env(num_segments=4, num_obstacles=1, joint_failures=2, observe_failures=True)
+    obs, _ = plain.reset(seed=2)
+    with_slots, _ = hazards.reset(seed=2)
+    assert with_slots[sae.COORDINATOR].shape != obs[sae.COORDINATOR].shape
+    first = controller.observation(with_slots)
+    np.testing.assert_array_equal(first[:24], controller.observation(obs)[:24])  # (the same start angles)
+    while hazards.agents:
+        with_slots, *_ = hazards.step(controller.act(with_slots))

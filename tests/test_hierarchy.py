@@ -84,6 +84,17 @@ def test_shipped_hierarchy_loads_for_n(n, checkpoint):
     assert np.allclose(env.subgoals, controller.act(obs)[COORDINATOR], atol=1e-5)
 
 
+@pytest.mark.parametrize("n, at_least", [(1, 0.85), (2, 0.8), (3, 0.85)])
+def test_shipped_hierarchy_reaches_on_short_arms(n, at_least, capsys):
+    """The default goal-setter was trained on 1, 2, 4 and 8 segments: it reaches on the shortest arms too (500
+    episodes, seed 1000: 98.0 / 94.6 / 99.0%; the IK reference 86.4 / 96.6 / 100%; trained on 4 and 8 alone it got
+    7.4 / 84.4 / 97.6%). 40 episodes on other seeds here."""
+    assert main(["evaluate", "default", "--task", "reach", "--num-segments", str(n), "--episodes", "40", "--seed",
+                 "321", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["num_segments"] == n and result["success_rate"] >= at_least
+
+
 def test_every_size_gets_the_n_agnostic_coordinator():
     for n in (1, 7, 8):
         controller = agents.load(PREVIOUS, kind="hierarchical", num_segments=n)
@@ -215,6 +226,14 @@ def test_controllers_reject_bad_observations(tmp_path):
         controller.act({**obs, "segment_1": np.full_like(obs["segment_1"], np.nan)})
     with pytest.raises(ValueError, match="shape"):
         controller.act({**obs, COORDINATOR: obs[COORDINATOR][:-1]})
+    with pytest.raises(ValueError, match="coordinator_0.*finite"):
+        controller.act({**obs, COORDINATOR: np.full_like(obs[COORDINATOR], np.nan)})
+    with pytest.raises(ValueError, match=r"segment_4.*num_segments=5"):
+        controller.act({**obs, "segment_4": obs["segment_3"]})
+    with pytest.raises(ValueError, match="not agents"):
+        controller.act({**obs, "segment_x": obs["segment_3"]})
+    with pytest.raises(TypeError, match="dict"):
+        controller.act(list(obs.values()))
     foreign = tmp_path / "foreign.pt"
     torch.save({"kind": "local"}, foreign)
     with pytest.raises(ValueError, match="not a segarm coordinator checkpoint"):

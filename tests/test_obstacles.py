@@ -249,7 +249,8 @@ def test_segments_observe_their_nearest_obstacles():
 
 
 def test_stuck_joints_keep_their_angle_on_both_backends():
-    for backend, tol in (("kinematic", 0.0), ("mujoco", 0.02)):
+    """Stuck joints keep their angle exactly, also under MuJoCo's dynamics (a brake, not a servo that lags)."""
+    for backend, tol in (("kinematic", 0.0), ("mujoco", 0.0)):
         env = sae.parallel_env(num_segments=2, backend=backend, max_cycles=40)
         obs, infos = env.reset(seed=0, options={"failed_joints": [1, 7, 8]})
         assert infos[C]["failed_joints"] == (1, 7, 8) == infos["segment_1"]["failed_joints"]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 import agents
 import segmented_arm_env as sae
@@ -24,6 +25,7 @@ CASES = {
     "local_n8": ({"kind": "local", "num_segments": 8}, {"num_segments": 8}),
     "local_ppo_demo_n8": ({"checkpoint": str(SHIPPED / "local_ppo_demo.pt"), "kind": "local", "num_segments": 8},
                           {"num_segments": 8}),
+    "hierarchical_n1_world": ({"kind": "hierarchical", "num_segments": 1}, {"num_segments": 1}),
     "hierarchical_n4_world": ({"kind": "hierarchical", "num_segments": 4}, {"num_segments": 4}),
     "hierarchical_n8_world": ({"kind": "hierarchical", "num_segments": 8}, {"num_segments": 8}),
     "hierarchical_n4_base": ({"kind": "hierarchical", "num_segments": 4, "subgoal_frame": "base"},
@@ -79,9 +81,31 @@ def test_shipped_actions_unchanged(name, seed):
     np.testing.assert_allclose(rollout(name, seed), recorded, atol=1e-6, rtol=0)
 
 
-if __name__ == "__main__":
-    import torch
+def _strings(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _strings(v)
+    elif isinstance(obj, list | tuple):
+        for v in obj:
+            yield from _strings(v)
+    elif isinstance(obj, str):
+        yield obj
 
+
+@pytest.mark.parametrize("path", sorted(SHIPPED.glob("*.pt")), ids=lambda p: p.name)
+def test_shipped_provenance_is_portable(path):
+    """What a shipped checkpoint records about how it was made names no machine's paths: every file it came from is
+    a relative path (the README's commands write them), none absolute or under a scratch folder."""
+    data = torch.load(path, map_location="cpu", weights_only=False)
+    meta = {k: v for k, v in data.items() if k in ("infos", "info")}
+    meta.update({k: v.get("infos", v.get("info")) for k, v in data.items() if isinstance(v, dict) and k == "local"})
+    bad = [s for s in _strings(meta) if s.startswith("/") or "scratch" in s]
+    assert meta and not bad, bad
+    start = data.get("info", {}).get("start")
+    assert start is None or Path(start).suffix == ".pt", start  # (a checkpoint, not a number)
+
+
+if __name__ == "__main__":
     torch.set_num_threads(1)  # (as the tests run: conftest.py)
     DATA.parent.mkdir(exist_ok=True)
     np.savez_compressed(DATA, **{f"{name}_s{seed}": rollout(name, seed) for name in CASES for seed in SEEDS})

@@ -10,10 +10,12 @@ import torch
 
 import agents
 import segmented_arm_env as sae
-from agents.checkpoints import load_checkpoint
+from agents.algorithms.ppo import distribution_of
+from agents.checkpoints import SHIPPED, load_checkpoint
 from agents.cli import main
 from agents.experts import avoid, fabrik, ik
 from agents.policies import subgoals as sg
+from agents.train import subgoal_ppo
 from agents.train import subgoals as train
 from segmented_arm_env import kinematics, oracle
 from segmented_arm_env.multiagent import COORDINATOR
@@ -199,6 +201,44 @@ def test_joint_phase_two_smoke(tiny, tmp_path):
     controller = agents.load(out["checkpoint"], kind="hierarchical", num_segments=3)
     obs, _ = sae.parallel_env(num_segments=3).reset(seed=0)
     assert set(controller.act(obs)) == {COORDINATOR, "segment_0", "segment_1", "segment_2"}
+
+
+def test_joint_phase_two_goes_on_with_the_local_policys_distribution(tiny, tmp_path):
+    """Phase 2 over a Beta local policy (the PPO-alone one) fine-tunes that Beta actor; an unknown one is refused."""
+    beta = str(SHIPPED / "local_ppo_beta.pt")
+    rl = train.RLConfig(env_steps=2, num_arms=4, sizes=(2,), warmup=10**9)
+    out = train.joint(tiny["continuous"]["checkpoint"], beta, rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
+                      num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False, critic_warmup=0)
+    infos = load_checkpoint(out["local"])["infos"]
+    assert distribution_of(infos) == "beta" and infos["resumed_from"] == beta
+    with pytest.raises(ValueError, match="distribution_cfg.class_name"):
+        distribution_of({"actor_cfg": {"distribution_cfg": {"class_name": "CauchyDistribution"}}})
+
+
+def test_ppo_refines_the_continuous_goal_setter(tiny, tmp_path):
+    """PPO of the goal-setter: the critic alone first (the network as it started), then clipped updates anchored to
+    the start; arm-steps count on, the checkpoint says RL; a DQN start or an empty budget is refused."""
+    start = tiny["imitation"]["checkpoint"]
+    cfg = subgoal_ppo.PPOConfig(env_steps=30, steps=10, num_arms=4, sizes=(2,), critic_iterations=2, mini_batch=16)
+    out = subgoal_ppo.train(start, config=cfg, log_dir=str(tmp_path), progress=False, mix=({},), save_every=10)
+    first = sg.load_net(torch.load(start, weights_only=False), start)
+    trained = load_checkpoint(out["checkpoint"], "hierarchical")
+    assert "RL (PPO" in trained["info"]["trained_by"] and len(out["history"]) == 3
+    assert [r["arm_steps"] for r in out["history"]] == [tiny["imitation"]["history"][-1]["arm_steps"] + 40 * k
+                                                        for k in (1, 2, 3)]
+    assert out["history"][0]["kl"] == 0.0 and out["history"][-1]["kl"] > 0.0  # (the policy moves from rollout 3)
+    x = train.SubgoalEnv(2, 2, None, 0).features()
+    with torch.no_grad():
+        assert 0.0 < float((out["net"](x) - first(x)).abs().max()) < 0.5
+    assert len(list(tmp_path.glob("subgoals_at_*.pt"))) == 3
+    assert main(["train", "subgoals", "--algo", "ppo", "--iterations", "0", "--start", start, "--env-steps", "100",
+                 "--num-envs", "2", "--sizes", "2", "--mix", "free", "--log-dir", str(tmp_path / "cli"),
+                 "--threads", "1"]) == 0
+    assert "RL (PPO" in load_checkpoint(tmp_path / "cli" / "subgoals_ppo.pt", "hierarchical")["info"]["trained_by"]
+    with pytest.raises(ValueError, match="continuous"):
+        subgoal_ppo.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False, mix=({},))
+    with pytest.raises(ValueError, match="env_steps"):
+        subgoal_ppo.train(start, config=subgoal_ppo.PPOConfig(env_steps=5, steps=10), log_dir=None, progress=False)
 
 
 def test_subgoals_cli_smoke(tmp_path, capsys):

@@ -209,6 +209,6 @@ def test_shipped_ppo_demo_local_policy_records_its_teaching_and_drives_the_defau
     assert infos["demonstration_loss"] == {"learning_rate": 1e-3, "decay": 0.99, "from_iteration": 0}
     assert infos["iterations_done"] == 1500  # (the term fell below 1e-6 after 688: 812 of PPO alone)
     hierarchy = load_checkpoint("default", "hierarchical")
-    assert hierarchy["info"]["local_from"] == "agents/shipped/local_ppo_demo.pt"
+    assert hierarchy["info"]["local_source"] == "agents/shipped/local_ppo_demo.pt"  # (trained over it)
     ours = load_checkpoint(path)["actor_state_dict"]
     assert all(torch.equal(hierarchy["local"]["actor_state_dict"][k], v) for k, v in ours.items())

@@ -28,6 +28,17 @@ DISTRIBUTIONS = {"gaussian": {"class_name": "GaussianDistribution", "init_std": 
                  "beta": {"class_name": "BetaDistribution", "action_range": (-1.0, 1.0)}}
 
 
+def distribution_of(infos: dict) -> str:
+    """The :data:`DISTRIBUTIONS` key of the actor a checkpoint's ``infos`` record (checkpoints from before the record:
+    Gaussian)."""
+    had = infos.get("actor_cfg", {}).get("distribution_cfg", {}).get("class_name", "GaussianDistribution")
+    name = next((k for k, v in DISTRIBUTIONS.items() if v["class_name"] == had), None)
+    if name is None:
+        raise ValueError(f"actor_cfg.distribution_cfg.class_name: expected one of "
+                         f"{sorted(v['class_name'] for v in DISTRIBUTIONS.values())}, got {had!r}")
+    return name
+
+
 def ppo_config(hidden_dims: list[int] | None = None, init_std: float | None = None, gamma: float | None = None,
                algorithm: dict | None = None, distribution: str = "gaussian", **top) -> dict:
     """A deep copy of :data:`TRAIN_CFG` with the actor's and critic's ``hidden_dims``, the actor's action

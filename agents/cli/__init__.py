@@ -23,6 +23,8 @@ def _integer(minimum: int):
 
 
 POSITIVE, NON_NEGATIVE = _integer(1), _integer(0)
+# agents.experiments.paper.METHODS, named here so that --help imports no torch (a test holds the two equal)
+PAPER_METHODS = ("hierarchical", "flat-ppo", "flat-dqn", "mappo", "ippo")
 
 
 def _setting(text: str) -> tuple[str, object]:
@@ -68,8 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--algo", choices=["ppo", "dqn", "td3"], default=None,
                    help="flat: rsl-rl PPO (default, --iterations) or DQN over discretised joint steps (--env-steps);"
                         " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations); "
-                        "subgoals: td3 (default: continuous displacements, TD3 + BC) or dqn (a branch per segment "
-                        "and axis over discrete displacements, double DQN + DQfD margin)")
+                        "subgoals: td3 (default: continuous displacements, TD3 + BC), ppo (the continuous head, "
+                        "on-policy, anchored to its start) or dqn (a branch per segment and axis over discrete "
+                        "displacements, double DQN + DQfD margin)")
     t.add_argument("--start", default=None,
                    help="subgoals: go on from this goal-setter checkpoint (DAgger, or RL alone with --iterations 0; "
                         "a continuous one with --algo dqn: a branching network warm-started from it)")
@@ -173,7 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "reach: global goals; a hierarchical checkpoint ('default' included), a flat or a MAPPO / IPPO "
                         "one plays every agent (flat, MAPPO / IPPO: on their training episode length), "
                         "a local one runs under the IK-oracle coordinator; obstacles: reach past --num-obstacles "
-                        "spheres in the way (unobserved; success = no collision; adds collision_rate); failures: "
+                        "spheres in the way (observed by a learned goal-setter, blind otherwise; success = no "
+                        "collision; adds collision_rate and observes_obstacles); failures: "
                         "reach with --joint-failures stuck joints (unobserved)")
     e.add_argument("--num-obstacles", type=POSITIVE, default=1, help="obstacles: random spheres per episode")
     e.add_argument("--joint-failures", type=POSITIVE, default=4, help="failures: stuck joints per episode")
@@ -202,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--height", type=POSITIVE, default=480)
     x = sub.add_parser("experiment", help="reproduce a claim; writes CSV, PNG and a markdown table")
     x.add_argument("which", choices=["paper", "extend"],
-                   help="paper: hierarchy vs flat PPO vs flat DQN on 12/24/48 DOF (Fig. 5, Fig. 6, Table I); "
+                   help="paper: hierarchy vs flat PPO, flat DQN, MAPPO and IPPO on 12/24/48 DOF (Fig. 5, Fig. 6, "
+                        "Table I); "
                         "extend: the 4-segment local policy, unchanged, on longer arms (one learned goal-setter, "
                         "trained on at most 8 segments)")
     x.add_argument("--segments", type=POSITIVE, nargs="+", default=None,
@@ -210,8 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--seeds", type=NON_NEGATIVE, nargs="+", default=[0, 1, 2], help="paper: training seeds")
     x.add_argument("--arm-steps", type=POSITIVE, default=1_000_000,
                    help="paper: training budget per run (arm-steps; phase 2 for the hierarchy)")
+    x.add_argument("--methods", nargs="+", choices=PAPER_METHODS, default=list(PAPER_METHODS),
+                   help="paper: the methods to run (the hierarchy, the flat baselines, the multi-agent ones)")
     x.add_argument("--equal-wall", action="store_true",
-                   help="paper: also run each flat method for the hierarchy's wall-clock time (rows method@wall)")
+                   help="paper: also run each other method for the hierarchy's wall-clock time (rows method@wall)")
     x.add_argument("--phase2-only", action="store_true",
                    help="paper: do not add the local policy's pre-training cost to the flat methods' budget")
     x.add_argument("--local", default="default", help="the frozen local policy checkpoint")

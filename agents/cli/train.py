@@ -19,6 +19,7 @@ from ..train import coordinator as coordinator_recipes
 from ..train import flat as flat_recipes
 from ..train import local as local_recipe
 from ..train import marl as marl_recipes
+from ..train import subgoal_ppo
 from ..train import subgoals as subgoal_recipes
 from ..train.finetune import finetune_local
 
@@ -124,11 +125,10 @@ def local(args) -> int:
 
 def subgoals(args) -> int:
     """The learned goal-setter: DAgger of the clearance IK teacher (--iterations rounds, from --start if given), then
-    RL (--env-steps, 0: none)."""
+    RL (--env-steps, 0: none): --algo td3 (default) or dqn (the branching head), or ppo (the continuous head,
+    on-policy, anchored to the imitation)."""
     log_dir = args.log_dir or "runs/subgoals"
     head = "dqn" if args.algo == "dqn" else "continuous"
-    if args.algo == "ppo":
-        raise ValueError("--algo: subgoals trains with td3 (continuous) or dqn (branching), got 'ppo'")
     sizes, arms = tuple(args.sizes), args.num_envs or 64
     mix = tuple(subgoal_recipes.TASKS[k] for k in args.mix)
     result, checkpoint = {}, args.start
@@ -149,7 +149,12 @@ def subgoals(args) -> int:
     env_steps = args.env_steps or 0
     if not rounds and not env_steps and args.local != "default":  # no training: the --start goal-setter over --local
         checkpoint = str(with_local(checkpoint, args.local, log_dir))
-    if env_steps:
+    if env_steps and args.algo == "ppo":  # on-policy, anchored to the imitation
+        rl = subgoal_ppo.train(checkpoint, args.local, args.seed, subgoal_ppo.PPOConfig(
+            env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, mix=mix, save_every=args.save_every)
+        result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
+        checkpoint = rl["checkpoint"]
+    elif env_steps:
         rl = subgoal_recipes.reinforce(checkpoint, args.local, args.seed, subgoal_recipes.RLConfig(
             env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head, mix=mix, save_every=args.save_every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}

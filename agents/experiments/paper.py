@@ -1,4 +1,6 @@
-"""The paper's experiment: the learned hierarchy (goal-setter over the shared local policy) vs flat PPO vs flat DQN.
+"""The paper's experiment: the learned hierarchy (goal-setter over the shared local policy) vs flat PPO vs flat DQN,
+and the multi-agent baselines beside them (MAPPO, IPPO: one shared segment policy on the global reward, no
+coordinator).
 
 12-, 24- and 48-DOF arms (2, 4, 8 segments), several seeds, an equal budget of arm-steps (one arm advanced
 one step) per run, and optionally (``equal_wall``) the flat methods again at the hierarchy's wall-clock time. The
@@ -29,14 +31,15 @@ from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import load_checkpoint, resolve
 from ..curves import read_scalars
 from ..evaluation.batched import evaluate_batched
-from ..train import flat, subgoals
+from ..train import flat, marl, subgoals
 
-METHODS = ("hierarchical", "flat-ppo", "flat-dqn")
+METHODS = ("hierarchical", "flat-ppo", "flat-dqn", "mappo", "ippo")
+RSL_RL = ("flat-ppo", "mappo", "ippo")  # PPO through rsl-rl: PPO_ENVS arms x num_steps_per_env per iteration
 DQN_ARMS, PPO_ENVS, HIER_ARMS = 128, 512, 64
 WALL = "@wall"  # the label suffix of a run given the hierarchy's wall-clock time instead of its arm-steps
 # each method's TensorBoard tag of the mean distance to the goal (Fig. 6)
 _DISTANCE = {"hierarchical": "subgoals/distance_to_goal", "flat-dqn": "flat_dqn/distance_to_goal",
-             "flat-ppo": "/distance_to_goal"}
+             **dict.fromkeys(RSL_RL, "/distance_to_goal")}
 
 
 def pretraining_arm_steps(local: str = "default") -> int:
@@ -76,6 +79,12 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
         flat.train(PPO_ENVS, n, iters, seed, log_dir=str(log), save_interval=max(1, iters // points))
         files, per_step = "model_*.pt", PPO_ENVS * TRAIN_CFG["num_steps_per_env"]
         evaluate = evaluate_batched
+    elif method in ("mappo", "ippo"):
+        iters = max(1, arm_steps // (PPO_ENVS * TRAIN_CFG["num_steps_per_env"]))
+        marl.train(method, PPO_ENVS, n, iters, seed, log_dir=str(log), save_interval=max(1, iters // points),
+                   progress=False)
+        files, per_step = "model_*.pt", PPO_ENVS * TRAIN_CFG["num_steps_per_env"]
+        evaluate = evaluate_batched
     elif method == "flat-dqn":
         flat.train_dqn(n, seed, dqn, log_dir=str(log), progress=progress, save_every=max(1, dqn_steps // points))
         files, per_step = "flat_dqn_*.pt", DQN_ARMS
@@ -88,7 +97,7 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
     for k, path in enumerate(checkpoints):
         last = k == len(checkpoints) - 1
         result = evaluate(path, eval_arms if last else max(1, eval_arms // 2), seed + 10_000)
-        step = int(path.stem.rsplit("_", 1)[1]) + (1 if method == "flat-ppo" else 0)  # rsl-rl counts from 0
+        step = int(path.stem.rsplit("_", 1)[1]) + (1 if method in RSL_RL else 0)  # rsl-rl counts from 0
         curve.append({"method": label, "dof": 6 * n, "seed": seed, "arm_steps": step * per_step,
                       "success": result["success_rate"], "final_error": result["mean_final_error"]})
     row = {"method": label, "dof": 6 * n, "num_segments": n, "seed": seed, "arm_steps": arm_steps,
@@ -101,7 +110,7 @@ def moving_reward(row: dict) -> list[dict]:
     """The training reward curve of one run (dense reward: minus the mean end-effector distance), on arm-steps."""
     method = row["method"].split(WALL)[0]
     series = read_scalars(row["log_dir"], [_DISTANCE[method]])[_DISTANCE[method]]
-    per_step = {"flat-ppo": PPO_ENVS * TRAIN_CFG["num_steps_per_env"], "flat-dqn": DQN_ARMS}.get(method)
+    per_step = {**dict.fromkeys(RSL_RL, PPO_ENVS * TRAIN_CFG["num_steps_per_env"]), "flat-dqn": DQN_ARMS}.get(method)
     return [{"method": row["method"], "dof": row["dof"], "seed": row["seed"],  # (the hierarchy logs on arm-steps)
              "arm_steps": s if per_step is None else (s + 1) * per_step, "moving_reward": -v} for s, v in series]
 

@@ -9,10 +9,11 @@ import torch
 from tensordict import TensorDict
 
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
+from segmented_arm_env.record import SEGMENT_CORE
 
 from ..algorithms.dqn import DQNConfig, q_network
 from ..checkpoints import checkpoint_kind, load_checkpoint, policy_from_checkpoint
-from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
+from .fields import SEGMENT_FIELDS, check_agents, coordinator_fields, coordinator_observation
 
 
 def action_table(num_segments: int) -> torch.Tensor:
@@ -67,15 +68,13 @@ class FlatController:
     def observation(self, observations: dict) -> np.ndarray:
         """The flat observation (9N + 6,) from a PettingZoo observation dict."""
         n = self.num_segments
-        missing = [a for a in (COORDINATOR, *self.agents) if a not in observations]
-        if missing:
-            raise ValueError(f"observations: missing {missing} (this controller plays {COORDINATOR} and "
-                             f"{n} segments)")
-        coord = np.asarray(observations[COORDINATOR], dtype=np.float32)
-        size = coordinator_obs_size(n)
-        if coord.shape != (size,):
-            raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({size},) for {n} segments, "
-                             f"got {coord.shape}")
+        check_agents(observations, self.agents, (COORDINATOR,))
+        coord = coordinator_observation(observations, n).astype(np.float32)  # (it reads the arm's fields alone)
+        for a in self.agents:
+            x = np.asarray(observations[a])
+            if x.ndim != 1 or x.shape[0] < SEGMENT_CORE:
+                raise ValueError(f"observations[{a!r}]: expected a segment observation (its joint angles first) of "
+                                 f"shape (>= {SEGMENT_CORE},), got {x.shape}")
         q = [np.asarray(observations[a], dtype=np.float32).reshape(-1)[SEGMENT_FIELDS["q"]] for a in self.agents]
         f = coordinator_fields(n)
         tips, ee, goal = coord[f["tips"]], coord[f["end_effector"]], coord[f["goal"]]

@@ -20,11 +20,10 @@ from ..experts.avoid import ClearanceCoordinator, PlanTracker
 from ..experts.ik import DLSSegmentController, IKCoordinator
 from . import subgoals
 from .coordinators import DQNCoordinator
-from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
+from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_observation
 from .local import LocalController
 
 FRAMES = ("world", "base")
-OBSTACLE_SLOT = record.size(record.COORDINATOR_OBSTACLE, 1)  # (the coordinator's obstacle slots follow its fields)
 
 
 def with_subgoals(obs: np.ndarray, sub_local: np.ndarray) -> np.ndarray:
@@ -121,10 +120,7 @@ class HierarchicalController:
         segments = self.segments.check(observations)
         if COORDINATOR not in observations:
             raise ValueError(f"observations: missing {COORDINATOR!r}")
-        obs, size = np.asarray(observations[COORDINATOR]), coordinator_obs_size(self.n)
-        if obs.ndim != 1 or obs.shape[0] < size or (obs.shape[0] - size) % OBSTACLE_SLOT:
-            raise ValueError(f"observations[{COORDINATOR!r}]: expected shape ({size} + {OBSTACLE_SLOT} per obstacle "
-                             f"slot,) for {self.n} segments, got {obs.shape}")
+        obs = coordinator_observation(observations, self.n)
         if self.relay is not None:
             segments, due = self.relay.step(segments)
         else:

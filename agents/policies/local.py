@@ -12,6 +12,7 @@ from segmented_arm_env import record
 from segmented_arm_env.multiagent import segment_agent
 
 from ..checkpoints import policy_from_checkpoint
+from .fields import check_agents
 
 EXTRA = record.size(record.OBSTACLE_SLOT, 1)  # an obstacle slot, or the health flags, after the trained fields
 assert record.size(record.HEALTH, 1) == EXTRA
@@ -49,16 +50,9 @@ class LocalController:
         return out.clamp(-1.0, 1.0).cpu().numpy()
 
     def check(self, observations: dict) -> np.ndarray:
-        """(N, D) segment observations from a PettingZoo dict; a ``ValueError`` names what is missing or wrong."""
-        missing = [a for a in self.agents if a not in observations]
-        if missing:
-            raise ValueError(f"observations: missing {missing} (this controller drives {self.num_segments} "
-                             f"segments: {self.agents[0]} .. {self.agents[-1]})")
-        if len(observations) > self.num_segments + 1:  # (more segments than it drives: say so, drop none silently)
-            extra = [a for a in observations if str(a).startswith("segment_") and a not in self.agents]
-            if extra:
-                raise ValueError(f"observations: {extra} beyond the {self.num_segments} segments this controller "
-                                 f"drives: load it with num_segments={self.num_segments + len(extra)}")
+        """(N, D) segment observations from a PettingZoo dict; a ``ValueError`` names what is missing or wrong (a
+        ``TypeError`` what is not a dict)."""
+        check_agents(observations, self.agents)
         dim = int(self.meta["obs_dim"])
         try:
             obs = np.array([observations[a] for a in self.agents], dtype=np.float32)

@@ -23,12 +23,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from segmented_arm_env import record
 from segmented_arm_env.config import make_config
 from segmented_arm_env.torch_kinematics import TorchArmFK
 
 from ..checkpoints import load_checkpoint, local_part
-from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
+from .fields import OBSTACLE_SLOT, SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
 # the DQN's displacements per axis (m): a ladder from 0.01 m (a segment near its sub-goal holds still) to MAX_STEP.
@@ -42,7 +41,6 @@ SLOT = 11  # per obstacle: centre from the tip (3) and from the end effector (3)
 SLOT_CHAIN_GAP = 8  # where a slot holds the gap to this segment and the ones after it
 SLOTS_AT = 6 + 3 + 4 + 4 + 7 + 2  # where the obstacle slots start
 FEATURES = SLOTS_AT + SLOT * OBSTACLE_SLOTS
-OBSTACLE_SLOT = record.size(record.COORDINATOR_OBSTACLE, 1)
 
 
 def _polar(v: torch.Tensor) -> torch.Tensor:

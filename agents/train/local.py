@@ -16,7 +16,7 @@ from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import DemonstrationLoss, dagger
 from ..algorithms.dqn import Ring
-from ..algorithms.ppo import DISTRIBUTIONS, SegarmRunner, ppo_config
+from ..algorithms.ppo import DISTRIBUTIONS, SegarmRunner, distribution_of, ppo_config
 from ..checkpoints import load_checkpoint
 from ..curves import summary_writer
 from ..experts.ik import SegmentIKExpert
@@ -182,11 +182,11 @@ def train(num_envs: int = 256, num_segments: int = 4, iterations: int = 700, see
     result = {}
     if resume:
         before = load_checkpoint(resume)["infos"]  # (a clear error if bad)
-        had = before.get("actor_cfg", {}).get("distribution_cfg", {}).get("class_name", "GaussianDistribution")
-        if had != DISTRIBUTIONS[distribution]["class_name"]:
-            name = next((k for k, v in DISTRIBUTIONS.items() if v["class_name"] == had), had)
-            raise ValueError(f"distribution: {resume} holds an actor with rsl-rl's {had}, not the "
-                             f"{distribution!r} asked for (--distribution {name})")
+        had = distribution_of(before)
+        if had != distribution:
+            raise ValueError(f"distribution: {resume} holds an actor with rsl-rl's "
+                             f"{DISTRIBUTIONS[had]['class_name']}, not the {distribution!r} asked for "
+                             f"(--distribution {had})")
         trained_n = before.get("num_segments_trained")
         # the critic sees the arm's global state, sized by N: on another N only the actor carries over
         runner.load(resume, None if trained_n == num_segments else {"actor": True, "iteration": True})

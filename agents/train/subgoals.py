@@ -33,7 +33,8 @@ from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.tasks import task_class
 
 from ..algorithms.dqn import Ring
-from ..checkpoints import actor, local_part, resolve
+from ..algorithms.ppo import distribution_of
+from ..checkpoints import actor, load_checkpoint, local_part, resolve
 from ..curves import summary_writer
 from ..experts.avoid import TEACHER, ClearancePlanner
 from ..policies import subgoals as sg
@@ -574,6 +575,7 @@ def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rou
     settings of its training env (the reward terms it was trained with, e.g. ``action_penalty``).
     Returns the final goal-setter checkpoint (it embeds the fine-tuned local policy) and every round's files."""
     local = str(resolve(local or "default", "local"))
+    distribution = distribution_of(load_checkpoint(local)["infos"])  # (the actor PPO goes on with)
     ckpt, history = str(start), []
     for k in range(rounds):
         net = sg.load_net(torch.load(ckpt, map_location="cpu", weights_only=False), ckpt)
@@ -588,7 +590,7 @@ def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rou
                                      seed=seed + k, log_dir=str(out / "local"), resume=local,
                                      coordinator=coordinator, task="reach", subgoal_frame="base",
                                      terminate_on_success=True, progress=progress, critic_warmup=critic_warmup,
-                                     freeze_normalizer=True, ppo=ppo, **env_cfg)
+                                     freeze_normalizer=True, ppo=ppo, distribution=distribution, **env_cfg)
         local = trained["checkpoint"]
         ckpt = reinforce(ckpt, local, seed + k, rl, str(out), progress, mix)["checkpoint"]
         history.append({"round": k, "local": local, "subgoals": ckpt})
