@@ -3,7 +3,7 @@ and the multi-agent baselines beside them (MAPPO, IPPO: one shared segment polic
 coordinator).
 
 12-, 24- and 48-DOF arms (2, 4, 8 segments), several seeds, an equal budget of arm-steps (one arm advanced
-one step) per run, and optionally (``equal_wall``) the flat methods again at the hierarchy's wall-clock time. The
+one step) per run, and optionally (``equal_wall``) the other methods again at the hierarchy's wall-clock time. The
 hierarchical runs train the goal-setter (DAgger of the IK teacher: the recipe that ships; RL fine-tuning did not
 improve it) over the phase-1 local policy (trained once, on 4 segments, for every N); by default that policy's
 cost is added to the flat methods' budget so that the comparison is at equal total compute (``count_pretraining=False``
