@@ -2,11 +2,12 @@
 
 The goal-setter's displacements are the mean of a Gaussian of fixed width ``sigma`` (in units of ``MAX_STEP``).
 Transitions are :mod:`.subgoals`' (one per arm and decision window: a semi-MDP; the window's reward: progress, a
-success bonus, a collision penalty; episodes in the sphere envs end on a collision). GAE runs over each arm's
-windows with a pooled critic (:class:`Value`, one network for every N), then PPO's clipped surrogate with rsl-rl's
-adaptive learning rate on the KL to the rollout's policy, beside a penalty on the mean's distance from the starting
-(imitation) network's: RL refines the imitation where the rewards say so instead of replacing it. (Off-policy RL
-of the same network, TD3 + BC and double DQN, made it worse: benchmarks/RESULTS.md, sessions 11-12.)
+success bonus, a collision penalty; episodes in the sphere envs end on a collision). GAE runs over each arm's windows
+with a pooled critic (:class:`~.subgoals.Critic` without the action, one network for every N), then PPO's clipped
+surrogate with rsl-rl's adaptive learning rate on the KL to the rollout's policy, beside a penalty on the mean's
+distance from the starting (imitation) network's: RL refines the imitation where the rewards say so instead of
+replacing it. (Off-policy RL of the same network, TD3 + BC and double DQN, made it worse: benchmarks/RESULTS.md,
+sessions 11-12.)
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from torch import nn
 from ..checkpoints import actor, local_part
 from ..curves import summary_writer
 from ..policies import subgoals as sg
-from .subgoals import MIX, SubgoalEnv, _distance, _envs, _log, _rates
+from .subgoals import MIX, Critic, SubgoalEnv, Windows, _distance, _envs, _log, _rates
 
 
 @dataclass
@@ -44,29 +45,14 @@ class PPOConfig:
     critic_iterations: int = 5  # rollouts that train the critic alone first
 
 
-class Value(nn.Module):
-    """V(s) of a whole arm: each segment's features encoded by one shared network, pooled (mean, max), a head."""
-
-    def __init__(self, hidden: int = 128):
-        super().__init__()
-        self.encode = nn.Sequential(nn.Linear(sg.FEATURES, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU())
-        self.out = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.encode(x)
-        return self.out(torch.cat([h.mean(1), h.amax(1)], dim=-1))[:, 0]
-
-
 @torch.no_grad()
-def rollout(env: SubgoalEnv, net: nn.Module, anchor: nn.Module, value: Value, cfg: PPOConfig,
+def rollout(env: SubgoalEnv, net: nn.Module, anchor: nn.Module, value: Critic, cfg: PPOConfig,
             gen: torch.Generator) -> dict[str, torch.Tensor]:
     """``cfg.steps`` env steps of ``env`` under the Gaussian goal-setter; every window that closed in them (its state,
     action, log-probability, value, the policy's and the anchor's means) with its GAE advantage and return. Windows
     still open at the end are left out (the next rollout does not finish them)."""
     b, n = env.b, env.n
-    keys = {"s": (n, sg.FEATURES), "a": (n, 3), "mu": (n, 3), "m": (n, 3), "lp": (), "v": ()}
-    open_ = {k: torch.zeros(b, *shape) for k, shape in keys.items()}
-    is_open = torch.zeros(b, dtype=torch.bool)
+    windows = Windows(b, s=(n, sg.FEATURES), a=(n, 3), mu=(n, 3), m=(n, 3), lp=(), v=())
     closed = []
     for _ in range(cfg.steps):
         ids = torch.nonzero(env.deciding)[:, 0]
@@ -76,24 +62,21 @@ def rollout(env: SubgoalEnv, net: nn.Module, anchor: nn.Module, value: Value, cf
             mu = net(x)
             a = mu + cfg.sigma * torch.randn(mu.shape, generator=gen)
             lp = torch.distributions.Normal(mu, cfg.sigma).log_prob(a).sum((1, 2))
-            for k, v in zip(keys, (x, a, mu, anchor(x), lp, value(x)), strict=True):
-                open_[k][ids] = v
-            is_open[ids] = True
+            windows.start(ids, s=x, a=a, mu=mu, m=anchor(x), lp=lp, v=value(x))
             disp[ids] = sg.MAX_STEP * a.clamp(-1.0, 1.0)
         out, done = env.step(disp, final=True)
-        ids = torch.nonzero((env.deciding | done) & is_open)[:, 0]
+        ids, w = windows.close(env.deciding | done)
         if len(ids):
-            closed.append({**{k: v[ids].clone() for k, v in open_.items()}, "arm": ids,
-                           "r": out.coordinator_reward.float()[ids], "v2": value(env.final[ids]),
+            closed.append({**w, "arm": ids, "r": out.coordinator_reward.float()[ids], "v2": value(env.final[ids]),
                            "term": out.terminated[ids].float(), "done": done[ids].float()})
-            is_open[ids] = False
     following = torch.zeros(b)  # each arm's advantage of its next window (GAE, backwards in time)
     for w in reversed(closed):
         delta = w["r"] + cfg.gamma * (1.0 - w["term"]) * w["v2"] - w["v"]
         w["adv"] = delta + cfg.gamma * cfg.lam * (1.0 - w["done"]) * following[w["arm"]]
         following[w["arm"]] = w["adv"]
         w["ret"] = w["adv"] + w["v"]
-    return {k: torch.cat([w[k] for w in closed]) for k in (*keys, "adv", "ret")} if closed else {}
+    keys = (*windows.fields, "adv", "ret")
+    return {k: torch.cat([w[k] for w in closed]) for k in keys} if closed else {}
 
 
 def train(start: str | Path, local: str = "default", seed: int = 0, config: PPOConfig | None = None,
@@ -114,7 +97,7 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: PPOC
         raise ValueError(f"start: {start} holds a {data.get('head')!r} goal-setter; PPO trains the continuous head")
     net = sg.load_net(data, start).train()
     anchor = copy.deepcopy(net).eval().requires_grad_(False)
-    value = Value(net.encode[0].out_features)
+    value = Critic(net.encode[0].out_features, action_dim=0)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     value_optim = torch.optim.Adam(value.parameters(), lr=cfg.value_learning_rate)
     before = int(data["info"].get("arm_steps", 0))

@@ -377,15 +377,17 @@ def teacher_copy(net: nn.Module) -> nn.Module:
 
 class Critic(nn.Module):
     """Q(s, a) of a whole arm from its segments: each segment's features and displacement encoded by one shared
-    network, pooled (mean and max) over the arm, then a value head: one critic for every N."""
+    network, pooled (mean and max) over the arm, then a value head: one critic for every N. With ``action_dim=0``,
+    V(s) (PPO's critic: ``forward(x)``)."""
 
-    def __init__(self, hidden: int = 128):
+    def __init__(self, hidden: int = 128, action_dim: int = 3):
         super().__init__()
-        self.encode = nn.Sequential(nn.Linear(sg.FEATURES + 3, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU())
+        self.encode = nn.Sequential(nn.Linear(sg.FEATURES + action_dim, hidden), nn.ELU(), nn.Linear(hidden, hidden),
+                                    nn.ELU())
         self.out = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ELU(), nn.Linear(hidden, 1))
 
-    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        h = self.encode(torch.cat([x, a], dim=-1))
+    def forward(self, x: torch.Tensor, a: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.encode(x if a is None else torch.cat([x, a], dim=-1))
         return self.out(torch.cat([h.mean(1), h.amax(1)], dim=-1))[:, 0]
 
 
@@ -414,22 +416,24 @@ class RLConfig:
     log_every: int = 100  # env steps between logged rows
 
 
-class _Windows:
-    """An env's open transitions: one per arm, opened at its decision, closed with its window."""
+class Windows:
+    """An env's open transitions: one per arm, opened at its decision (named fields of given shapes), closed with
+    its window."""
 
-    def __init__(self, env: SubgoalEnv):
-        b, n = env.b, env.n
-        self.s, self.a, self.y = torch.zeros(b, n, sg.FEATURES), torch.zeros(b, n, 3), torch.zeros(b, n, 3)
-        self.open = torch.zeros(b, dtype=torch.bool)
+    def __init__(self, num_arms: int, **shapes: tuple[int, ...]):
+        self.fields = {k: torch.zeros(num_arms, *shape) for k, shape in shapes.items()}
+        self.open = torch.zeros(num_arms, dtype=torch.bool)
 
-    def start(self, ids, s, a, y) -> None:
-        self.s[ids], self.a[ids], self.y[ids], self.open[ids] = s, a, y, True
+    def start(self, ids: torch.Tensor, **values: torch.Tensor) -> None:
+        for k, v in values.items():
+            self.fields[k][ids] = v
+        self.open[ids] = True
 
-    def close(self, replay: Ring, closing: torch.Tensor, reward, final, terminal) -> None:
+    def close(self, closing: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The arms whose open window ``closing`` (B,) closes, and their fields (copies); those windows are closed."""
         ids = torch.nonzero(closing & self.open)[:, 0]
-        if len(ids):
-            replay.add(self.s[ids], self.a[ids], self.y[ids], reward[ids], final[ids], terminal[ids].float())
-            self.open[ids] = False
+        self.open[ids] = False
+        return ids, {k: v[ids].clone() for k, v in self.fields.items()}
 
 
 def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: RLConfig | None = None,
@@ -453,7 +457,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed + 1, mix)
     replays = [Ring(cfg.buffer, s=(e.n, sg.FEATURES), a=(e.n, 3), y=(e.n, 3), r=(), s2=(e.n, sg.FEATURES), d=())
                for e in envs]
-    windows = [_Windows(e) for e in envs]
+    windows = [Windows(e.b, s=(e.n, sg.FEATURES), a=(e.n, 3), y=(e.n, 3)) for e in envs]
     target = copy.deepcopy(net).requires_grad_(False)
     hidden = net.encode[0].out_features
     if head == "continuous":
@@ -479,16 +483,19 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
                     if head == "continuous":
                         a = (net(x) + cfg.noise * torch.randn(x.shape[0], env.n, 3, generator=gen)).clamp(-1, 1)
                         disp[ids] = sg.MAX_STEP * a
-                        win.start(ids, x, a, y / sg.MAX_STEP)
+                        win.start(ids, s=x, a=a, y=y / sg.MAX_STEP)
                     else:
                         a = net(x).argmax(-1)
                         eps = cfg.eps_start + (cfg.eps_end - cfg.eps_start) * frac
                         explore = torch.rand(a.shape, generator=gen) < eps
                         a = torch.where(explore, torch.randint(len(sg.BINS), a.shape, generator=gen), a)
                         disp[ids] = sg.BIN_VALUES[a]
-                        win.start(ids, x, a.float(), _bins(y))
+                        win.start(ids, s=x, a=a.float(), y=_bins(y))
             out, done = env.step(disp, final=True)
-            win.close(replay, env.deciding | done, out.coordinator_reward.float(), env.final, out.terminated)
+            ids, w = win.close(env.deciding | done)
+            if len(ids):
+                replay.add(w["s"], w["a"], w["y"], out.coordinator_reward.float()[ids], env.final[ids],
+                           out.terminated[ids].float())
         warm = min(r.len for r in replays) >= cfg.warmup
         for _ in range(cfg.updates if warm else 0):
             batches = [r.sample(cfg.batch, gen) for r in replays]
