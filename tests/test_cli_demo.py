@@ -1,7 +1,9 @@
 """The segarm CLI, the scripted reference controllers and the demo."""
 
+import csv
 import json
 
+import imageio.v3 as iio
 import numpy as np
 import pytest
 
@@ -47,7 +49,6 @@ def test_demo_writes_gif(tmp_path, capsys, controller):
 @pytest.mark.parametrize(("checkpoint", "backend", "suffix"), [("default", "kinematic", ".gif"),
                                                                ("scripted", "mujoco", ".mp4")])
 def test_render_writes_a_video(tmp_path, capsys, checkpoint, backend, suffix):
-    import imageio.v3 as iio
 
     out = tmp_path / f"rollout{suffix}"
     assert main(["render", checkpoint, "--num-segments", "3", "--backend", backend, "--seed", "2", "--out", str(out),
@@ -58,14 +59,17 @@ def test_render_writes_a_video(tmp_path, capsys, checkpoint, backend, suffix):
     assert result["num_segments"] == 3 and result["backend"] == backend and isinstance(result["success"], bool)
 
 
-def test_bench_json(capsys):
-    assert main(["bench", "--quick", "--json"]) == 0
+def test_bench_json(capsys, tmp_path):
+    assert main(["bench", "--quick", "--json", "--out", str(tmp_path)]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {r["backend"] for r in result["env_step"]} == {"kinematic", "mujoco"}
     assert all(r["ratio"] > 0 and r["env_step_us"] > 0 for r in result["env_step"])
     assert all(r["ratio"] > 1 for r in result["env_step"] if r["backend"] == "kinematic")  # FK is part of a step
     assert result["vec_step"][0]["segment_steps_per_s"] > 0
     assert result["training"]["segment_samples_per_s"] > 0 and result["training"]["rows"] == 1024
+    with open(result["files"]["env_step"], newline="") as f:  # (the tables also as CSV, markdown and a plot)
+        assert [float(r["ratio"]) for r in csv.DictReader(f)] == [r["ratio"] for r in result["env_step"]]
+    assert "segment-samples/s" in (tmp_path / "bench.md").read_text() and iio.imread(tmp_path / "bench.png").ndim == 3
 
 
 def test_bad_input_is_one_line_and_exit_status_2(tmp_path, capsys):

@@ -1,8 +1,11 @@
 """rsl-rl smoke training of the shared local policy, checkpoints, loading and evaluation."""
 
+import csv
 import json
 import math
+from pathlib import Path
 
+import imageio.v3 as iio
 import numpy as np
 import pytest
 import torch
@@ -84,14 +87,37 @@ def test_default_checkpoint_is_shipped():
 
 
 @pytest.mark.parametrize("task", ["local", "hold", "reach"])
-def test_evaluate_default_json(task, capsys):
+def test_evaluate_default_json(task, capsys, tmp_path):
     assert main(["evaluate", "default", "--task", task, "--num-segments", "4", "--episodes", "3", "--seed", "7",
-                 "--json"]) == 0
+                 "--json", "--out", str(tmp_path)]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     for key in ("success_rate", "mean_final_error", "episodes", "num_segments"):
         assert key in result
     assert result["episodes"] == 3 and result["num_segments"] == 4
     assert 0.0 <= result["success_rate"] <= 1.0 and math.isfinite(result["mean_final_error"])
+    # the result also as CSV (one row per episode; per episode and segment for the local task), markdown and PNG
+    assert result["files"] == {kind: str(tmp_path / f"evaluate.{kind}") for kind in ("csv", "md", "png")}
+    with open(result["files"]["csv"], newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * (4 if task == "local" else 1) and {r["seed"] for r in rows} == {"7", "8", "9"}
+    assert np.mean([r["success"] == "True" for r in rows]) == pytest.approx(result["success_rate"])
+    assert np.mean([float(r["final_error"]) for r in rows]) == pytest.approx(result["mean_final_error"])
+    md = (tmp_path / "evaluate.md").read_text()
+    assert f"| success_rate | {result['success_rate']:.4g} |" in md and f"task {task}" in md
+    assert iio.imread(result["files"]["png"]).ndim == 3
+
+
+def test_evaluate_writes_under_runs_by_default(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["evaluate", "default", "--task", "hold", "--num-segments", "2", "--episodes", "1", "--seed", "3",
+                 "--json"]) == 0
+    files = json.loads(capsys.readouterr().out)["files"]
+    assert Path(files["csv"]) == Path("runs/evaluate/default_hold_n2_seed3/evaluate.csv")
+    assert Path(files["csv"]).is_file()
+    assert main(["evaluate", "default", "--task", "hold", "--num-segments", "2", "--episodes", "1", "--seed", "4",
+                 "--json", "--out", ""]) == 0
+    assert "files" not in json.loads(capsys.readouterr().out)
+    assert not Path("runs/evaluate/default_hold_n2_seed4").exists()
 
 
 def test_local_controller_names_the_agent_with_a_bad_observation():

@@ -192,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reach, obstacles, failures: this local-policy checkpoint drives the segments of the "
                         "hierarchical one in place of the local policy it embeds")
     e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--out", default=None, metavar="DIR",
+                   help="also write the episodes (evaluate.csv), the result (evaluate.md) and a plot of the final "
+                        "errors (evaluate.png) here (default: runs/evaluate/CHECKPOINT_TASK_nN_seedS; '' for none); "
+                        "the JSON adds their paths as 'files'")
     r = sub.add_parser("render", help="a GIF/MP4 of one reach episode (goal and sub-goal markers drawn)")
     r.add_argument("checkpoint", nargs="?", default="default",
                    help="'default' (the shipped hierarchy), 'scripted' (the classical IK reference), or a "
@@ -239,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="env step vs the bare Pinocchio / MuJoCo call; batched engine throughput")
     b.add_argument("--json", action="store_true", help="print one JSON object {env_step: [...], vec_step: [...]}")
     b.add_argument("--quick", action="store_true", help="fewer rounds (smoke run)")
+    b.add_argument("--out", default="runs/bench", metavar="DIR",
+                   help="also write the tables as CSV and markdown (bench.md) and a plot (bench.png) here ('' for "
+                        "none); the JSON adds their paths as 'files'")
     return p
 
 

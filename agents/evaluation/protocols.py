@@ -14,7 +14,7 @@ from ..checkpoints import checkpoint_kind
 from ..policies.hierarchical import avoiding, ik_hierarchy, scripted
 from ..policies.local import LocalController
 from ..policies.subgoals import LearnedCoordinator
-from .rollout import evaluate, summary
+from .rollout import asdict, evaluate, summary
 
 __all__ = ["HAZARDS", "hazard_reach", "hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
 
@@ -25,8 +25,10 @@ def _check_episodes(episodes) -> None:
 
 
 def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, timeout: int = 40,
-                   progress: bool = True, **env_cfg) -> dict:
-    """Each episode gives every segment one random sub-goal (held in its own base frame): reached in time?"""
+                   progress: bool = True, records: list | None = None, **env_cfg) -> dict:
+    """Each episode gives every segment one random sub-goal (held in its own base frame): reached in time?
+
+    ``records``: a list to append one row per episode and segment to (what ``segarm evaluate`` writes as CSV)."""
     _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, subgoal_source="random", subgoal_timeout=timeout,
                            max_cycles=timeout, terminate_on_success=False, **env_cfg)
@@ -42,16 +44,20 @@ def local_subgoals(controller, num_segments: int, episodes: int, seed: int = 0, 
                 if not reached[ep, i]:
                     reached[ep, i] = info["subgoal_reached"]
                     final[ep, i] = info["subgoal_distance"]
+    if records is not None:
+        records += [{"seed": seed + ep, "segment": i, "success": bool(reached[ep, i]), "final_error": final[ep, i]}
+                    for ep in range(episodes) for i in range(num_segments)]
     return {"task": "local", "num_segments": num_segments, "episodes": episodes, "seed": seed,
             "success_rate": float(reached.mean()), "per_segment": reached.mean(0).tolist(),
             "mean_final_error": float(final.mean())}
 
 
 def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int = 0, steps: int = 60,
-                       progress: bool = True, **env_cfg) -> dict:
+                       progress: bool = True, records: list | None = None, **env_cfg) -> dict:
     """The last segment gets a new random sub-goal; every other segment must hold its tip where it is.
 
-    Success: all segments within tolerance of their sub-goals at the end of the episode.
+    Success: all segments within tolerance of their sub-goals at the end of the episode. ``records``: a list to
+    append one row per episode to.
     """
     _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, subgoal_period=steps, max_cycles=steps,
@@ -76,16 +82,21 @@ def hold_and_move_last(controller, num_segments: int, episodes: int, seed: int =
         dists = [infos[f"segment_{i}"]["subgoal_distance"] for i in range(num_segments)]
         ok.append(all(d < env.cfg.goal_tolerance for d in dists))
         errors.append(float(np.mean(dists)))
+    if records is not None:
+        records += [{"seed": seed + ep, "success": ok[ep], "final_error": errors[ep]} for ep in range(episodes)]
     return {"task": "hold", "num_segments": num_segments, "episodes": episodes, "seed": seed,
             "success_rate": float(np.mean(ok)), "mean_final_error": float(np.mean(errors))}
 
 
 def reach(make_controller, num_segments: int, episodes: int, seed: int = 0, progress: bool = True,
-          **env_cfg) -> dict:
-    """Global reach task: success = end effector within tolerance of the goal before ``max_cycles``."""
+          records: list | None = None, **env_cfg) -> dict:
+    """Global reach task: success = end effector within tolerance of the goal before ``max_cycles``.
+    ``records``: a list to append each episode's :class:`EpisodeStats` (as a dict) to."""
     _check_episodes(episodes)
     env = sae.parallel_env(num_segments=num_segments, **env_cfg)
     stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress)
+    if records is not None:
+        records += [asdict(s) for s in stats]
     result = {"task": "reach", "seed": seed, **summary(stats, num_segments)}
     del result["collision_rate"]  # (free space)
     return result
@@ -96,11 +107,13 @@ HAZARDS = {name: dict(task_class(name).defaults) for name in ("obstacles", "fail
 
 
 def hazard_reach(make_controller, num_segments: int, episodes: int, task: str = "obstacles", seed: int = 0,
-                 observe: bool = False, progress: bool = True, **hazard_cfg) -> dict:
+                 observe: bool = False, progress: bool = True, records: list | None = None,
+                 **hazard_cfg) -> dict:
     """Reach with obstacles or joint failures (``task``, options over :data:`HAZARDS`): success = the goal reached
     with no collision in the episode. A scene env draws each seed's obstacles and failures, and the controller's
     env gets them at reset: without obstacle slots (the controller blind to them, as the shipped policies and the
-    scripted reference are), or with them (``observe``). The JSON adds ``collision_rate`` where obstacles exist."""
+    scripted reference are), or with them (``observe``). The JSON adds ``collision_rate`` where obstacles exist;
+    ``records`` as in :func:`reach`."""
     _check_episodes(episodes)
     cfg = {**HAZARDS[task], **hazard_cfg}
     scene = sae.parallel_env(num_segments=num_segments, **cfg)
@@ -109,6 +122,8 @@ def hazard_reach(make_controller, num_segments: int, episodes: int, task: str = 
         play["num_obstacles"] = cfg["num_obstacles"]  # (the slots; the obstacles themselves are the scene's)
     env = sae.parallel_env(num_segments=num_segments, **play)
     stats = evaluate(env, make_controller(env), episodes, seed=seed, progress=progress, scene=scene)
+    if records is not None:
+        records += [asdict(s) for s in stats]
     result = {"task": task, "seed": seed, **summary(stats, num_segments), **{k: cfg[k] for k in HAZARDS[task]}}
     if not cfg.get("num_obstacles"):
         del result["collision_rate"]
