@@ -27,7 +27,7 @@ def test_default_arm_holds_pose_under_zero_commands(n):
     np.testing.assert_allclose(env.tip_positions, tips0, atol=1e-2)
 
 
-@pytest.mark.parametrize("n", [1, 4, 8])
+@pytest.mark.parametrize("n", [1, 4, 8, 16])
 def test_stable_under_random_commands(n):
     env = sae.parallel_env(num_segments=n, backend="mujoco", max_cycles=10_000)
     env.reset(seed=0)
@@ -115,7 +115,7 @@ def test_commands_are_relative_to_the_measured_pose():
         np.testing.assert_allclose(cmd, np.minimum(q + step, env.cfg.arm.upper), atol=1e-12)
 
 
-@pytest.mark.parametrize("bandwidth", [50.0, 20.0])
+@pytest.mark.parametrize("bandwidth", [200.0, 50.0, 20.0])
 def test_every_joint_tracks_a_step_critically_damped(bandwidth):
     """With ``bandwidth`` every joint, at the base of the arm or at its end, follows a held target like a critically
     damped joint of that bandwidth (plus the joint's own damping): overshoot under 5%, within 5% of the target after

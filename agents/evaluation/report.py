@@ -42,10 +42,13 @@ def write_report(result: dict, records: list[dict], out: str | Path) -> dict[str
     errors = np.array([r["final_error"] for r in records], dtype=float)
     success = np.array([bool(r["success"]) for r in records])
     fig, ax = plt.subplots(figsize=(5.5, 3.5))
-    bins = np.linspace(0.0, float(errors.max()) if errors.size and errors.max() > 0 else 1.0, 41)
+    positive = errors[errors > 0]
+    lo, hi = (positive.min(), positive.max()) if positive.size else (1e-3, 1.0)
+    bins = np.geomspace(min(lo, 1e-3), max(hi, 1e-2), 41)  # (log bins: errors span mm to m)
     ax.hist([errors[success], errors[~success]], bins=bins, stacked=True, label=["success", "failure"],
             color=["tab:green", "tab:red"])
     unit = "sub-goals" if "segment" in (records[0] if records else {}) else "episodes"
+    ax.set_xscale("log")
     ax.set_xlabel("final error (m)")
     ax.set_ylabel(unit)
     ax.set_title(f"{result.get('task')}, N = {result.get('num_segments')}: "
