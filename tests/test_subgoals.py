@@ -244,7 +244,7 @@ def test_ppo_refines_the_continuous_goal_setter(tiny, tmp_path):
 def test_subgoals_cli_smoke(tmp_path, capsys):
     code = main(["train", "subgoals", "--iterations", "1", "--env-steps", "5", "--num-envs", "4", "--sizes", "2",
                  "--mix", "free", "--num-segments", "2", "--log-dir", str(tmp_path), "--threads", "1",
-                 "--teacher-influence", "0.5", "--save-every", "2"])
+                 "--teacher-influence", "0.5", "--save-every", "2", "--blind-teacher"])
     assert code == 0
     assert '"success_rate"' in capsys.readouterr().out
     assert (tmp_path / "subgoals_continuous.pt").is_file()
@@ -252,7 +252,26 @@ def test_subgoals_cli_smoke(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.glob("subgoals_at_*.pt")) == [f"subgoals_at_{k}.pt" for k in (240, 248, 256,
                                                                                                          260)]
     info = torch.load(tmp_path / "subgoals_imitation_continuous.pt", weights_only=False)["info"]
-    assert info["config"]["teacher_influence"] == 0.5
+    assert info["config"]["teacher_influence"] == 0.5 and info["config"]["blind_teacher"]
+    assert info["trained_by"] == "imitation (DAgger of the blind IK teacher)"
+
+
+def test_blind_teacher_plans_as_if_there_were_no_obstacles():
+    """``blind_teacher``: the DAgger labels are the teacher's plans without the spheres (plain DLS steps), while the
+    student's features still hold them; the sighted teacher detours on the same states."""
+    policy = agents.load("default", kind="local", num_segments=3).policy
+    kw = {"num_obstacles": 1, "obstacle_placement": "path", "obstacle_radius": (0.25, 0.3)}
+    blind = train.SubgoalEnv(16, 3, policy, seed=5, blind_teacher=True, **kw)
+    sighted = train.SubgoalEnv(16, 3, policy, seed=5, **kw)
+    ids = torch.arange(16)
+    f = blind.view.fields()
+    assert bool((f.present[:, 0] > 0.5).all()) and torch.equal(blind.features(ids), sighted.features(ids))
+    q, goal = f.q.reshape(16, -1).double().numpy(), f.goal.double().numpy()
+    free = np.stack([oracle.targets(blind.teacher.kin, blind.teacher.plan_angles(q[k], goal[k], spheres=None))[1]
+                     for k in range(16)])
+    expected = (torch.as_tensor(free, dtype=f.tip_local.dtype) - f.tip_local).clamp(-sg.MAX_STEP, sg.MAX_STEP)
+    torch.testing.assert_close(blind.teach(ids), expected)
+    assert not torch.allclose(sighted.teach(ids), expected)
 
 
 def test_bad_goal_setter_checkpoints(tmp_path):

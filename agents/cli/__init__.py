@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--updates", type=POSITIVE, default=200, help="subgoals: DAgger's gradient steps per round")
     t.add_argument("--teacher-influence", type=float, default=None, metavar="M",
                    help="subgoals: the teacher's clearance influence (m; default 0.125 per segment)")
+    t.add_argument("--blind-teacher", action="store_true",
+                   help="subgoals: the DAgger teacher ignores the obstacles (plain DLS steps toward the goal; the "
+                        "student still observes them): an imitation start that RL must teach to avoid them")
     t.add_argument("--near-weight", type=float, default=4.0,
                    help="subgoals: DAgger's loss weight of decisions within 0.3 m of an obstacle (1: none)")
     t.add_argument("--clearance-weight", type=float, default=0.0,

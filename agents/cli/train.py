@@ -139,7 +139,8 @@ def subgoals(args) -> int:
                                               final_learning_rate=args.final_learning_rate, updates=args.updates,
                                               near_weight=args.near_weight, clearance_weight=args.clearance_weight,
                                               clearance_within=args.clearance_within,
-                                              teacher_influence=args.teacher_influence)
+                                              teacher_influence=args.teacher_influence,
+                                              blind_teacher=args.blind_teacher)
         imitation = subgoal_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix, start=checkpoint,
                                             save_every=args.save_every)
         result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}

@@ -57,7 +57,7 @@ class SubgoalEnv:
     """B arms driven by a frozen local policy, their sub-goals set at each arm's decisions (see the module)."""
 
     def __init__(self, num_arms: int, num_segments: int, policy, seed: int = 0,
-                 teacher_influence: float | None = None, **cfg):
+                 teacher_influence: float | None = None, blind_teacher: bool = False, **cfg):
         cfg = {"reward_mode": "progress", "success_bonus": SUCCESS_BONUS, "collision_penalty": COLLISION_PENALTY,
                **cfg, "subgoal_frame": "base"}
         self.view = DecisionVecEnv(num_arms, num_segments, partial(local_actions, policy), seed=seed, **cfg)
@@ -67,6 +67,7 @@ class SubgoalEnv:
         # avoid.TEACHER)
         self.teacher = ClearancePlanner(self.cfg.arm, max_step=TEACHER_STEP, influence=teacher_influence, **TEACHER)
         self.obstacles = self.cfg.obstacle_slots_exist
+        self.blind_teacher = blind_teacher  # (the teacher plans as if there were no obstacles: plain DLS steps)
         self.episodes, self.successes, self.collisions = 0, 0, 0
 
     @property
@@ -81,12 +82,12 @@ class SubgoalEnv:
         clipped to the goal-setter's box."""
         f = self.view.fields()
         q, goal = f.q[ids].reshape(len(ids), -1).double().numpy(), f.goal[ids].double().numpy()
-        spheres = None
-        if self.obstacles:
+        spheres, sees = None, self.obstacles and not self.blind_teacher
+        if sees:
             s, p = f.obstacles[ids].double().numpy(), f.present[ids].numpy() > 0.5
         out = np.empty((len(ids), self.n, 3))
         for k in range(len(ids)):
-            if self.obstacles:
+            if sees:
                 spheres = s[k][p[k]]
             plan = self.teacher.plan_angles(q[k], goal[k], spheres=spheres)
             out[k] = oracle.targets(self.teacher.kin, plan)[1]
@@ -118,8 +119,8 @@ class SubgoalEnv:
 
 
 def _envs(policy, sizes: tuple[int, ...], num_arms: int, seed: int, mix: tuple[dict, ...],
-          teacher_influence: float | None = None) -> list[SubgoalEnv]:
-    return [SubgoalEnv(num_arms, n, policy, seed + 97 * i + 13 * j, teacher_influence, **cfg)
+          teacher_influence: float | None = None, blind_teacher: bool = False) -> list[SubgoalEnv]:
+    return [SubgoalEnv(num_arms, n, policy, seed + 97 * i + 13 * j, teacher_influence, blind_teacher, **cfg)
             for i, n in enumerate(sizes) for j, cfg in enumerate(mix)]
 
 
@@ -158,6 +159,7 @@ class ImitationConfig:
     clearance_within: float = float("inf")  # (m) that loss counts where the teacher's sub-goal is this near a surface
     hidden: int = 128
     teacher_influence: float | None = None  # (m) the teacher's clearance influence (None: 0.125 m per segment)
+    blind_teacher: bool = False  # the teacher ignores the obstacles (plain DLS steps; the student still sees them)
 
 
 def _act(net: nn.Module, env: SubgoalEnv, ids: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -271,7 +273,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     else:
         net = sg.build(head, cfg.hidden)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
-    envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix, cfg.teacher_influence)
+    envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix, cfg.teacher_influence, cfg.blind_teacher)
     buffers = [Ring(cfg.buffer, x=(e.n, sg.FEATURES), y=(e.n, 3)) for e in envs]
     writer = summary_writer(log_dir)
     history, began = [], time.time()
@@ -326,7 +328,8 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
                                                            if k.startswith("success")})
 
         def info(done: int = arm_steps) -> dict:
-            return {"trained_by": "imitation (DAgger of the clearance IK teacher)", "local_source": str(local),
+            teacher = "blind IK teacher" if cfg.blind_teacher else "clearance IK teacher"
+            return {"trained_by": f"imitation (DAgger of the {teacher})", "local_source": str(local),
                     "start": None if start is None else str(start),
                     "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed,
                     "history": history, "wall_time_s": time.time() - began, "arm_steps": done}
