@@ -1,4 +1,5 @@
-"""TensorBoard scalars of a run: the writer the training loops log to, and learning curves (CSV + PNG + markdown)."""
+"""TensorBoard scalars of a run: the writer the training loops log to, and learning curves (CSV + PNG + markdown);
+rows of results as CSV."""
 
 from __future__ import annotations
 
@@ -15,6 +16,17 @@ def summary_writer(log_dir: str | Path | None):
     from torch.utils.tensorboard import SummaryWriter
 
     return SummaryWriter(log_dir)
+
+
+def write_rows(path: str | Path, rows: list[dict]) -> Path:
+    """``rows`` as a CSV file with their first row's keys as the header (an empty file for no rows)."""
+    path = Path(path)
+    with path.open("w", newline="") as f:
+        if rows:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    return path
 
 
 def read_scalars(log_dir: str | Path, tags: list[str]) -> dict[str, list[tuple[int, float]]]:

@@ -52,7 +52,7 @@ class SegmentSpec:
     # position actuators: with ``bandwidth`` (rad/s) every joint tracks at that bandwidth, critically damped, whatever
     # it carries: kp = bandwidth^2 I, kv = 2 bandwidth I, with I the joint-space inertia it moves with the arm
     # straight (armature included); with bandwidth=None the fixed kp and kv below serve every joint. 200 rad/s
-    # (~32 Hz): at 50 the end joints of 16 segments lagged their commands by up to 0.17 rad (RESULTS, session 16)
+    # (~32 Hz): at 50 the end joints of 16 segments lagged their commands by 0.16 rad (95th percentile; RESULTS)
     bandwidth: float | None = 200.0
     kp: float = 60.0  # position actuator stiffness (N m / rad), when bandwidth is None
     kv: float = 3.0  # position actuator damping (N m s / rad), when bandwidth is None

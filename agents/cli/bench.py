@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import csv
 import io
 import json
 from pathlib import Path
@@ -13,6 +12,7 @@ import torch
 from segmented_arm_env.bench import env_step_markdown, run_env_step, run_vec_step, vec_step_markdown
 
 from ..algorithms.ppo import TRAIN_CFG
+from ..curves import write_rows
 from ..train.local import train
 
 
@@ -36,12 +36,8 @@ def write_bench(env_rows: list[dict], vec_rows: list[dict], training: dict, out:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {name: out / f"{name}.csv" for name in ("env_step", "vec_step", "training")}
-    for name, rows in (("env_step", env_rows), ("vec_step", vec_rows), ("training", [training])):
-        with paths[name].open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+    paths = {name: write_rows(out / f"{name}.csv", rows)
+             for name, rows in (("env_step", env_rows), ("vec_step", vec_rows), ("training", [training]))}
     paths["md"] = out / "bench.md"
     paths["md"].write_text(f"{env_step_markdown(env_rows)}\n\n{vec_step_markdown(vec_rows)}\n\n{training_line(training)}\n")
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))

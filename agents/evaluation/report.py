@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
 import numpy as np
 
 from segmented_arm_env.bench import markdown_table
+
+from ..curves import write_rows
 
 
 def _cell(value) -> str:
@@ -31,10 +32,7 @@ def write_report(result: dict, records: list[dict], out: str | Path) -> dict[str
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {kind: out / f"evaluate.{kind}" for kind in ("csv", "md", "png")}
-    with paths["csv"].open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(records[0]) if records else ["seed", "success", "final_error"])
-        w.writeheader()
-        w.writerows(records)
+    write_rows(paths["csv"], records)
     title = (f"segarm evaluate {result.get('checkpoint', '')}: task {result.get('task')}, "
              f"{result.get('num_segments')} segments, {result.get('episodes')} episodes from seed {result.get('seed')}")
     paths["md"].write_text(f"{title}\n\n" + markdown_table(["key", "value"], [[k, _cell(v)] for k, v in result.items()])

@@ -16,7 +16,6 @@ upward, since successful episodes end first.
 
 from __future__ import annotations
 
-import csv
 import time
 from functools import partial
 from pathlib import Path
@@ -29,13 +28,14 @@ from segmented_arm_env.bench import markdown_table
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import load_checkpoint, resolve
-from ..curves import read_scalars
+from ..curves import read_scalars, write_rows
 from ..evaluation.batched import evaluate_batched
 from ..train import flat, marl, subgoals
 
 METHODS = ("hierarchical", "flat-ppo", "flat-dqn", "mappo", "ippo")
 RSL_RL = ("flat-ppo", "mappo", "ippo")  # PPO through rsl-rl: PPO_ENVS arms x num_steps_per_env per iteration
 DQN_ARMS, PPO_ENVS, HIER_ARMS = 128, 512, 64
+PPO_STEPS = PPO_ENVS * TRAIN_CFG["num_steps_per_env"]  # arm-steps per rsl-rl iteration
 WALL = "@wall"  # the label suffix of a run given the hierarchy's wall-clock time instead of its arm-steps
 # each method's TensorBoard tag of the mean distance to the goal (Fig. 6)
 _DISTANCE = {"hierarchical": "subgoals/distance_to_goal", "flat-dqn": "flat_dqn/distance_to_goal",
@@ -74,16 +74,14 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
             mix=({},), save_every=max(1, rounds // points))
         files, per_step = "subgoals_at_*.pt", 1
         evaluate = partial(evaluate_batched, num_segments=n)
-    elif method == "flat-ppo":
-        iters = max(1, arm_steps // (PPO_ENVS * TRAIN_CFG["num_steps_per_env"]))
-        flat.train(PPO_ENVS, n, iters, seed, log_dir=str(log), save_interval=max(1, iters // points))
-        files, per_step = "model_*.pt", PPO_ENVS * TRAIN_CFG["num_steps_per_env"]
-        evaluate = evaluate_batched
-    elif method in ("mappo", "ippo"):
-        iters = max(1, arm_steps // (PPO_ENVS * TRAIN_CFG["num_steps_per_env"]))
-        marl.train(method, PPO_ENVS, n, iters, seed, log_dir=str(log), save_interval=max(1, iters // points),
-                   progress=False)
-        files, per_step = "model_*.pt", PPO_ENVS * TRAIN_CFG["num_steps_per_env"]
+    elif method in RSL_RL:
+        iters = max(1, arm_steps // PPO_STEPS)
+        logs = {"log_dir": str(log), "save_interval": max(1, iters // points)}
+        if method == "flat-ppo":
+            flat.train(PPO_ENVS, n, iters, seed, **logs)
+        else:
+            marl.train(method, PPO_ENVS, n, iters, seed, progress=False, **logs)
+        files, per_step = "model_*.pt", PPO_STEPS
         evaluate = evaluate_batched
     elif method == "flat-dqn":
         flat.train_dqn(n, seed, dqn, log_dir=str(log), progress=progress, save_every=max(1, dqn_steps // points))
@@ -110,7 +108,7 @@ def moving_reward(row: dict) -> list[dict]:
     """The training reward curve of one run (dense reward: minus the mean end-effector distance), on arm-steps."""
     method = row["method"].split(WALL)[0]
     series = read_scalars(row["log_dir"], [_DISTANCE[method]])[_DISTANCE[method]]
-    per_step = {**dict.fromkeys(RSL_RL, PPO_ENVS * TRAIN_CFG["num_steps_per_env"]), "flat-dqn": DQN_ARMS}.get(method)
+    per_step = {**dict.fromkeys(RSL_RL, PPO_STEPS), "flat-dqn": DQN_ARMS}.get(method)
     return [{"method": row["method"], "dof": row["dof"], "seed": row["seed"],  # (the hierarchy logs on arm-steps)
              "arm_steps": s if per_step is None else (s + 1) * per_step, "moving_reward": -v} for s, v in series]
 
@@ -169,11 +167,7 @@ def write(rows: list[dict], curves: list[dict], rewards: list[dict], out: Path) 
     import matplotlib.pyplot as plt
 
     for name, data in (("paper.csv", rows), ("paper_curves.csv", curves), ("paper_reward.csv", rewards)):
-        with (out / name).open("w", newline="") as f:
-            if data:
-                w = csv.DictWriter(f, fieldnames=list(data[0]))
-                w.writeheader()
-                w.writerows(data)
+        write_rows(out / name, data)
     dofs = sorted({r["dof"] for r in rows})
     for data, key, fname, ylabel, marker in (
             (curves, "success", "fig5_success.png", "success on held-out goals", "o"),
