@@ -3,6 +3,7 @@
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,6 +136,33 @@ def test_paper_experiment_smoke(tmp_path):
     assert {c["method"] for c in curve} == set(paper.METHODS) | walls  # held-out success at several checkpoints
     assert len([c for c in curve if c["method"] == "hierarchical"]) >= 2
     assert {"mappo", "ippo"} <= set(paper.METHODS) and PAPER_METHODS == paper.METHODS  # (the CLI's choices)
+    # --merge: the recorded 1M MAPPO / IPPO runs replace this smoke run's at 12 DOF, seed 0; the rest stays
+    recorded = Path(__file__).parents[1] / "benchmarks" / "paper_marl_1m"
+    merged = paper.merge([tmp_path, recorded], tmp_path / "merged")
+    before = {(r["method"], r["dof"], r["seed"]): r for r in rows}
+    after = {(r["method"], r["dof"], r["seed"]): r for r in merged}
+    assert len(after) == len(merged) == 27 + len(rows) - 3  # (hierarchical, mappo, ippo at 12 DOF, seed 0 replaced)
+    assert after[("mappo", 12, 0)]["arm_steps"] == 1_000_000
+    assert after[("flat-dqn", 12, 0)] == before[("flat-dqn", 12, 0)]
+    assert {c["arm_steps"] for c in csv.DictReader((tmp_path / "merged" / "paper_curves.csv").open())
+            if c["method"] == "mappo" and c["dof"] == "12" and c["seed"] == "0"} >= {"16384", "999424"}
+    assert [r["dof"] for r in merged] == sorted(r["dof"] for r in merged)
+    assert (tmp_path / "merged" / "fig5_success.png").stat().st_size > 0
+    assert "| 48 | mappo | 3 | 1,000,000 |" in (tmp_path / "merged" / "table1.md").read_text()
+    with pytest.raises(ValueError, match="merge: .* no paper.csv"):
+        paper.merge([tmp_path / "merged" / "nothing"], tmp_path / "m2")
+
+
+def test_cli_experiment_paper_merge(tmp_path, capsys):
+    recorded = Path(__file__).parents[1] / "benchmarks"
+    assert main(["experiment", "paper", "--merge", str(recorded / "paper_learned"), str(recorded / "paper_marl_1m"),
+                 "--out", str(tmp_path), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    at_48 = {r["method"]: r["arm_steps"] for r in rows if r["dof"] == 48 and paper.WALL not in r["method"]}
+    assert at_48 == {"hierarchical": 50_000, "flat-ppo": 50_000, "flat-dqn": 50_000, "mappo": 1_000_000,
+                     "ippo": 1_000_000}
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["paper.csv", "paper_curves.csv", "paper_reward.csv", "fig5_success.png", "fig6_reward.png", "table1.md"])
 
 
 def test_cli_train_coordinator_and_flat(tmp_path, capsys):

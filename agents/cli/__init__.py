@@ -228,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="paper: also run each other method for the hierarchy's wall-clock time (rows method@wall)")
     x.add_argument("--phase2-only", action="store_true",
                    help="paper: do not add the local policy's pre-training cost to the flat methods' budget")
+    x.add_argument("--merge", nargs="+", metavar="DIR", default=None,
+                   help="paper: train nothing; combine these earlier output folders into --out's tables and figures "
+                        "(a later folder's runs replace an earlier one's of the same method, DOF and seed)")
     x.add_argument("--local", default="default", help="the frozen local policy checkpoint")
     x.add_argument("--env-steps", type=NON_NEGATIVE, default=0,
                    help="extend: RL steps after the goal-setter's imitation (batched; default 0: none; adds rows "

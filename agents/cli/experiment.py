@@ -14,9 +14,12 @@ def run(args) -> int:
     torch.set_num_threads(args.threads)
     args.out = args.out or f"runs/{args.which}"
     if args.which == "paper":
-        rows = paper.run(tuple(args.segments or (2, 4, 8)), tuple(args.seeds), args.arm_steps, args.out, args.local,
-                         not args.phase2_only, eval_arms=args.episodes, progress=not args.json,
-                         equal_wall=args.equal_wall, methods=tuple(args.methods))
+        if args.merge:
+            rows = paper.merge(args.merge, args.out)
+        else:
+            rows = paper.run(tuple(args.segments or (2, 4, 8)), tuple(args.seeds), args.arm_steps, args.out,
+                             args.local, not args.phase2_only, eval_arms=args.episodes, progress=not args.json,
+                             equal_wall=args.equal_wall, methods=tuple(args.methods))
         print(json.dumps(rows) if args.json else (Path(args.out) / "table1.md").read_text())
         return 0
     rows = extend.run(tuple(args.segments or (4, 5, 6, 8, 12, 16)), args.local, args.env_steps, args.episodes,

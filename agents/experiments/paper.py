@@ -16,6 +16,7 @@ upward, since successful episodes end first.
 
 from __future__ import annotations
 
+import csv
 import time
 from functools import partial
 from pathlib import Path
@@ -139,6 +140,43 @@ def run(segments=(2, 4, 8), seeds=(0, 1, 2), arm_steps: int = 1_000_000, out: st
         rows.append(row)
         curves += curve
         rewards += moving_reward(row)
+    write(rows, curves, rewards, out)
+    return rows
+
+
+def _read(path: Path) -> list[dict]:
+    """Rows of one of :func:`write`'s CSV files, numbers as numbers."""
+    def value(v: str):
+        for kind in (int, float):
+            try:
+                return kind(v)
+            except ValueError:
+                pass
+        return v
+
+    with path.open(newline="") as f:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def merge(sources: list[str | Path], out: str | Path) -> list[dict]:
+    """Combine the outputs of earlier :func:`run` calls (split across processes or budgets) into ``out``'s tables and
+    figures, training nothing. A later source's runs replace an earlier one's of the same method, DOF and seed."""
+    out = Path(out)
+    tables: dict[str, dict] = {"paper.csv": {}, "paper_curves.csv": {}, "paper_reward.csv": {}}
+    for source in map(Path, sources):
+        if not (source / "paper.csv").is_file():
+            raise ValueError(f"merge: {source} holds no paper.csv (the output folder of `segarm experiment paper`)")
+        runs = {(r["method"], r["dof"], r["seed"]) for r in _read(source / "paper.csv")}
+        for name, kept in tables.items():
+            for key in runs:
+                kept.pop(key, None)
+            for row in _read(source / name):
+                kept.setdefault((row["method"], row["dof"], row["seed"]), []).append(row)
+    def order(key: tuple) -> tuple:  # (by DOF, then as run() orders the methods, then seed)
+        return key[1], METHODS.index(key[0].split(WALL)[0]), WALL in key[0], key[2]
+
+    rows, curves, rewards = ([r for key in sorted(t, key=order) for r in t[key]] for t in tables.values())
+    out.mkdir(parents=True, exist_ok=True)
     write(rows, curves, rewards, out)
     return rows
 
