@@ -172,6 +172,7 @@ def merge(sources: list[str | Path], out: str | Path) -> list[dict]:
                 kept.pop(key, None)
             for row in _read(source / name):
                 kept.setdefault((row["method"], row["dof"], row["seed"]), []).append(row)
+
     def order(key: tuple) -> tuple:  # (by DOF, then as run() orders the methods, then seed)
         return key[1], METHODS.index(key[0].split(WALL)[0]), WALL in key[0], key[2]
 
