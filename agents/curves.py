@@ -1,5 +1,5 @@
 """TensorBoard scalars of a run: the writer the training loops log to, and learning curves (CSV + PNG + markdown);
-rows of results as CSV."""
+rows of results as CSV, written and read back."""
 
 from __future__ import annotations
 
@@ -27,6 +27,20 @@ def write_rows(path: str | Path, rows: list[dict]) -> Path:
             w.writeheader()
             w.writerows(rows)
     return path
+
+
+def read_rows(path: str | Path) -> list[dict]:
+    """The rows of a CSV file of :func:`write_rows`, with integers and floats read back as numbers."""
+    def value(text: str):
+        for kind in (int, float):
+            try:
+                return kind(text)
+            except ValueError:
+                pass
+        return text
+
+    with Path(path).open(newline="") as f:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def read_scalars(log_dir: str | Path, tags: list[str]) -> dict[str, list[tuple[int, float]]]:

@@ -16,7 +16,6 @@ upward, since successful episodes end first.
 
 from __future__ import annotations
 
-import csv
 import time
 from functools import partial
 from pathlib import Path
@@ -29,7 +28,7 @@ from segmented_arm_env.bench import markdown_table
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import load_checkpoint, resolve
-from ..curves import read_scalars, write_rows
+from ..curves import read_rows, read_scalars, write_rows
 from ..evaluation.batched import evaluate_batched
 from ..train import flat, marl, subgoals
 
@@ -144,20 +143,6 @@ def run(segments=(2, 4, 8), seeds=(0, 1, 2), arm_steps: int = 1_000_000, out: st
     return rows
 
 
-def _read(path: Path) -> list[dict]:
-    """Rows of one of :func:`write`'s CSV files, numbers as numbers."""
-    def value(v: str):
-        for kind in (int, float):
-            try:
-                return kind(v)
-            except ValueError:
-                pass
-        return v
-
-    with path.open(newline="") as f:
-        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
-
-
 def merge(sources: list[str | Path], out: str | Path) -> list[dict]:
     """Combine the outputs of earlier :func:`run` calls (split across processes or budgets) into ``out``'s tables and
     figures, training nothing. A later source's runs replace an earlier one's of the same method, DOF and seed."""
@@ -166,11 +151,12 @@ def merge(sources: list[str | Path], out: str | Path) -> list[dict]:
     for source in map(Path, sources):
         if not (source / "paper.csv").is_file():
             raise ValueError(f"merge: {source} holds no paper.csv (the output folder of `segarm experiment paper`)")
-        runs = {(r["method"], r["dof"], r["seed"]) for r in _read(source / "paper.csv")}
+        read = {name: read_rows(source / name) for name in tables}
+        runs = {(r["method"], r["dof"], r["seed"]) for r in read["paper.csv"]}
         for name, kept in tables.items():
             for key in runs:
                 kept.pop(key, None)
-            for row in _read(source / name):
+            for row in read[name]:
                 kept.setdefault((row["method"], row["dof"], row["seed"]), []).append(row)
 
     def order(key: tuple) -> tuple:  # (by DOF, then as run() orders the methods, then seed)
