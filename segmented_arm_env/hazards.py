@@ -274,7 +274,10 @@ def _store(engine, rows: Array | None, count: bool, hit: Array, clearance: Array
     """The check's results: ``hit`` (k, N + 1) every segment's collision then the arm's, ``clearance`` (k,)."""
     if rows is None:
         engine.collision_row, engine.min_clearance = hit, clearance
-    else:
+    else:  # (a reset's rows, written into copies: the step's outcome keeps the values of the arms reset after it)
+        xp = engine.xp
+        engine.collision_row = xp.asarray(engine.collision_row, copy=True)
+        engine.min_clearance = xp.asarray(engine.min_clearance, copy=True)
         engine.collision_row[rows], engine.min_clearance[rows] = hit, clearance
     engine.segment_collision, engine.collision = engine.collision_row[:, :-1], engine.collision_row[:, -1]
     if count:

@@ -1,6 +1,11 @@
 """The learned goal-setter: its features, its networks on any N, its training loops, and a shipped hierarchy that
 runs no IK solver, Jacobian or planner while it acts."""
 
+import copy
+import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +24,8 @@ from agents.train import subgoal_ppo
 from agents.train import subgoals as train
 from segmented_arm_env import kinematics, oracle
 from segmented_arm_env.multiagent import COORDINATOR
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -290,3 +297,45 @@ def test_bad_goal_setter_checkpoints(tmp_path):
         agents.load(str(bad), kind="hierarchical")
     with pytest.raises(ValueError, match="head"):
         sg.build("ppo")
+
+
+def test_a_copy_of_the_batched_env_replays_the_same_episode():
+    """benchmarks/goal_setter_search.py's premise: a deep copy of the env goes on exactly as the env does."""
+    policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
+    env = train.SubgoalEnv(6, 2, policy, seed=3, **train.TASKS["obstacles"])
+    disp = torch.full((6, 2, 3), 0.05)
+    env.step(disp)
+    twin = copy.deepcopy(env, memo={id(policy): policy})
+    for _ in range(15):
+        a, b = env.step(disp)[0], twin.step(disp)[0]
+        assert torch.equal(a.coordinator_reward, b.coordinator_reward) and torch.equal(a.collision, b.collision)
+    assert torch.equal(env.view.fields().q, twin.view.fields().q)
+
+
+@pytest.mark.parametrize("method", ["best-of-k", "rollout"])
+def test_goal_setter_search_benchmark_smoke(tmp_path, method):
+    out = subprocess.run([sys.executable, "benchmarks/goal_setter_search.py", "--method", method, "--start",
+                          str(SHIPPED / "hierarchical_default_any.pt"), "--sizes", "2", "--arms", "16", "--copies",
+                          "2", "--iterations", "1", "--updates", "2", "--horizon", "3", "--every", "1",
+                          "--check-every", "99", "--out", str(tmp_path)],
+                         cwd=ROOT, capture_output=True, text=True, check=True, timeout=300,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    row = json.loads(out.stdout.splitlines()[-1])
+    assert row["iteration"] == 0 and 0.0 <= row["greedy_2_1"] <= 1.0 and row["loss"] >= 0.0
+    assert ("best_2_1" if method == "best-of-k" else "changed_2_1") in row
+    data = torch.load(tmp_path / f"subgoals_{method}.pt", map_location="cpu", weights_only=False)
+    assert sg.load_net(data, "search")(torch.zeros(1, 2, sg.FEATURES)).shape == (1, 2, 3)
+
+
+def test_outcome_of_an_episode_ended_by_a_collision_survives_the_reset():
+    """The step's collision flags and clearances are those of the step, not of the new episode's pose."""
+    policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
+    env = train.SubgoalEnv(16, 3, policy, seed=4, **{**train.TASKS["obstacles"], "terminate_on_collision": True})
+    crashes = 0
+    for _ in range(60):
+        f = env.view.fields()  # (every tip pulled toward the first sphere's centre)
+        out, done = env.step((f.obstacles[:, 0, None, :3] - f.tips).clamp(-sg.MAX_STEP, sg.MAX_STEP))
+        crashed = done & out.terminated & ~out.success
+        assert bool(out.collision[crashed].all()) and bool((out.min_clearance[crashed] < 0).all())
+        crashes += int(crashed.sum())
+    assert crashes > 0
