@@ -42,12 +42,9 @@ MIX = (S.TASKS["free"], OBSTACLES, OBSTACLES, S.TASKS["failures"])
 NOISE = ((0.05, 0.0), (0.1, 0.1), (0.2, 0.0), (0.1, 0.2))  # best-of-k copies 1, 2, ...: (sigma, bias), cycled
 
 
-@torch.no_grad()
 def own(net, env, ids) -> torch.Tensor:
-    disp = torch.zeros(env.b, env.n, 3)
-    if len(ids):
-        disp[ids] = sg.MAX_STEP * net(env.features(ids)).clamp(-1, 1)
-    return disp
+    """(B, N, 3) the network's displacements for the arms ``ids`` (zero for the others)."""
+    return S._act(net, env, ids, env.features(ids) if len(ids) else None)
 
 
 @torch.no_grad()
@@ -119,7 +116,7 @@ def rollout(net, make, args, gen, buf, improve: bool) -> dict:
         ids = torch.nonzero(env.deciding & ~done_)[:, 0]
         if len(ids) and t % args.every == 0:
             x = env.features(ids)
-            mu = net(x).clamp(-1, 1)
+            mu = net(x)  # (tanh: within [-1, 1])
             y = mu
             if improve:
                 cands = [mu] + [(mu + args.sigma * torch.randn(mu.shape, generator=gen)).clamp(-1, 1)
