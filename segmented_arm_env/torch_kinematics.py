@@ -182,6 +182,30 @@ class TorchArmFK:
         points = torch.cat([world.permute(3, 1, 0, 2).reshape(b, n * NUM_JOINTS, 3), chain[:, -1:, :, 3]], dim=1)
         return chain, local, points
 
+    def differentiable(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`frames_and_local` out of place, for autograd (the fast path writes into buffers): (B, 6N) ->
+        every segment's base frame ``[R | t]`` (B, N, 3, 4), the world tips (B, N, 3), every tip in its segment's
+        base frame (B, N, 3) and the link points (B, 6N + 1, 3)."""
+        b, n = q.shape[0], self.n
+        origins = []
+        cols, pos = self.segment.columns(q.reshape(b, n, NUM_JOINTS).permute(2, 1, 0).reshape(NUM_JOINTS, n * b),
+                                         origins)
+
+        def per_segment(v: torch.Tensor) -> torch.Tensor:  # component-major (3, N * B) -> (B, N, 3)
+            return v.reshape(3, n, b).permute(2, 1, 0)
+
+        rot = torch.stack([per_segment(c) for c in cols], dim=-1)  # (B, N, 3, 3)
+        local, joints = per_segment(pos), torch.stack([per_segment(o) for o in origins], dim=2)  # (B, N, 6, 3)
+        r, t = torch.eye(3, dtype=q.dtype, device=q.device).expand(b, 3, 3), q.new_zeros(b, 3)
+        bases, tips, points = [], [], []
+        for i in range(n):
+            bases.append(torch.cat([r, t[..., None]], dim=-1))
+            points.append(joints[:, i] @ r.transpose(1, 2) + t[:, None])
+            r, t = r @ rot[:, i], t + (r @ local[:, i, :, None])[..., 0]
+            tips.append(t)
+        tips = torch.stack(tips, dim=1)
+        return torch.stack(bases, dim=1), tips, local, torch.cat([*points, tips[:, -1:]], dim=1)
+
     def tip_positions(self, q: torch.Tensor) -> torch.Tensor:
         """(B, 6N) -> (B, N, 3) world tip positions."""
         return self.frames_and_local(q)[0][:, 1:, :, 3]

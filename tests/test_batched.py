@@ -24,6 +24,20 @@ def test_torch_fk_equals_pinocchio(spec, dtype, tol):
     np.testing.assert_allclose(out[:, 1:], ref, atol=tol)
 
 
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: f"N{s.num_segments}")
+def test_differentiable_fk_equals_pinocchio_and_has_gradients(spec):
+    """The out-of-place FK (for analytic policy gradients) gives the fast path's frames, tips and link points (the
+    fast path is held to Pinocchio above), and autograd's derivatives of them match finite differences."""
+    fk = TorchArmFK(spec, dtype=torch.float64)
+    q = torch.as_tensor(np.random.default_rng(3).uniform(spec.lower, spec.upper, (16, spec.dof)))
+    chain, local, points = fk.frames_and_local(q, joints=True)
+    bases, tips, tip_local, link_points = fk.differentiable(q)
+    for got, want in ((bases, chain[:, :-1]), (tips, chain[:, 1:, :, 3]), (tip_local, local), (link_points, points)):
+        torch.testing.assert_close(got, want, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(tips.numpy(), ArmKinematics(spec).batch_tip_frames(q.numpy())[:, :, :3, 3], atol=1e-9)
+    assert torch.autograd.gradcheck(lambda x: fk.differentiable(x)[3], (q[:2].clone().requires_grad_(True),))
+
 def _copy_state(src, dst):
     """Put the numpy engine's episode state into the torch engine (so RNG draws do not matter)."""
     for name in ("record", "q_cmd", "steps", "since_decision", "decision", "coord_acc", "subgoal_age", "prev_dist"):

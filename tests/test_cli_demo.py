@@ -85,6 +85,10 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, capsys):
             main(args)
         assert exc.value.code == 2
         assert f"argument {option}: expected an integer >=" in capsys.readouterr().err
+    refused = (("flat", "apg"), ("local", "dqn"), ("coordinator", "td3"), ("hierarchical", "ppo"))
+    for what, algo in refused:  # (before any training)
+        assert main(["train", what, "--algo", algo, "--log-dir", str(tmp_path / what)]) == 2
+        assert "--algo" in capsys.readouterr().err and not (tmp_path / what).exists()
     assert main(["render", "--out", str(tmp_path / "x.webm")]) == 2  # refused before the rollout, nothing written
     assert "expected a .gif or .mp4 path" in capsys.readouterr().err and not (tmp_path / "x.webm").exists()
     with pytest.raises(ValueError, match="episodes"):

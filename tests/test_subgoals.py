@@ -20,7 +20,7 @@ from agents.checkpoints import SHIPPED, load_checkpoint
 from agents.cli import main
 from agents.experts import avoid, fabrik, ik
 from agents.policies import subgoals as sg
-from agents.train import subgoal_ppo
+from agents.train import subgoal_apg, subgoal_ppo
 from agents.train import subgoals as train
 from segmented_arm_env import kinematics, oracle
 from segmented_arm_env.multiagent import COORDINATOR
@@ -172,14 +172,16 @@ def _forbid(monkeypatch):
 
 
 SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "hierarchical_dqn.pt")
+SHIPPED_APG = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg.pt")
 
 
 @pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
                                             ("default", 4, {"joint_failures": 2}),
-                                            (SHIPPED_DQN, 6, {"num_obstacles": 1})])
+                                            (SHIPPED_DQN, 6, {"num_obstacles": 1}),
+                                            (SHIPPED_APG, 3, {"num_obstacles": 1})])
 def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
-    """The shipped goal-setters (the default continuous one, and the paper's DQN) set every sub-goal with their
-    networks alone."""
+    """The shipped goal-setters (the default continuous one, the paper's DQN, the one RL taught by analytic
+    gradients) set every sub-goal with their networks alone."""
     controller = agents.load(source, kind="hierarchical", num_segments=n)
     assert isinstance(controller.coordinator, sg.LearnedCoordinator)
     assert isinstance(controller.coordinator.net, sg.BranchQNet) == (source == SHIPPED_DQN)
@@ -339,3 +341,51 @@ def test_outcome_of_an_episode_ended_by_a_collision_survives_the_reset():
         assert bool(out.collision[crashed].all()) and bool((out.min_clearance[crashed] < 0).all())
         crashes += int(crashed.sum())
     assert crashes > 0
+
+
+@pytest.mark.parametrize("n, task", [(2, "free"), (4, "obstacles")])
+def test_apg_rollout_replays_the_engine(n, task):
+    """The analytic-gradient rollout is the engine's step with autograd: the same joint angles, step by step, in
+    every arm until its episode ends (the engine then resets it); its cost has a gradient in the goal-setter."""
+    policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
+    net = sg.load_net(torch.load(SHIPPED / "hierarchical_default_any.pt", weights_only=False), "shipped")
+    env = train.SubgoalEnv(6, n, policy, seed=11, **train.TASKS[task])
+    model = subgoal_apg.rollout(copy.deepcopy(env, memo={id(policy): policy}), net, 40, subgoal_apg.APGConfig())
+    ended = torch.zeros(6, dtype=torch.bool)
+    for t in range(40):
+        ids = torch.nonzero(env.deciding)[:, 0]
+        _, done = env.step(train._act(net, env, ids, env.features(ids) if len(ids) else None))
+        live = ~(ended | done)
+        torch.testing.assert_close(env.view.fields().q.reshape(6, -1)[live], model["angles"][t][live], atol=2e-5,
+                                   rtol=0)
+        ended |= done
+    assert ended.any() and not ended.all()
+    net.zero_grad()
+    model["cost"].mean().backward()
+    assert all(p.grad is not None for p in net.parameters()) and float(net.head[-1].weight.grad.abs().sum()) > 0.0
+
+
+def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
+    start = tiny["imitation"]["checkpoint"]
+    cfg = subgoal_apg.APGConfig(iterations=2, horizon=12, num_arms=4, sizes=(2,))
+    out = subgoal_apg.train(start, config=cfg, log_dir=str(tmp_path), progress=False, save_every=1)
+    first = sg.load_net(torch.load(start, weights_only=False), start)
+    data = load_checkpoint(out["checkpoint"], "hierarchical")
+    assert "analytic policy gradients" in data["info"]["trained_by"] and len(out["history"]) == 2
+    row = out["history"][-1]
+    assert row["arm_steps"] == tiny["imitation"]["history"][-1]["arm_steps"] + 2 * 12 * 12 and row["grad_norm"] > 0
+    assert {"success_2_0", "success_2_1", "collision_2_1"} <= set(row)
+    x = train.SubgoalEnv(2, 2, None, 0).features()
+    with torch.no_grad():
+        assert 0.0 < float((out["net"](x) - first(x)).abs().max()) < 0.5
+    assert len(list(tmp_path.glob("subgoals_at_*.pt"))) == 2
+    assert main(["train", "subgoals", "--algo", "apg", "--iterations", "0", "--start", start, "--env-steps", "20",
+                 "--num-envs", "2", "--sizes", "2", "--mix", "free", "obstacles", "--log-dir", str(tmp_path / "cli"),
+                 "--threads", "1"]) == 0
+    assert "analytic" in load_checkpoint(tmp_path / "cli" / "subgoals_apg.pt", "hierarchical")["info"]["trained_by"]
+    assert main(["train", "subgoals", "--algo", "apg", "--iterations", "1", "--env-steps", "20", "--log-dir",
+                 str(tmp_path / "refused")]) == 2 and not (tmp_path / "refused").exists()  # (the default mix: failures)
+    with pytest.raises(ValueError, match="continuous"):
+        subgoal_apg.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False)
+    with pytest.raises(ValueError, match="horizon"):
+        subgoal_apg.train(start, config=subgoal_apg.APGConfig(horizon=0), log_dir=None, progress=False)

@@ -67,12 +67,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "one PPO policy over all 6N joints; mappo, ippo: one shared segment policy (rsl-rl PPO, its "
                         "segment's features in its base frame) on the global reach reward, no sub-goals, no "
                         "coordinator, with a centralised critic (the arm's state too) or each segment's own")
-    t.add_argument("--algo", choices=["ppo", "dqn", "td3"], default=None,
+    t.add_argument("--algo", choices=["ppo", "dqn", "td3", "apg"], default=None,
                    help="flat: rsl-rl PPO (default, --iterations) or DQN over discretised joint steps (--env-steps);"
                         " coordinator: DQN (default, --env-steps) or the continuous PPO variant (--iterations); "
                         "subgoals: td3 (default: continuous displacements, TD3 + BC), ppo (the continuous head, "
-                        "on-policy, anchored to its start) or dqn (a branch per segment and axis over discrete "
-                        "displacements, double DQN + DQfD margin)")
+                        "on-policy, anchored to its start), apg (the continuous head, analytic policy gradients "
+                        "through the kinematic arm: rollouts of 80 env steps) or dqn (a branch per segment and axis "
+                        "over discrete displacements, double DQN + DQfD margin)")
     t.add_argument("--start", default=None,
                    help="subgoals: go on from this goal-setter checkpoint (DAgger, or RL alone with --iterations 0; "
                         "a continuous one with --algo dqn: a branching network warm-started from it)")

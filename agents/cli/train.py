@@ -19,7 +19,7 @@ from ..train import coordinator as coordinator_recipes
 from ..train import flat as flat_recipes
 from ..train import local as local_recipe
 from ..train import marl as marl_recipes
-from ..train import subgoal_ppo
+from ..train import subgoal_apg, subgoal_ppo
 from ..train import subgoals as subgoal_recipes
 from ..train.finetune import finetune_local
 
@@ -58,7 +58,14 @@ def distributed(args) -> int:
     return rank
 
 
+ALGOS = {"flat": ("ppo", "dqn"), "coordinator": ("dqn", "ppo"), "subgoals": ("td3", "ppo", "dqn", "apg"),
+         "local": ("ppo",), "mappo": ("ppo",), "ippo": ("ppo",)}  # (--algo each recipe takes; the first: default)
+
+
 def run(args) -> int:
+    if args.algo is not None and args.algo not in ALGOS.get(args.what, ()):
+        raise ValueError(f"--algo {args.algo}: expected one of {', '.join(ALGOS.get(args.what, ()))} for "
+                         f"{args.what}" if args.what in ALGOS else f"--algo: {args.what} takes none, got {args.algo}")
     torch.set_num_threads(args.threads or auto_threads())
     rank = distributed(args)
     if rank:
@@ -125,8 +132,11 @@ def local(args) -> int:
 
 def subgoals(args) -> int:
     """The learned goal-setter: DAgger of the clearance IK teacher (--iterations rounds, from --start if given), then
-    RL (--env-steps, 0: none): --algo td3 (default) or dqn (the branching head), or ppo (the continuous head,
-    on-policy, anchored to the imitation)."""
+    RL (--env-steps, 0: none): --algo td3 (default) or dqn (the branching head), ppo (the continuous head,
+    on-policy, anchored to the imitation) or apg (the continuous head, analytic policy gradients)."""
+    if args.algo == "apg" and args.env_steps and "failures" in args.mix:  # (refused before any training)
+        raise ValueError("--mix: --algo apg models free space and obstacles, not stuck joints (e.g. --mix free "
+                         "obstacles obstacles)")
     log_dir = args.log_dir or "runs/subgoals"
     head = "dqn" if args.algo == "dqn" else "continuous"
     sizes, arms = tuple(args.sizes), args.num_envs or 64
@@ -150,7 +160,14 @@ def subgoals(args) -> int:
     env_steps = args.env_steps or 0
     if not rounds and not env_steps and args.local != "default":  # no training: the --start goal-setter over --local
         checkpoint = str(with_local(checkpoint, args.local, log_dir))
-    if env_steps and args.algo == "ppo":  # on-policy, anchored to the imitation
+    if env_steps and args.algo == "apg":  # first-order RL through the differentiable kinematic arm
+        cfg = subgoal_apg.APGConfig(num_arms=arms, sizes=sizes)
+        cfg.iterations = max(1, env_steps // cfg.horizon)
+        every = None if args.save_every is None else max(1, args.save_every // cfg.horizon)  # (in iterations)
+        rl = subgoal_apg.train(checkpoint, args.local, args.seed, cfg, log_dir, mix=mix, save_every=every)
+        result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
+        checkpoint = rl["checkpoint"]
+    elif env_steps and args.algo == "ppo":  # on-policy, anchored to the imitation
         rl = subgoal_ppo.train(checkpoint, args.local, args.seed, subgoal_ppo.PPOConfig(
             env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, mix=mix, save_every=args.save_every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}

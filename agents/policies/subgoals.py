@@ -94,8 +94,8 @@ def features(q: torch.Tensor, tips: torch.Tensor, bases: torch.Tensor, goal: tor
         path = ((e + u[..., None] * eg - centre).norm(dim=-1) - radius).expand(b, n, -1)
         parts_slot = [local_centre - tip[:, :, None], local_centre - ee[:, :, None],
                       radius.expand(b, n, -1)[..., None], own[..., None], below[..., None], path[..., None]]
+        parts_slot[3:] = [g.clamp(max=5.0) for g in parts_slot[3:]]  # (the gaps; out of place: differentiable)
         table = torch.cat(parts_slot, dim=-1)
-        table[..., 7:] = table[..., 7:].clamp(max=5.0)
         pick = table.gather(2, near[..., None].expand(-1, -1, -1, table.shape[-1]))
         slots[:, :, :k] = there * torch.cat([pick, torch.ones_like(pick[..., :1])], dim=-1)
     return torch.cat([*parts, slots.reshape(b, n, -1)], dim=-1).float()

@@ -1,0 +1,168 @@
+"""Analytic policy gradients of the continuous goal-setter through the differentiable kinematic arm (first-order RL).
+
+On the kinematic backend one step of an arm is a differentiable function of its sub-goals: the frozen local policy (a
+network) acts on its segments' observations, the joints move by ``maths.joint_targets``, forward kinematics
+(:meth:`~segmented_arm_env.torch_kinematics.TorchArmFK.differentiable`) gives the tips and links, and
+``geometry.link_obstacle_clearance`` their clearances. So the return of an episode is differentiable in the
+goal-setter's parameters, and gradient ascent on it learns from rewards with no teacher (analytic policy gradients,
+as in RL through differentiable simulators). Each iteration draws fresh episodes from the batched envs (their resets:
+goals, spheres on the path), and :func:`rollout` replays the engine's step on them with autograd: the local policy
+acts on the sub-goals of the step before, the goal-setter decides every ``subgoal_period`` steps or once every
+sub-goal is reached, its sub-goals are held in the base frames, clipped to the reach box (a test holds the replay
+equal to the engine). The reward is a smooth stand-in for the coordinator's (its success bonus and collision flag
+have no gradient): the task's progress potential (``tasks.base.progress_potential``) of every step until success,
+so reaching sooner pays, and a barrier on each link's clearance to the spheres in place of the collision penalty.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from segmented_arm_env import geometry, maths
+from segmented_arm_env.record import record_layout
+from segmented_arm_env.tasks import base as terms
+from segmented_arm_env.torch_kinematics import TorchArmFK
+
+from ..checkpoints import actor, local_part
+from ..curves import summary_writer
+from ..policies import subgoals as sg
+from ..policies.local import local_actions
+from .subgoals import TASKS, SubgoalEnv, _envs, _log
+
+MIX = (TASKS["free"], TASKS["obstacles"], TASKS["obstacles"])  # (stuck joints are not modelled here)
+_FAR = (100.0, 100.0, 100.0, 0.0)  # where absent spheres are put: no 0 / 0 in the clearance's gradients
+
+
+@dataclass
+class APGConfig:
+    iterations: int = 50
+    horizon: int = 80  # env steps per rollout (backpropagated through whole)
+    num_arms: int = 48  # arms per env (one env per size and mix entry); fresh episodes every iteration
+    sizes: tuple[int, ...] = (4, 8)
+    learning_rate: float = 3e-5  # (1e-4 learns faster, then falls back: benchmarks/RESULTS.md, session 19)
+    clearance_weight: float = 1.0  # the barrier's weight: sum over links and spheres of (1 - clearance / margin)^2
+    clearance_margin: float = 0.2  # (m) where the barrier starts
+    max_grad_norm: float = 1.0
+
+
+def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig) -> dict[str, torch.Tensor]:
+    """``horizon`` differentiable steps of the episodes ``env`` holds now (left unchanged), under the goal-setter
+    ``net``: every arm's cost (B,) (the progress potential summed over its steps until success, plus the clearance
+    barrier, both over ``horizon``), whether it reached the goal clean and whether it collided, and its joint angles
+    after each step (horizon, B, 6N)."""
+    e, f = env.view.engine, env.view.fields()
+    if e.backend is not None or e.static_checks:
+        raise ValueError("rollout: analytic gradients need the kinematic backend, spheres the only obstacles (no "
+                         "floor, no self-collision)")
+    b, n, c = env.b, env.n, e.cfg
+    fk = TorchArmFK(c.arm, dtype=f.q.dtype)
+    layout = record_layout(n, c.neighbor_depth)
+    table = torch.as_tensor(layout.segment.reshape(-1))
+    q, goal = f.q.reshape(b, 6 * n).clone(), f.goal.clone()
+    spheres = present = seen = None
+    if f.obstacles is not None:
+        seen, present = f.present.clone(), f.present > 0.5
+        spheres = torch.where(present[..., None], f.obstacles, f.obstacles.new_tensor(_FAR))
+    bases, tips, tip_local, points = fk.differentiable(q)
+    sub = tip_local.detach()  # (a reset holds the pose until the coordinator speaks)
+    decide, since = torch.ones(b, dtype=torch.bool), torch.zeros(b, dtype=torch.long)
+    alive, clean = torch.ones(b), torch.ones(b, dtype=torch.bool)
+    progress = barrier = q.new_zeros(b)
+    success = torch.zeros(b, dtype=torch.bool)
+    angles = []
+    for _ in range(horizon):
+        rec = layout.empty(torch, b, q.dtype, q.device)
+        for name, value in (("q", q), ("tip_local", tip_local), ("subgoal_local", sub), ("error", sub - tip_local)):
+            rec[:, layout.slices[name]] = value.reshape(b, -1)
+        action = local_actions(env.policy, rec[:, table].reshape(b, n, -1)).reshape(b, 6 * n)
+        if bool(decide.any()):  # (the features are observations: no gradient through them)
+            x = sg.features(q.detach().reshape(b, n, 6), tips.detach(), bases.detach(), goal, spheres, seen)
+            new = (tip_local + sg.MAX_STEP * net(x)).clamp(-e.segment_reach, e.segment_reach)
+            sub = torch.where(decide[:, None, None], new, sub)
+            since = since * ~decide
+        q = maths.joint_targets(torch, q, action, *e.limits, c.max_joint_step, c.action_mode)
+        bases, tips, tip_local, points = fk.differentiable(q)
+        angles.append(q.detach())
+        since = since + 1
+        distance = (tips[:, -1] - goal).norm(dim=-1)
+        progress = progress + alive * terms.progress_potential(distance, c.goal_tolerance)
+        if spheres is not None:
+            gap = geometry.link_obstacle_clearance(points, e.link_radius, spheres, present)  # (B, L, M)
+            barrier = barrier + alive * ((1.0 - gap / cfg.clearance_margin).clamp(min=0.0) ** 2).sum((1, 2))
+            clean &= ~(gap.detach() < 0.0).any(-1).any(-1) | success
+        with torch.no_grad():
+            success |= (distance < c.goal_tolerance) & clean
+            alive = (~success).to(alive.dtype)
+            decide = (since >= c.subgoal_period) | ((sub - tip_local).norm(dim=-1) < c.goal_tolerance).all(-1)
+    cost = (progress + cfg.clearance_weight * barrier) / horizon
+    return {"cost": cost, "success": success, "collided": ~clean, "angles": torch.stack(angles)}
+
+
+def train(start: str | Path, local: str = "default", seed: int = 0, config: APGConfig | None = None,
+          log_dir: str | None = "runs/subgoals_apg", progress: bool = True, mix: tuple[dict, ...] = MIX,
+          save_every: int | None = None) -> dict:
+    """Analytic policy gradients of the continuous goal-setter of checkpoint ``start`` over the frozen local policy
+    ``local`` (see the module); ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many iterations.
+    Returns the checkpoint path, the per-iteration history and the wall time."""
+    cfg = config or APGConfig()
+    if cfg.iterations < 1 or cfg.horizon < 1 or not cfg.clearance_margin > 0.0 or not cfg.clearance_weight >= 0.0:
+        raise ValueError(f"iterations, horizon, clearance_margin, clearance_weight: expected >= 1, >= 1, > 0, >= 0, "
+                         f"got {cfg.iterations}, {cfg.horizon}, {cfg.clearance_margin}, {cfg.clearance_weight}")
+    if any(m.get("joint_failures") for m in mix):
+        raise ValueError("mix: the analytic rollout does not model stuck joints (free space and obstacles only)")
+    torch.manual_seed(seed)
+    data = torch.load(start, map_location="cpu", weights_only=False)
+    if data.get("head") != "continuous":
+        raise ValueError(f"start: {start} holds a {data.get('head')!r} goal-setter; APG trains the continuous head")
+    net = sg.load_net(data, start).train()
+    policy = actor(local_part(local))[0].requires_grad_(False)
+    optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
+    envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix)
+    before = int(data["info"].get("arm_steps", 0))
+    writer = summary_writer(log_dir)
+    history, began = [], time.time()
+    iterations = range(cfg.iterations)
+    if progress:
+        from tqdm import tqdm
+        iterations = tqdm(iterations, desc="goal-setter APG")
+    for it in iterations:
+        results = [rollout(env, net, cfg.horizon, cfg) for env in envs]
+        loss = sum(r["cost"].mean() for r in results)
+        optim.zero_grad()
+        loss.backward()
+        grad = float(nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm))
+        optim.step()
+        for env in envs:  # fresh episodes for the next iteration
+            env.view.reset()
+        arm_steps = before + (it + 1) * cfg.horizon * sum(env.b for env in envs)
+        row = {"iteration": it, "arm_steps": arm_steps, "loss": float(loss.detach()) / len(envs), "grad_norm": grad,
+               **{f"success_{env.n}_{j % len(mix)}": float(r["success"].float().mean())
+                  for j, (env, r) in enumerate(zip(envs, results, strict=True))},
+               **{f"collision_{env.n}_{j % len(mix)}": float(r["collided"].float().mean())
+                  for j, (env, r) in enumerate(zip(envs, results, strict=True)) if env.obstacles}}
+        history.append(row)
+        _log(writer, "subgoals", row, arm_steps)
+        if progress:
+            iterations.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
+
+        def info(done: int = arm_steps) -> dict:
+            return {"trained_by": f"RL (analytic policy gradients through the kinematic arm) from {start}",
+                    "local_source": str(local), "start": str(start), "sizes": list(cfg.sizes),
+                    "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed, "history": history,
+                    "wall_time_s": time.time() - began, "arm_steps": done}
+
+        if log_dir is not None and save_every and (it + 1) % save_every == 0:
+            sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net.eval(), "continuous", local_part(local), info())
+            net.train()
+    path = None
+    if log_dir is not None:
+        path = sg.save(Path(log_dir) / "subgoals_apg.pt", net.eval(), "continuous", local_part(local), info())
+    if writer is not None:
+        writer.close()
+    return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - began,
+            "net": net.eval()}
