@@ -32,7 +32,7 @@ from ..checkpoints import actor, local_part
 from ..curves import summary_writer
 from ..policies import subgoals as sg
 from ..policies.local import local_actions
-from .subgoals import TASKS, SubgoalEnv, _envs, _log
+from .subgoals import TASKS, SubgoalEnv, _envs, _log, continuous_start
 
 MIX = (TASKS["free"], TASKS["obstacles"], TASKS["obstacles"])  # (stuck joints are not modelled here)
 _FAR = (100.0, 100.0, 100.0, 0.0)  # where absent spheres are put: no 0 / 0 in the clearance's gradients
@@ -56,9 +56,8 @@ def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig) -> di
     barrier, both over ``horizon``), whether it reached the goal clean and whether it collided, and its joint angles
     after each step (horizon, B, 6N)."""
     e, f = env.view.engine, env.view.fields()
-    if e.backend is not None or e.static_checks:
-        raise ValueError("rollout: analytic gradients need the kinematic backend, spheres the only obstacles (no "
-                         "floor, no self-collision)")
+    if e.static_checks:  # (the batched engine is kinematic: every step differentiable)
+        raise ValueError("rollout: the analytic rollout models spheres only (no floor, no self-collision)")
     b, n, c = env.b, env.n, e.cfg
     fk = TorchArmFK(c.arm, dtype=f.q.dtype)
     layout = record_layout(n, c.neighbor_depth)
@@ -116,10 +115,7 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: APGC
     if any(m.get("joint_failures") for m in mix):
         raise ValueError("mix: the analytic rollout does not model stuck joints (free space and obstacles only)")
     torch.manual_seed(seed)
-    data = torch.load(start, map_location="cpu", weights_only=False)
-    if data.get("head") != "continuous":
-        raise ValueError(f"start: {start} holds a {data.get('head')!r} goal-setter; APG trains the continuous head")
-    net = sg.load_net(data, start).train()
+    data, net = continuous_start(start, "APG")
     policy = actor(local_part(local))[0].requires_grad_(False)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix)

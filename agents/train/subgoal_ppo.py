@@ -23,7 +23,7 @@ from torch import nn
 from ..checkpoints import actor, local_part
 from ..curves import summary_writer
 from ..policies import subgoals as sg
-from .subgoals import MIX, Critic, SubgoalEnv, Windows, _distance, _envs, _log, _rates
+from .subgoals import MIX, Critic, SubgoalEnv, Windows, _distance, _envs, _log, _rates, continuous_start
 
 
 @dataclass
@@ -92,10 +92,7 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: PPOC
                          f"{cfg.steps}, {cfg.env_steps}")
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    data = torch.load(start, map_location="cpu", weights_only=False)
-    if data.get("head") != "continuous":
-        raise ValueError(f"start: {start} holds a {data.get('head')!r} goal-setter; PPO trains the continuous head")
-    net = sg.load_net(data, start).train()
+    data, net = continuous_start(start, "PPO")
     anchor = copy.deepcopy(net).eval().requires_grad_(False)
     value = Critic(net.encode[0].out_features, action_dim=0)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)

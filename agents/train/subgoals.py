@@ -374,6 +374,15 @@ def evaluate(net: nn.Module, num_segments: int, num_arms: int = 128, seed: int =
             "collision_rate": float(collided.float().mean())}
 
 
+def continuous_start(start: str | Path, algo: str) -> tuple[dict, nn.Module]:
+    """The checkpoint data of goal-setter ``start`` and its network in train mode; a ``ValueError`` unless its head is
+    the continuous one (what ``algo`` trains)."""
+    data = torch.load(start, map_location="cpu", weights_only=False)
+    if data.get("head") != "continuous":
+        raise ValueError(f"start: {start} holds a {data.get('head')!r} goal-setter; {algo} trains the continuous head")
+    return data, sg.load_net(data, start).train()
+
+
 def teacher_copy(net: nn.Module) -> nn.Module:
     return copy.deepcopy(net).requires_grad_(False)
 
