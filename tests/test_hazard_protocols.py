@@ -10,10 +10,12 @@ import pytest
 
 import segmented_arm_env as sae
 from agents.cli import main
-from agents.evaluation.protocols import hazard_reach, reach_controller
+from agents.evaluation.protocols import TEACHERS, hazard_reach, reach_controller
 from agents.evaluation.rollout import evaluate
 from agents.experts import avoid
 from agents.policies.hierarchical import avoiding
+from agents.policies.subgoals import MAX_STEP
+from segmented_arm_env import oracle
 
 
 def _json(capsys, argv: list[str]) -> dict:
@@ -129,3 +131,26 @@ def test_the_avoid_coordinator_relaxes_its_influence_when_stalled():
     assert coordinator.influence == 0.5 * start
     coordinator.reset()
     assert coordinator.influence == start and coordinator.angles is None
+
+
+def test_the_goal_setters_teacher_plays_over_the_local_policy():
+    """``teacher`` / ``blind-teacher``: the DAgger teacher's sub-goals (a bounded plan step, each tip moved at most
+    MAX_STEP per axis in its base frame) over the shipped local policy; the blind one runs into what the other
+    avoids."""
+    env = sae.parallel_env(num_segments=3, num_obstacles=1)
+    env.reset(seed=5)
+    make, _, info = reach_controller("teacher", 3)
+    coordinator = make(env).coordinator
+    assert isinstance(coordinator, avoid.TeacherCoordinator) and info["controller"] == "teacher"
+    kin = coordinator.planner.kin
+    world, base = coordinator.plan(None, None)
+    now = oracle.targets(kin, env.joint_angles)[1]
+    assert np.abs(base - now).max() <= MAX_STEP + 1e-6 and np.abs(base - now).max() > 0.01
+    frames = kin.current_chain_frames()[:-1]  # (world: the base-frame targets in the base frames now)
+    assert np.allclose(oracle.to_local(frames, world.astype(float)), base, atol=1e-5)
+    results = {}
+    for name in TEACHERS:
+        make, cfg, _ = reach_controller(name, 4)
+        results[name] = hazard_reach(make, 4, 30, "obstacles", seed=300, progress=False, **cfg)
+    assert results["blind-teacher"]["collision_rate"] >= 0.2 and results["teacher"]["collision_rate"] <= 0.05
+    assert results["teacher"]["success_rate"] >= results["blind-teacher"]["success_rate"] + 0.15

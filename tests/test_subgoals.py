@@ -343,13 +343,15 @@ def test_outcome_of_an_episode_ended_by_a_collision_survives_the_reset():
     assert crashes > 0
 
 
-@pytest.mark.parametrize("n, task", [(2, "free"), (4, "obstacles")])
+@pytest.mark.parametrize("n, task", [(2, {}), (4, train.TASKS["obstacles"]), (3, train.TASKS["failures"]),
+                                     (4, {"joint_failures": 3, "failure_step": 12})])
 def test_apg_rollout_replays_the_engine(n, task):
     """The analytic-gradient rollout is the engine's step with autograd: the same joint angles, step by step, in
-    every arm until its episode ends (the engine then resets it); its cost has a gradient in the goal-setter."""
+    every arm until its episode ends (the engine then resets it), stuck joints (at reset or mid-episode) included;
+    its cost has a gradient in the goal-setter."""
     policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
     net = sg.load_net(torch.load(SHIPPED / "hierarchical_default_any.pt", weights_only=False), "shipped")
-    env = train.SubgoalEnv(6, n, policy, seed=11, **train.TASKS[task])
+    env = train.SubgoalEnv(6, n, policy, seed=11, **task)
     model = subgoal_apg.rollout(copy.deepcopy(env, memo={id(policy): policy}), net, 40, subgoal_apg.APGConfig())
     ended = torch.zeros(6, dtype=torch.bool)
     for t in range(40):
@@ -373,8 +375,8 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
     data = load_checkpoint(out["checkpoint"], "hierarchical")
     assert "analytic policy gradients" in data["info"]["trained_by"] and len(out["history"]) == 2
     row = out["history"][-1]
-    assert row["arm_steps"] == tiny["imitation"]["history"][-1]["arm_steps"] + 2 * 12 * 12 and row["grad_norm"] > 0
-    assert {"success_2_0", "success_2_1", "collision_2_1"} <= set(row)
+    assert row["arm_steps"] == tiny["imitation"]["history"][-1]["arm_steps"] + 2 * 12 * 16 and row["grad_norm"] > 0
+    assert {"success_2_0", "success_2_1", "collision_2_1", "success_2_3"} <= set(row)  # (the default mix: 4 envs)
     x = train.SubgoalEnv(2, 2, None, 0).features()
     with torch.no_grad():
         assert 0.0 < float((out["net"](x) - first(x)).abs().max()) < 0.5
@@ -383,8 +385,6 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
                  "--num-envs", "2", "--sizes", "2", "--mix", "free", "obstacles", "--log-dir", str(tmp_path / "cli"),
                  "--threads", "1"]) == 0
     assert "analytic" in load_checkpoint(tmp_path / "cli" / "subgoals_apg.pt", "hierarchical")["info"]["trained_by"]
-    assert main(["train", "subgoals", "--algo", "apg", "--iterations", "1", "--env-steps", "20", "--log-dir",
-                 str(tmp_path / "refused")]) == 2 and not (tmp_path / "refused").exists()  # (the default mix: failures)
     with pytest.raises(ValueError, match="continuous"):
         subgoal_apg.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False)
     with pytest.raises(ValueError, match="horizon"):

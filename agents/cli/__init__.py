@@ -101,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--clearance-weight", type=float, default=0.0,
                    help="subgoals: DAgger's loss weight on sub-goals nearer an obstacle than the teacher's (0: none; "
                         "the DQN head: more margin for the bins that would be nearer)")
+    t.add_argument("--barrier-weight", type=float, default=1.0, metavar="W",
+                   help="subgoals --algo apg: the weight of the clearance barrier in its cost (default 1)")
     t.add_argument("--clearance-within", type=float, default=float("inf"), metavar="M",
                    help="subgoals: the clearance loss counts where the teacher's sub-goal is within M of a surface "
                         "(default inf: everywhere)")
@@ -174,7 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
     # 'default' means the shipped local policy for --task local/hold, the shipped hierarchy for --task reach
     e.add_argument("checkpoint", help="a checkpoint file, 'default' for the one shipped in the package, or "
                                       "'scripted' / 'avoid' (--task reach, obstacles, failures) for the classical IK "
-                                      "reference and its obstacle-aware variant")
+                                      "reference and its obstacle-aware variant, 'teacher' / 'blind-teacher' for the "
+                                      "learned goal-setter's DAgger teacher (obstacle-aware or blind) over the shipped "
+                                      "local policy (or --local)")
     e.add_argument("--task", choices=["local", "reach", "hold", "obstacles", "failures"], default="local",
                    help="local: random sub-goals per segment; hold: move the last sub-goal, hold the others; "
                         "reach: global goals; a hierarchical checkpoint ('default' included), a flat or a MAPPO / IPPO "

@@ -134,9 +134,6 @@ def subgoals(args) -> int:
     """The learned goal-setter: DAgger of the clearance IK teacher (--iterations rounds, from --start if given), then
     RL (--env-steps, 0: none): --algo td3 (default) or dqn (the branching head), ppo (the continuous head,
     on-policy, anchored to the imitation) or apg (the continuous head, analytic policy gradients)."""
-    if args.algo == "apg" and args.env_steps and "failures" in args.mix:  # (refused before any training)
-        raise ValueError("--mix: --algo apg models free space and obstacles, not stuck joints (e.g. --mix free "
-                         "obstacles obstacles)")
     log_dir = args.log_dir or "runs/subgoals"
     head = "dqn" if args.algo == "dqn" else "continuous"
     sizes, arms = tuple(args.sizes), args.num_envs or 64
@@ -162,7 +159,7 @@ def subgoals(args) -> int:
         checkpoint = str(with_local(checkpoint, args.local, log_dir))
     if env_steps and args.algo == "apg":  # first-order RL through the differentiable kinematic arm
         cfg = subgoal_apg.APGConfig(iterations=max(1, env_steps // subgoal_apg.APGConfig.horizon), num_arms=arms,
-                                    sizes=sizes)
+                                    sizes=sizes, clearance_weight=args.barrier_weight)
         every = None if args.save_every is None else max(1, args.save_every // cfg.horizon)  # (in iterations)
         rl = subgoal_apg.train(checkpoint, args.local, args.seed, cfg, log_dir, mix=mix, save_every=every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}

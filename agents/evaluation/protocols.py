@@ -11,7 +11,7 @@ from segmented_arm_env.tasks import task_class
 
 from .. import load
 from ..checkpoints import checkpoint_kind
-from ..policies.hierarchical import avoiding, ik_hierarchy, scripted
+from ..policies.hierarchical import avoiding, ik_hierarchy, scripted, teacher
 from ..policies.local import LocalController
 from ..policies.subgoals import LearnedCoordinator
 from .rollout import asdict, evaluate, summary
@@ -130,17 +130,27 @@ def hazard_reach(make_controller, num_segments: int, episodes: int, task: str = 
     return result
 
 
+TEACHERS = ("teacher", "blind-teacher")
+CLASSICAL = ("scripted", "avoid", *TEACHERS)  # (names in place of a checkpoint: the classical references)
+
+
 def reach_controller(checkpoint: str, num_segments: int, local: str | None = None) -> tuple:
     """How a checkpoint plays the reach task: ``(make_controller(env), env settings, description)``.
 
     ``"scripted"``: the classical reference (IK-oracle coordinator + DLS in every segment); ``"avoid"``: its
-    obstacle-aware variant (:mod:`agents.experts.avoid`); a hierarchical
+    obstacle-aware variant (:mod:`agents.experts.avoid`); ``"teacher"`` / ``"blind-teacher"``: the learned
+    goal-setter's DAgger teacher (obstacle-aware, or blind to the obstacles) over the shipped hierarchy's local policy
+    (or ``local``), the teacher a student imitates; a hierarchical
     checkpoint (``"default"`` included), a flat one or a MAPPO / IPPO one plays every agent (a flat or MAPPO / IPPO
     one on its training episode length); a local one drives the segments under the IK-oracle coordinator.
     ``local``: a local-policy checkpoint driving the segments of a hierarchical one in place of its own.
     """
     n = num_segments
-    kind = "classical" if checkpoint in ("scripted", "avoid") else checkpoint_kind(checkpoint)
+    kind = "classical" if checkpoint in CLASSICAL else checkpoint_kind(checkpoint)
+    if checkpoint in TEACHERS:  # (a teacher over a local policy: the default hierarchy's, or --local)
+        segments = load("default", "hierarchical", n, local=local).segments
+        return ((lambda env: teacher(env, segments, blind=checkpoint == "blind-teacher")), {},
+                {"coordinator": f"{checkpoint}-planner", "controller": checkpoint, "local": str(local or "default")})
     if local is not None and kind != "hierarchical":
         raise ValueError(f"local: a local policy replaces a hierarchical checkpoint's own; {checkpoint!r} is not one")
     if checkpoint == "scripted":

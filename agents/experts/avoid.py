@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from segmented_arm_env import ArmKinematics, ArmSpec, geometry
+from segmented_arm_env import ArmKinematics, ArmSpec, geometry, oracle
 from segmented_arm_env.config import EnvConfig
 from segmented_arm_env.record import SEGMENT_FIELDS
 
@@ -56,6 +56,7 @@ SAFETY = 0.03  # m: no plan step brings a link nearer than this to an obstacle (
 # which follows the plan's angles, clear; a student imitating through the tip-tracking local policy learnt worse
 # from them (benchmarks/RESULTS.md, session 11): the stronger push gives its imitation errors more room
 TEACHER = {"push_cap": None, "safety": None, "goal_aware": False}
+TEACHER_STEP = 0.25  # (rad) the teacher's joint travel per decision
 
 
 class ClearancePlanner(IKPlanner):
@@ -192,3 +193,27 @@ class PlanTracker(DLSSegmentController):
             return super().act_batch(obs)
         q = obs[:, SEGMENT_FIELDS["q"]].astype(float)
         return self.action(q, plan.reshape(q.shape) - q)
+
+
+class TeacherCoordinator(IKCoordinator):
+    """The learned goal-setter's DAgger teacher as the coordinator of one ``parallel_env``, to measure the student
+    against the teacher it imitates, over the same local policy: a bounded step (:data:`TEACHER_STEP`) of the
+    clearance planner with the :data:`TEACHER` settings (``blind``: obstacles ignored, plain DLS steps), every
+    planned tip in its base frame at most ``box`` per axis from that tip now, as the teacher labels a decision
+    (:meth:`agents.train.subgoals.SubgoalEnv.teach`)."""
+
+    def __init__(self, env, box: float, blind: bool = False):
+        super().__init__(env)
+        self.planner = ClearancePlanner(env.cfg.arm, max_step=TEACHER_STEP, **TEACHER)
+        self.box, self.blind = box, blind
+
+    def plan(self, segments: np.ndarray, coordinator_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        env, kin = self.env, self.planner.kin
+        q = np.asarray(env.joint_angles, dtype=float)
+        planned = oracle.targets(kin, self.planner.plan_angles(q, env.goal, spheres=None if self.blind else
+                                                               env.obstacles))[1]
+        now = oracle.targets(kin, q)[1]  # (leaves the kinematics at q: its base frames below)
+        frames = kin.current_chain_frames()[:-1]
+        base = now + np.clip(planned - now, -self.box, self.box)
+        world = np.einsum("nij,nj->ni", frames[:, :3, :3], base) + frames[:, :3, 3]
+        return world.astype(np.float32), base.astype(np.float32)

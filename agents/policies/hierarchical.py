@@ -16,7 +16,7 @@ from segmented_arm_env import record
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
 from ..checkpoints import load_checkpoint
-from ..experts.avoid import ClearanceCoordinator, PlanTracker
+from ..experts.avoid import ClearanceCoordinator, PlanTracker, TeacherCoordinator
 from ..experts.ik import DLSSegmentController, IKCoordinator
 from . import subgoals
 from .coordinators import DQNCoordinator
@@ -188,3 +188,12 @@ def avoiding(env, influence: float | None = None, track: str = "joints") -> Hier
     segments = PlanTracker(cfg, coordinator) if track == "joints" else DLSSegmentController(cfg)
     return HierarchicalController(coordinator, segments, cfg.num_segments, "base", cfg.subgoal_frame,
                                   cfg.subgoal_period, cfg.goal_tolerance)
+
+
+def teacher(env, segments: Segments, blind: bool = False) -> HierarchicalController:
+    """The learned goal-setter's DAgger teacher (:class:`~agents.experts.avoid.TeacherCoordinator`, in the
+    goal-setter's sub-goal box; ``blind``: obstacles ignored) over ``segments``, the local policy a student runs
+    over: what the student imitates, played out."""
+    cfg = env.cfg
+    return HierarchicalController(TeacherCoordinator(env, subgoals.MAX_STEP, blind), segments, cfg.num_segments, "base",
+                                  cfg.subgoal_frame, cfg.subgoal_period, cfg.goal_tolerance)

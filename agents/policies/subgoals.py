@@ -144,8 +144,12 @@ class SubgoalNet(_Pooled):
     def __init__(self, hidden: int = 128):
         super().__init__(3, hidden)
 
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """The displacements before their ``tanh``."""
+        return self.head(self.trunk(x))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.head(self.trunk(x)))
+        return torch.tanh(self.logits(x))
 
 
 class BranchQNet(_Pooled):

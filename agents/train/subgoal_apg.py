@@ -6,12 +6,13 @@ network) acts on its segments' observations, the joints move by ``maths.joint_ta
 ``geometry.link_obstacle_clearance`` their clearances. So the return of an episode is differentiable in the
 goal-setter's parameters, and gradient ascent on it learns from rewards with no teacher (analytic policy gradients,
 as in RL through differentiable simulators). Each iteration draws fresh episodes from the batched envs (their resets:
-goals, spheres on the path), and :func:`rollout` replays the engine's step on them with autograd: the local policy
-acts on the sub-goals of the step before, the goal-setter decides every ``subgoal_period`` steps or once every
-sub-goal is reached, its sub-goals are held in the base frames, clipped to the reach box (a test holds the replay
-equal to the engine). The reward is a smooth stand-in for the coordinator's (its success bonus and collision flag
-have no gradient): the task's progress potential (``tasks.base.progress_potential``) of every step until success,
-so reaching sooner pays, and a barrier on each link's clearance to the spheres in place of the collision penalty.
+goals, spheres on the path, stuck joints), and :func:`rollout` replays the engine's step on them with autograd: the
+local policy acts on the sub-goals of the step before, the goal-setter decides every ``subgoal_period`` steps or once
+every sub-goal is reached, its sub-goals are held in the base frames, clipped to the reach box, and stuck joints keep
+the angle they failed at (a test holds the replay equal to the engine). The reward is a smooth stand-in for the
+coordinator's (its success bonus and collision flag have no gradient): the task's progress potential
+(``tasks.base.progress_potential``) of every step until success, so reaching sooner pays, and a barrier on each
+link's clearance to the spheres in place of the collision penalty.
 """
 
 from __future__ import annotations
@@ -32,9 +33,8 @@ from ..checkpoints import actor, local_part
 from ..curves import summary_writer
 from ..policies import subgoals as sg
 from ..policies.local import local_actions
-from .subgoals import TASKS, SubgoalEnv, _envs, _log, continuous_start
+from .subgoals import MIX, SubgoalEnv, _envs, _log, continuous_start
 
-MIX = (TASKS["free"], TASKS["obstacles"], TASKS["obstacles"])  # (stuck joints are not modelled here)
 _FAR = (100.0, 100.0, 100.0, 0.0)  # where absent spheres are put: no 0 / 0 in the clearance's gradients
 
 
@@ -50,11 +50,14 @@ class APGConfig:
     max_grad_norm: float = 1.0
 
 
-def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig) -> dict[str, torch.Tensor]:
+def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig, offsets: torch.Tensor | None = None,
+            record: bool = False) -> dict:
     """``horizon`` differentiable steps of the episodes ``env`` holds now (left unchanged), under the goal-setter
     ``net``: every arm's cost (B,) (the progress potential summed over its steps until success, plus the clearance
     barrier, both over ``horizon``), whether it reached the goal clean and whether it collided, and its joint angles
-    after each step (horizon, B, 6N)."""
+    after each step (horizon, B, 6N). ``offsets`` (horizon, B, N, 3): added to the goal-setter's pre-``tanh`` outputs
+    at each step (a trajectory optimisation's variables); ``record``: also every step's decisions, as (features,
+    displacements, which arms decided) where any did."""
     e, f = env.view.engine, env.view.fields()
     if e.static_checks:  # (the batched engine is kinematic: every step differentiable)
         raise ValueError("rollout: the analytic rollout models spheres only (no floor, no self-collision)")
@@ -67,24 +70,36 @@ def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig) -> di
     if f.obstacles is not None:
         seen, present = f.present.clone(), f.present > 0.5
         spheres = torch.where(present[..., None], f.obstacles, f.obstacles.new_tensor(_FAR))
+    failed = pending = None
+    if e.any_failed or e.failures_pending:  # (stuck joints: held at the angle they failed at, as the engine holds them)
+        failed, frozen = e.health.reshape(b, -1) < 0.5, e.frozen.reshape(b, -1).clone()
+        pending, fail_at, steps = e.fail_pending.reshape(b, -1).clone(), e.fail_at.clone(), e.steps.clone()
     bases, tips, tip_local, points = fk.differentiable(q)
     sub = tip_local.detach()  # (a reset holds the pose until the coordinator speaks)
     decide, since = torch.ones(b, dtype=torch.bool), torch.zeros(b, dtype=torch.long)
     alive, clean = torch.ones(b), torch.ones(b, dtype=torch.bool)
     progress = barrier = q.new_zeros(b)
     success = torch.zeros(b, dtype=torch.bool)
-    angles = []
-    for _ in range(horizon):
+    angles, decisions = [], []
+    for t in range(horizon):
         rec = layout.empty(torch, b, q.dtype, q.device)
         for name, value in (("q", q), ("tip_local", tip_local), ("subgoal_local", sub), ("error", sub - tip_local)):
             rec[:, layout.slices[name]] = value.reshape(b, -1)
         action = local_actions(env.policy, rec[:, table].reshape(b, n, -1)).reshape(b, 6 * n)
         if bool(decide.any()):  # (the features are observations: no gradient through them)
             x = sg.features(q.detach().reshape(b, n, 6), tips.detach(), bases.detach(), goal, spheres, seen)
-            new = (tip_local + sg.MAX_STEP * net(x)).clamp(-e.segment_reach, e.segment_reach)
+            y = net(x) if offsets is None else torch.tanh(net.logits(x) + offsets[t])
+            if record:
+                decisions.append((x, y.detach(), decide.clone()))
+            new = (tip_local + sg.MAX_STEP * y).clamp(-e.segment_reach, e.segment_reach)
             sub = torch.where(decide[:, None, None], new, sub)
             since = since * ~decide
+        if pending is not None:  # (hazards.activate: the joints whose step has come fail at their present angle)
+            due = pending & (fail_at == steps + t + 1)[:, None]
+            frozen, failed, pending = torch.where(due, q, frozen), failed | due, pending & ~due
         q = maths.joint_targets(torch, q, action, *e.limits, c.max_joint_step, c.action_mode)
+        if failed is not None:
+            q = torch.where(failed, frozen, q)
         bases, tips, tip_local, points = fk.differentiable(q)
         angles.append(q.detach())
         since = since + 1
@@ -99,7 +114,8 @@ def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig) -> di
             alive = (~success).to(alive.dtype)
             decide = (since >= c.subgoal_period) | ((sub - tip_local).norm(dim=-1) < c.goal_tolerance).all(-1)
     cost = (progress + cfg.clearance_weight * barrier) / horizon
-    return {"cost": cost, "success": success, "collided": ~clean, "angles": torch.stack(angles)}
+    return {"cost": cost, "success": success, "collided": ~clean, "angles": torch.stack(angles),
+            "decisions": decisions}
 
 
 def train(start: str | Path, local: str = "default", seed: int = 0, config: APGConfig | None = None,
@@ -112,8 +128,6 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: APGC
     if cfg.iterations < 1 or cfg.horizon < 1 or not cfg.clearance_margin > 0.0 or not cfg.clearance_weight >= 0.0:
         raise ValueError(f"iterations, horizon, clearance_margin, clearance_weight: expected >= 1, >= 1, > 0, >= 0, "
                          f"got {cfg.iterations}, {cfg.horizon}, {cfg.clearance_margin}, {cfg.clearance_weight}")
-    if any(m.get("joint_failures") for m in mix):
-        raise ValueError("mix: the analytic rollout does not model stuck joints (free space and obstacles only)")
     torch.manual_seed(seed)
     data, net = continuous_start(start, "APG")
     policy = actor(local_part(local))[0].requires_grad_(False)

@@ -36,14 +36,13 @@ from ..algorithms.dqn import Ring
 from ..algorithms.ppo import distribution_of
 from ..checkpoints import actor, load_checkpoint, local_part, resolve
 from ..curves import summary_writer
-from ..experts.avoid import TEACHER, ClearancePlanner
+from ..experts.avoid import TEACHER, TEACHER_STEP, ClearancePlanner
 from ..policies import subgoals as sg
 from ..policies.local import local_actions
 from . import local as local_recipe
 
 SUCCESS_BONUS = 10.0
 COLLISION_PENALTY = 1.0  # per step in contact (the window reward sums it)
-TEACHER_STEP = 0.25  # (rad) the teacher's joint travel per decision
 NEAR, NEAR_WEIGHT = 0.3, 4.0  # (m) an arm this close to an obstacle: its decision weighs this much more (DAgger)
 MARGIN = 0.8  # DQfD's large margin (the DQN head's imitation and demonstration loss)
 MARGIN_SLOPE = 2.0  # its growth with the distance between a bin and the expert's (per MAX_STEP)
