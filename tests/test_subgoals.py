@@ -383,8 +383,9 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
     assert len(list(tmp_path.glob("subgoals_at_*.pt"))) == 2
     assert main(["train", "subgoals", "--algo", "apg", "--iterations", "0", "--start", start, "--env-steps", "20",
                  "--num-envs", "2", "--sizes", "2", "--mix", "free", "obstacles", "--log-dir", str(tmp_path / "cli"),
-                 "--threads", "1"]) == 0
-    assert "analytic" in load_checkpoint(tmp_path / "cli" / "subgoals_apg.pt", "hierarchical")["info"]["trained_by"]
+                 "--threads", "1", "--barrier-weight", "2.5"]) == 0
+    info = load_checkpoint(tmp_path / "cli" / "subgoals_apg.pt", "hierarchical")["info"]
+    assert "analytic" in info["trained_by"] and info["config"]["clearance_weight"] == 2.5
     with pytest.raises(ValueError, match="continuous"):
         subgoal_apg.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False)
     with pytest.raises(ValueError, match="horizon"):
