@@ -86,10 +86,9 @@ def test_shipped_hierarchy_loads_for_n(n, checkpoint):
 
 @pytest.mark.parametrize("n, at_least", [(1, 0.85), (2, 0.8), (3, 0.85)])
 def test_shipped_hierarchy_reaches_on_short_arms(n, at_least, capsys):
-    """The default goal-setter was imitation-trained on 1, 2, 4 and 8 segments (then RL on 4, 8 and 16): it reaches on
-    the shortest arms too (500 episodes, seed 1000: 98.4 / 93.2 / 96.0%; its imitation 98.0 / 94.6 / 99.0%; the IK
-    reference 86.4 / 96.6 / 100%; trained on 4 and 8 alone it got 7.4 / 84.4 / 97.6%). 40 episodes on other seeds
-    here."""
+    """The default goal-setter was trained on 1, 2, 4 and 8 segments: it reaches on the shortest arms too (500
+    episodes, seed 1000: 98.0 / 94.6 / 99.0%; the IK reference 86.4 / 96.6 / 100%; trained on 4 and 8 alone it got
+    7.4 / 84.4 / 97.6%). 40 episodes on other seeds here."""
     assert main(["evaluate", "default", "--task", "reach", "--num-segments", str(n), "--episodes", "40", "--seed",
                  "321", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

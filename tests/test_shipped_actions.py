@@ -38,9 +38,9 @@ CASES = {
                                               "kind": "hierarchical", "num_segments": 4},
                                              {"num_segments": 4, "num_obstacles": 1}),
     "hierarchical_n4_obstacle": ({"kind": "hierarchical", "num_segments": 4}, {"num_segments": 4, "num_obstacles": 1}),
-    "imitation_hierarchical_n4_obstacle": ({"checkpoint": str(SHIPPED / "hierarchical_imitation.pt"),
-                                            "kind": "hierarchical", "num_segments": 4},
-                                           {"num_segments": 4, "num_obstacles": 1}),  # (the default before RL)
+    "apg16_hierarchical_n4_obstacle": ({"checkpoint": str(SHIPPED / "hierarchical_apg16.pt"),
+                                        "kind": "hierarchical", "num_segments": 4},
+                                       {"num_segments": 4, "num_obstacles": 1}),  # (the default + RL on 4, 8, 16)
     "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
     "scripted_n4_world": ("scripted", {"num_segments": 4}),
     "scripted_n4_base": ("scripted", {"num_segments": 4, "subgoal_frame": "base"}),

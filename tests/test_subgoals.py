@@ -173,14 +173,16 @@ def _forbid(monkeypatch):
 
 SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "hierarchical_dqn.pt")
 SHIPPED_APG = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg.pt")
+SHIPPED_APG16 = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg16.pt")
 
 
 @pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
                                             ("default", 4, {"joint_failures": 2}),
                                             (SHIPPED_DQN, 6, {"num_obstacles": 1}),
-                                            (SHIPPED_APG, 3, {"num_obstacles": 1})])
+                                            (SHIPPED_APG, 3, {"num_obstacles": 1}),
+                                            (SHIPPED_APG16, 5, {"num_obstacles": 1})])
 def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
-    """The shipped goal-setters (the default continuous one, the paper's DQN, the one RL taught by analytic
+    """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
     gradients) set every sub-goal with their networks alone."""
     controller = agents.load(source, kind="hierarchical", num_segments=n)
     assert isinstance(controller.coordinator, sg.LearnedCoordinator)
