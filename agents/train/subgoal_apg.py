@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 from torch import nn
+from tqdm import tqdm
 
 from segmented_arm_env import geometry, maths
 from segmented_arm_env.record import record_layout
@@ -136,10 +137,7 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: APGC
     before = int(data["info"].get("arm_steps", 0))
     writer = summary_writer(log_dir)
     history, began = [], time.time()
-    iterations = range(cfg.iterations)
-    if progress:
-        from tqdm import tqdm
-        iterations = tqdm(iterations, desc="goal-setter APG")
+    iterations = tqdm(range(cfg.iterations), desc="goal-setter APG", disable=not progress)
     for it in iterations:
         results = [rollout(env, net, cfg.horizon, cfg) for env in envs]
         loss = sum(r["cost"].mean() for r in results)
@@ -157,8 +155,7 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: APGC
                   for j, (env, r) in enumerate(zip(envs, results, strict=True)) if env.obstacles}}
         history.append(row)
         _log(writer, "subgoals", row, arm_steps)
-        if progress:
-            iterations.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
+        iterations.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
 
         def info(done: int = arm_steps) -> dict:
             return {"trained_by": f"RL (analytic policy gradients through the kinematic arm) from {start}",

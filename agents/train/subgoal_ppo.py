@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 from torch import nn
+from tqdm import tqdm
 
 from ..checkpoints import actor, local_part
 from ..curves import summary_writer
@@ -102,10 +103,7 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: PPOC
     envs = _envs(actor(local_part(local))[0], cfg.sizes, cfg.num_arms, seed + 1, mix)
     writer = summary_writer(log_dir)
     history, began = [], time.time()
-    iterations = range(cfg.env_steps // cfg.steps)
-    if progress:
-        from tqdm import tqdm
-        iterations = tqdm(iterations, desc="goal-setter PPO")
+    iterations = tqdm(range(cfg.env_steps // cfg.steps), desc="goal-setter PPO", disable=not progress)
     for it in iterations:
         batches = [b for b in (rollout(e, net, anchor, value, cfg, gen) for e in envs) if b]
         stats = []
@@ -145,8 +143,7 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: PPOC
                **_rates(envs, len(mix))}
         history.append(row)
         _log(writer, "subgoals", row, arm_steps)
-        if progress:
-            iterations.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
+        iterations.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
 
         def info(done: int = arm_steps) -> dict:
             return {"trained_by": f"RL (PPO anchored to the start) from {start}", "local_source": str(local),

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from tqdm import tqdm
 
 from segmented_arm_env import oracle
 from segmented_arm_env.decision_env import DecisionVecEnv
@@ -276,10 +277,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     buffers = [Ring(cfg.buffer, x=(e.n, sg.FEATURES), y=(e.n, 3)) for e in envs]
     writer = summary_writer(log_dir)
     history, began = [], time.time()
-    rounds = range(cfg.rounds)
-    if progress:
-        from tqdm import tqdm
-        rounds = tqdm(rounds, desc="goal-setter DAgger")
+    rounds = tqdm(range(cfg.rounds), desc="goal-setter DAgger", disable=not progress)
     for r in rounds:
         share = max(0.0, 1.0 - r / cfg.teacher_rounds) if cfg.teacher_rounds else 0.0
         for env, buf in zip(envs, buffers, strict=True):
@@ -322,9 +320,8 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
                "distance_to_goal": _distance(envs), **_rates(envs, len(mix))}
         history.append(row)
         _log(writer, "subgoals", row, arm_steps)
-        if progress:
-            rounds.set_postfix(loss=f"{row['loss']:.4f}", **{k[8:]: f"{v:.2f}" for k, v in row.items()
-                                                           if k.startswith("success")})
+        rounds.set_postfix(loss=f"{row['loss']:.4f}", **{k[8:]: f"{v:.2f}" for k, v in row.items()
+                                                       if k.startswith("success")})
 
         def info(done: int = arm_steps) -> dict:
             teacher = "blind IK teacher" if cfg.blind_teacher else "clearance IK teacher"
@@ -478,10 +475,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     writer = summary_writer(log_dir)
     history, start_time, updates, loss = [], time.time(), 0, torch.zeros(())
-    steps = range(cfg.env_steps)
-    if progress:
-        from tqdm import tqdm
-        steps = tqdm(steps, desc=f"goal-setter RL ({head})")
+    steps = tqdm(range(cfg.env_steps), desc=f"goal-setter RL ({head})", disable=not progress)
     for t in steps:
         frac = t / max(cfg.env_steps - 1, 1)
         bc = cfg.bc_start + (cfg.bc_end - cfg.bc_start) * frac
@@ -559,8 +553,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
                    "loss": float(loss.detach()), "distance_to_goal": _distance(envs), **_rates(envs, len(mix))}
             history.append(row)
             _log(writer, "subgoals", row, arm_steps)
-            if progress:
-                steps.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
+            steps.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
 
         def info(done: int = arm_steps) -> dict:
             algo = "TD3 + BC" if head == "continuous" else "double DQN + DQfD margin"
