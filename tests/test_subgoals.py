@@ -20,7 +20,7 @@ from agents.checkpoints import SHIPPED, load_checkpoint
 from agents.cli import main
 from agents.experts import avoid, fabrik, ik
 from agents.policies import subgoals as sg
-from agents.train import subgoal_apg, subgoal_ppo
+from agents.train import subgoal_apg, subgoal_ppo, subgoal_rl
 from agents.train import subgoals as train
 from segmented_arm_env import kinematics, oracle
 from segmented_arm_env.multiagent import COORDINATOR
@@ -35,8 +35,8 @@ def tiny(tmp_path_factory):
     cfg = train.ImitationConfig(rounds=2, steps=8, num_arms=8, updates=5, sizes=(3,), teacher_rounds=1,
                                 final_learning_rate=1e-4, clearance_weight=1.0)
     first = train.imitate(config=cfg, log_dir=str(out), progress=False)
-    rl = train.RLConfig(env_steps=40, num_arms=8, sizes=(3,), warmup=10, batch=16, log_every=20)
-    paths = {head: train.reinforce(first["checkpoint"], config=rl, log_dir=str(out), progress=False, head=head)
+    rl = subgoal_rl.RLConfig(env_steps=40, num_arms=8, sizes=(3,), warmup=10, batch=16, log_every=20)
+    paths = {head: subgoal_rl.reinforce(first["checkpoint"], config=rl, log_dir=str(out), progress=False, head=head)
              for head in ("continuous", "dqn")}
     return {"imitation": first, **paths}
 
@@ -204,8 +204,8 @@ def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
 
 def test_joint_phase_two_smoke(tiny, tmp_path):
     """Phase 2: PPO of the local policy under the goal-setter, then RL of the goal-setter over it."""
-    rl = train.RLConfig(env_steps=5, num_arms=4, sizes=(2,), warmup=1, batch=4)
-    out = train.joint(tiny["continuous"]["checkpoint"], rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
+    rl = subgoal_rl.RLConfig(env_steps=5, num_arms=4, sizes=(2,), warmup=1, batch=4)
+    out = subgoal_rl.joint(tiny["continuous"]["checkpoint"], rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
                       num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False)
     data = load_checkpoint(out["checkpoint"], "hierarchical")
     assert data["info"]["local_source"] == out["local"] and out["local"].endswith(".pt")
@@ -217,8 +217,8 @@ def test_joint_phase_two_smoke(tiny, tmp_path):
 def test_joint_phase_two_goes_on_with_the_local_policys_distribution(tiny, tmp_path):
     """Phase 2 over a Beta local policy (the PPO-alone one) fine-tunes that Beta actor; an unknown one is refused."""
     beta = str(SHIPPED / "local_ppo_beta.pt")
-    rl = train.RLConfig(env_steps=2, num_arms=4, sizes=(2,), warmup=10**9)
-    out = train.joint(tiny["continuous"]["checkpoint"], beta, rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
+    rl = subgoal_rl.RLConfig(env_steps=2, num_arms=4, sizes=(2,), warmup=10**9)
+    out = subgoal_rl.joint(tiny["continuous"]["checkpoint"], beta, rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
                       num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False, critic_warmup=0)
     infos = load_checkpoint(out["local"])["infos"]
     assert distribution_of(infos) == "beta" and infos["resumed_from"] == beta

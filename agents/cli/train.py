@@ -19,7 +19,7 @@ from ..train import coordinator as coordinator_recipes
 from ..train import flat as flat_recipes
 from ..train import local as local_recipe
 from ..train import marl as marl_recipes
-from ..train import subgoal_apg, subgoal_ppo
+from ..train import subgoal_apg, subgoal_ppo, subgoal_rl
 from ..train import subgoals as subgoal_recipes
 from ..train.finetune import finetune_local
 
@@ -170,7 +170,7 @@ def subgoals(args) -> int:
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = rl["checkpoint"]
     elif env_steps:
-        rl = subgoal_recipes.reinforce(checkpoint, args.local, args.seed, subgoal_recipes.RLConfig(
+        rl = subgoal_rl.reinforce(checkpoint, args.local, args.seed, subgoal_rl.RLConfig(
             env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head, mix=mix, save_every=args.save_every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = rl["checkpoint"]

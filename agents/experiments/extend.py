@@ -1,10 +1,10 @@
 """More segments without retraining: the local policy trained on 4 segments, unchanged, on longer arms.
 
-One learned goal-setter (:mod:`agents.train.subgoals`: DAgger of the IK teacher, then RL) is trained once, on
-arms of at most 8 segments, over the frozen local policy, and evaluated on every N; the scripted references are
-measured alongside: the IK-oracle coordinator (full solution, and a 0.3 rad step toward it) and the geometric one
-(FABRIK on the tip points, no arm model beyond the segment span). Optionally (``agnostic_on``) the previous
-hierarchy's N-agnostic DQN over IK plans too.
+One learned goal-setter (:mod:`agents.train.subgoals`: DAgger of the IK teacher, then RL by
+:mod:`agents.train.subgoal_rl`) is trained once, on arms of at most 8 segments, over the frozen local policy, and
+evaluated on every N; the scripted references are measured alongside: the IK-oracle coordinator (full solution, and a
+0.3 rad step toward it) and the geometric one (FABRIK on the tip points, no arm model beyond the segment span).
+Optionally (``agnostic_on``) the previous hierarchy's N-agnostic DQN over IK plans too.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from ..checkpoints import policy_from_checkpoint, resolve
 from ..evaluation.batched import evaluate_batched, reach_rollout
 from ..experts.fabrik import GeometricCoordinator
 from ..experts.ik import IKPlanner
-from ..train import coordinator, subgoals
+from ..train import coordinator, subgoal_rl, subgoals
 
 COLUMNS = ["num_segments", "coordinator", "success_rate", "mean_final_error", "mean_steps", "train_wall_s"]
 
@@ -42,7 +42,7 @@ def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 
                                  str(out / "subgoals"), progress, mix=free)
     learned = [("learned", imitation)]
     if env_steps:
-        rl = subgoals.reinforce(imitation["checkpoint"], local, seed, subgoals.RLConfig(
+        rl = subgoal_rl.reinforce(imitation["checkpoint"], local, seed, subgoal_rl.RLConfig(
             env_steps=env_steps, sizes=tuple(train_on)), str(out / "subgoals"), progress, mix=free)
         rl["wall_time_s"] += imitation["wall_time_s"]
         learned.append(("learned-rl", rl))

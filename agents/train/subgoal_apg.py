@@ -34,7 +34,7 @@ from ..checkpoints import actor, local_part
 from ..curves import summary_writer
 from ..policies import subgoals as sg
 from ..policies.local import local_actions
-from .subgoals import MIX, SubgoalEnv, _envs, _log, continuous_start
+from .subgoals import MIX, SubgoalEnv, _envs, _log, continuous_start, finish
 
 _FAR = (100.0, 100.0, 100.0, 0.0)  # where absent spheres are put: no 0 / 0 in the clearance's gradients
 
@@ -166,10 +166,4 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: APGC
         if log_dir is not None and save_every and (it + 1) % save_every == 0:
             sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net.eval(), "continuous", local_part(local), info())
             net.train()
-    path = None
-    if log_dir is not None:
-        path = sg.save(Path(log_dir) / "subgoals_apg.pt", net.eval(), "continuous", local_part(local), info())
-    if writer is not None:
-        writer.close()
-    return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - began,
-            "net": net.eval()}
+    return finish(net, "continuous", local, info(), log_dir, "subgoals_apg.pt", writer, began)

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from ..checkpoints import actor, local_part
 from ..curves import summary_writer
 from ..policies import subgoals as sg
-from .subgoals import MIX, Critic, SubgoalEnv, Windows, _distance, _envs, _log, _rates, continuous_start
+from .subgoals import MIX, Critic, SubgoalEnv, Windows, _distance, _envs, _log, _rates, continuous_start, finish
 
 
 @dataclass
@@ -154,10 +154,4 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: PPOC
         if log_dir is not None and save_every and ((it + 1) * cfg.steps) // save_every > (it * cfg.steps) // save_every:
             sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net.eval(), "continuous", local_part(local), info())
             net.train()
-    path = None
-    if log_dir is not None:
-        path = sg.save(Path(log_dir) / "subgoals_ppo.pt", net.eval(), "continuous", local_part(local), info())
-    if writer is not None:
-        writer.close()
-    return {"checkpoint": str(path) if path else None, "history": history, "wall_time_s": time.time() - began,
-            "net": net.eval()}
+    return finish(net, "continuous", local, info(), log_dir, "subgoals_ppo.pt", writer, began)
