@@ -9,9 +9,13 @@ import pytest
 
 import agents
 import segmented_arm_env as sae
+from agents.checkpoints import SHIPPED
 from agents.cli import main
 from agents.evaluation import evaluate, reach, summary
+from agents.evaluation.protocols import reach_controller
+from agents.evaluation.rollout import recording_env
 from agents.experts.ik import solve_ik
+from agents.policies.fields import SEGMENT_FIELDS
 from agents.policies.hierarchical import scripted as ScriptedController
 
 
@@ -102,3 +106,28 @@ def test_help(capsys):
         main(["--help"])
     assert exc.value.code == 0
     assert "bench" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("checkpoint", ["default", "scripted"])
+def test_recordings_draw_the_subgoals_the_segments_chase(checkpoint):
+    """A controller that would relay base-frame sub-goals through a world-frame env records in a base-frame env: no
+    relay rewrites the segments' observations, so the sub-goal markers drawn (``env.subgoals``) are the targets the
+    segments chase, carried from their base frames to the world at every step. A flat policy keeps the world-frame
+    env."""
+    make, _, _ = reach_controller(checkpoint, 3)
+    env, controller = recording_env(make, num_segments=3)
+    assert env.cfg.subgoal_frame == "base" and controller.relay is None and env.render_mode == "rgb_array"
+    kin = sae.ArmKinematics(env.cfg.arm)
+    obs, _ = env.reset(seed=1)
+    controller.reset()
+    steps = 0
+    while env.agents:
+        obs, *_ = env.step(controller.act(obs))
+        steps += 1
+        bases = np.concatenate([np.eye(4)[None], kin.tip_frames(env.joint_angles)[:-1]])
+        observed = np.stack([obs[f"segment_{i}"][SEGMENT_FIELDS["subgoal"]] for i in range(3)])
+        world = np.einsum("nij,nj->ni", bases[:, :3, :3], observed) + bases[:, :3, 3]
+        np.testing.assert_allclose(env.subgoals, world, atol=1e-5)
+    assert steps > 10  # (several decisions)
+    flat, _ = recording_env(reach_controller(str(SHIPPED / "flat_default.pt"), 4)[0], num_segments=4)
+    assert flat.cfg.subgoal_frame == "world"

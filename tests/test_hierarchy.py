@@ -272,12 +272,13 @@ def test_with_subgoals_rebuilds_the_env_observation():
                                atol=1e-6)
 
 
-@pytest.mark.parametrize("frame", ["world", "base"])
-def test_base_frame_coordinator_drives_either_env(tmp_path, frame):
+@pytest.mark.parametrize("trained, frame", [("base", "world"), ("base", "base"), ("world", "base")])
+def test_coordinator_drives_either_env(tmp_path, trained, frame):
     """A coordinator trained with base-frame sub-goals plays a world-frame env (relabelling its segments'
-    observations itself) and a base-frame env (through the env's own sub-goals)."""
-    ckpt = train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path), progress=False, subgoal_frame="base")
-    assert load_checkpoint(ckpt["checkpoint"], "coordinator")["env_cfg"]["subgoal_frame"] == "base"
+    observations itself) and a base-frame env (through the env's own sub-goals); a base-frame env gets base-frame
+    targets from a coordinator trained with world-frame ones too."""
+    ckpt = train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path), progress=False, subgoal_frame=trained)
+    assert load_checkpoint(ckpt["checkpoint"], "coordinator")["env_cfg"]["subgoal_frame"] == trained
     controller = agents.load(ckpt["checkpoint"], kind="hierarchical", num_segments=2, subgoal_frame=frame)
     env = sae.parallel_env(num_segments=2, max_cycles=25, subgoal_frame=frame)
     obs, _ = env.reset(seed=4)

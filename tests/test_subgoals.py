@@ -206,7 +206,7 @@ def test_joint_phase_two_smoke(tiny, tmp_path):
     """Phase 2: PPO of the local policy under the goal-setter, then RL of the goal-setter over it."""
     rl = subgoal_rl.RLConfig(env_steps=5, num_arms=4, sizes=(2,), warmup=1, batch=4)
     out = subgoal_rl.joint(tiny["continuous"]["checkpoint"], rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
-                      num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False)
+                           num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False)
     data = load_checkpoint(out["checkpoint"], "hierarchical")
     assert data["info"]["local_source"] == out["local"] and out["local"].endswith(".pt")
     controller = agents.load(out["checkpoint"], kind="hierarchical", num_segments=3)
@@ -219,7 +219,7 @@ def test_joint_phase_two_goes_on_with_the_local_policys_distribution(tiny, tmp_p
     beta = str(SHIPPED / "local_ppo_beta.pt")
     rl = subgoal_rl.RLConfig(env_steps=2, num_arms=4, sizes=(2,), warmup=10**9)
     out = subgoal_rl.joint(tiny["continuous"]["checkpoint"], beta, rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
-                      num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False, critic_warmup=0)
+                           num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False, critic_warmup=0)
     infos = load_checkpoint(out["local"])["infos"]
     assert distribution_of(infos) == "beta" and infos["resumed_from"] == beta
     with pytest.raises(ValueError, match="distribution_cfg.class_name"):

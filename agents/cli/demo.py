@@ -9,7 +9,7 @@ import torch
 import segmented_arm_env as sae
 
 from ..evaluation.protocols import reach_controller
-from ..evaluation.rollout import evaluate, run_episode, summary, table, video_path, write_video
+from ..evaluation.rollout import evaluate, recording_env, run_episode, summary, table, video_path, write_video
 
 WHAT = {"hierarchical": "shipped hierarchy: the learned goal-setter (one network sets every segment's sub-goal, in "
                         "its base frame; no IK while it acts) + the shared local policy in every segment",
@@ -27,9 +27,8 @@ def run(args) -> int:
     make, _, info = reach_controller(checkpoint, n)
     observe = info.get("observes_obstacles", False)  # (the learned goal-setter; "avoid" reads the scene itself)
     slots = {"num_obstacles": args.num_obstacles} if observe and args.num_obstacles else {}
-    env = sae.parallel_env(num_segments=n, backend=args.backend, render_mode="rgb_array", **slots)
+    env, controller = recording_env(make, num_segments=n, backend=args.backend, **slots)
     scene = sae.parallel_env(num_segments=n, num_obstacles=args.num_obstacles) if args.num_obstacles else None
-    controller = make(env)
     seen = "observed" if observe else ("read from the scene" if args.controller == "avoid" else "unobserved")
     hazards = f", {args.num_obstacles} obstacle(s) in the way, {seen}" if scene is not None else ""
     print(f"{WHAT[args.controller]}; {6 * n}-DOF arm ({n} segments, {args.backend} backend{hazards})")

@@ -4,19 +4,17 @@ from __future__ import annotations
 
 import json
 
-import segmented_arm_env as sae
-
 from ..evaluation.protocols import reach_controller
-from ..evaluation.rollout import run_episode, video_path, write_video
+from ..evaluation.rollout import recording_env, run_episode, video_path, write_video
 
 
 def run(args) -> int:
     video_path(args.out)  # (a bad path fails before the rollout)
     make, env_cfg, info = reach_controller(args.checkpoint, args.num_segments)
-    env = sae.parallel_env(num_segments=args.num_segments, backend=args.backend, render_mode="rgb_array",
-                           render_width=args.width, render_height=args.height, **env_cfg)
+    env, controller = recording_env(make, num_segments=args.num_segments, backend=args.backend,
+                                    render_width=args.width, render_height=args.height, **env_cfg)
     frames: list = []
-    stats = run_episode(env, make(env), args.seed, frames)
+    stats = run_episode(env, controller, args.seed, frames)
     env.close()
     path = write_video(frames, args.out, fps=args.fps)
     print(json.dumps({"out": str(path), "frames": len(frames), "checkpoint": str(args.checkpoint),

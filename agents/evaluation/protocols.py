@@ -161,7 +161,13 @@ def reach_controller(checkpoint: str, num_segments: int, local: str | None = Non
         controller = load(checkpoint, "hierarchical", n, local=local)
         learned = isinstance(controller.coordinator, LearnedCoordinator)
         info = {"coordinator": "learned" if learned else "dqn-ik-steps", "observes_obstacles": learned}
-        return (lambda env: controller), {}, {**info, **({"local": str(local)} if local is not None else {})}
+
+        def make(env):  # (for the env's sub-goal frame, and the period and tolerance a relay keeps)
+            c = env.cfg
+            return load(checkpoint, "hierarchical", n, local=local, subgoal_frame=c.subgoal_frame,
+                        subgoal_period=c.subgoal_period, goal_tolerance=c.goal_tolerance)
+
+        return make, {}, {**info, **({"local": str(local)} if local is not None else {})}
     if kind in ("flat", "flat_dqn"):
         controller = load(checkpoint, "flat", n)
         cycles = int(controller.env_cfg.get("max_cycles", 200))

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+import segmented_arm_env as sae
 from segmented_arm_env.bench import markdown_table
 from segmented_arm_env.multiagent import COORDINATOR
 
@@ -20,6 +21,19 @@ class EpisodeStats:
     steps: int
     subgoals_reached: float  # fraction of segments within tolerance of their sub-goal at the end
     collided: bool = False  # a collision happened in the episode
+
+
+def recording_env(make, **cfg) -> tuple:
+    """An ``rgb_array`` ``parallel_env(**cfg)`` and the controller ``make(env)`` for it. A controller that would
+    relay base-frame sub-goals through a world-frame env gets a base-frame env instead: a world-frame env holds, and
+    draws, the plan's world points of each decision, while the segments chase targets that move with their bases."""
+    env = sae.parallel_env(render_mode="rgb_array", **cfg)
+    controller = make(env)
+    if getattr(controller, "relay", None) is not None:
+        env.close()
+        env = sae.parallel_env(render_mode="rgb_array", **cfg, subgoal_frame="base")
+        controller = make(env)
+    return env, controller
 
 
 def run_episode(env, controller, seed: int, frames: list | None = None, options: dict | None = None) -> EpisodeStats:

@@ -95,8 +95,8 @@ class HierarchicalController:
     ``subgoal_frame``. Base-frame plans in a base-frame env go through the env; in a world-frame env the controller
     carries them to its segments itself (a :class:`Relay`, re-planning by the base-frame rule every
     ``subgoal_period`` steps or once all are within ``goal_tolerance``), sending the env the plan's world-frame
-    tips as ``coordinator_0``'s action. Otherwise a plan is made whenever the env says the coordinator acts, and
-    repeated in between (the env ignores it then).
+    tips as ``coordinator_0``'s action. Otherwise a plan is made whenever the env says the coordinator acts (a
+    base-frame env gets it in the base frames), and repeated in between (the env ignores it then).
     """
 
     def __init__(self, coordinator: Coordinator, segments: Segments, num_segments: int, plan_frame: str = "base",
@@ -128,7 +128,7 @@ class HierarchicalController:
         actions = dict(zip(self.agents, self.segments.act_batch(segments), strict=True))
         if due:
             world, base = self.coordinator.plan(segments, obs)
-            self._action = base if self.plan_frame == "base" and self.env_frame == "base" else world
+            self._action = base if self.env_frame == "base" else world  # (a base-frame env takes base-frame targets)
             if self.relay is not None:
                 self.relay.plan(base)
         actions[COORDINATOR] = self._action
