@@ -41,6 +41,9 @@ CASES = {
     "apg16_hierarchical_n4_obstacle": ({"checkpoint": str(SHIPPED / "hierarchical_apg16.pt"),
                                         "kind": "hierarchical", "num_segments": 4},
                                        {"num_segments": 4, "num_obstacles": 1}),  # (the default + RL on 4, 8, 16)
+    "apg8_hierarchical_n8_obstacle": ({"checkpoint": str(SHIPPED / "hierarchical_apg8.pt"),
+                                       "kind": "hierarchical", "num_segments": 8},
+                                      {"num_segments": 8, "num_obstacles": 1}),  # (the default + RL on 2, 4, 8)
     "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
     "scripted_n4_world": ("scripted", {"num_segments": 4}),
     "scripted_n4_base": ("scripted", {"num_segments": 4, "subgoal_frame": "base"}),

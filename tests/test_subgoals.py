@@ -174,15 +174,17 @@ def _forbid(monkeypatch):
 SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "hierarchical_dqn.pt")
 SHIPPED_APG = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg.pt")
 SHIPPED_APG16 = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg16.pt")
+SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg8.pt")
 
 
 @pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
                                             ("default", 4, {"joint_failures": 2}),
                                             (SHIPPED_DQN, 6, {"num_obstacles": 1}),
                                             (SHIPPED_APG, 3, {"num_obstacles": 1}),
-                                            (SHIPPED_APG16, 5, {"num_obstacles": 1})])
+                                            (SHIPPED_APG16, 5, {"num_obstacles": 1}),
+                                            (SHIPPED_APG8, 16, {"num_obstacles": 1})])
 def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
-    """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
+    """The shipped goal-setters (the default continuous one, the paper's DQN, the three RL taught by analytic
     gradients) set every sub-goal with their networks alone."""
     controller = agents.load(source, kind="hierarchical", num_segments=n)
     assert isinstance(controller.coordinator, sg.LearnedCoordinator)
@@ -385,9 +387,10 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
     assert len(list(tmp_path.glob("subgoals_at_*.pt"))) == 2
     assert main(["train", "subgoals", "--algo", "apg", "--iterations", "0", "--start", start, "--env-steps", "20",
                  "--num-envs", "2", "--sizes", "2", "--mix", "free", "obstacles", "--log-dir", str(tmp_path / "cli"),
-                 "--threads", "1", "--barrier-weight", "2.5"]) == 0
+                 "--threads", "1", "--barrier-weight", "2.5", "--horizon", "10"]) == 0
     info = load_checkpoint(tmp_path / "cli" / "subgoals_apg.pt", "hierarchical")["info"]
     assert "analytic" in info["trained_by"] and info["config"]["clearance_weight"] == 2.5
+    assert info["config"]["horizon"] == 10 and info["config"]["iterations"] == 2  # (--env-steps 20 / --horizon 10)
     with pytest.raises(ValueError, match="continuous"):
         subgoal_apg.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False)
     with pytest.raises(ValueError, match="horizon"):

@@ -103,6 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "the DQN head: more margin for the bins that would be nearer)")
     t.add_argument("--barrier-weight", type=float, default=1.0, metavar="W",
                    help="subgoals --algo apg: the weight of the clearance barrier in its cost (default 1)")
+    t.add_argument("--horizon", type=POSITIVE, default=80, metavar="T",
+                   help="subgoals --algo apg: env steps per differentiable rollout (default 80; 200: whole episodes)")
     t.add_argument("--clearance-within", type=float, default=float("inf"), metavar="M",
                    help="subgoals: the clearance loss counts where the teacher's sub-goal is within M of a surface "
                         "(default inf: everywhere)")

@@ -158,7 +158,7 @@ def subgoals(args) -> int:
     if not rounds and not env_steps and args.local != "default":  # no training: the --start goal-setter over --local
         checkpoint = str(with_local(checkpoint, args.local, log_dir))
     if env_steps and args.algo == "apg":  # first-order RL through the differentiable kinematic arm
-        cfg = subgoal_apg.APGConfig(iterations=max(1, env_steps // subgoal_apg.APGConfig.horizon), num_arms=arms,
+        cfg = subgoal_apg.APGConfig(iterations=max(1, env_steps // args.horizon), horizon=args.horizon, num_arms=arms,
                                     sizes=sizes, clearance_weight=args.barrier_weight)
         every = None if args.save_every is None else max(1, args.save_every // cfg.horizon)  # (in iterations)
         rl = subgoal_apg.train(checkpoint, args.local, args.seed, cfg, log_dir, mix=mix, save_every=every)

@@ -31,7 +31,7 @@ def recording_env(make, **cfg) -> tuple:
     controller = make(env)
     if getattr(controller, "relay", None) is not None:
         env.close()
-        env = sae.parallel_env(render_mode="rgb_array", **cfg, subgoal_frame="base")
+        env = sae.parallel_env(**{**cfg, "render_mode": "rgb_array", "subgoal_frame": "base"})
         controller = make(env)
     return env, controller
 
