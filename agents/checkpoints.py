@@ -1,10 +1,17 @@
-"""Checkpoints: rsl-rl's format (``actor_state_dict``, ...) plus our metadata in ``infos``; shipped defaults."""
+"""Checkpoints: rsl-rl's format (``actor_state_dict``, ...) plus our metadata in ``infos``; shipped defaults.
+
+Checkpoints hold data, never code: :func:`read` is the one place a file is unpickled, with
+``torch.load(weights_only=True)`` (tensors, containers and plain scalars only), and :func:`write` stores only such
+data, so that every file written here reads back that way.
+"""
 
 from __future__ import annotations
 
+import pickle
 import shutil
 from pathlib import Path
 
+import numpy as np
 import torch
 from rsl_rl.models import MLPModel
 from rsl_rl.utils import resolve_class
@@ -14,6 +21,53 @@ from segmented_arm_env import record
 
 SHIPPED = Path(__file__).parent / "shipped"
 RSL_RL_KINDS = ("local", "flat", "coordinator_ppo", "marl")  # rsl-rl's checkpoint format
+
+
+PLAIN = (str, int, float, bool, type(None), torch.Tensor)
+
+
+def read(path: str | Path) -> dict:
+    """The data of checkpoint ``path``, unpickled without running code: a file that would import or call anything
+    beyond tensors and plain containers is refused with a ``ValueError`` naming it, and so is a damaged one."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {path}: no such file")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        what = next((line.strip() for line in str(exc).splitlines() if "GLOBAL" in line), None)
+        if what is None:  # (not torch's refusal: a damaged file)
+            raise ValueError(f"checkpoint {path}: cannot be read (UnpicklingError: {exc})") from exc
+        raise ValueError(f"checkpoint {path}: refused, it holds more than tensors and plain data, which could run code "
+                         f"when loaded ({what})") from exc
+    except Exception as exc:  # torch raises many types for damaged files
+        raise ValueError(f"checkpoint {path}: cannot be read ({type(exc).__name__}: {exc})") from exc
+
+
+def plain(value, where: str = "checkpoint"):
+    """``value`` as data :func:`read` accepts: containers of tensors, strings, numbers, booleans and ``None``
+    (numpy scalars and arrays, paths and tuples converted); anything else is a ``TypeError`` naming its key."""
+    if isinstance(value, PLAIN):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(value.copy())
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: plain(v, f"{where}[{k!r}]") for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(plain(v, f"{where}[{i}]") for i, v in enumerate(value))
+    raise TypeError(f"{where}: a {type(value).__name__} cannot be stored in a checkpoint (tensors and plain data only)")
+
+
+def write(path: str | Path, data: dict) -> Path:
+    """Save checkpoint ``data`` (made :func:`plain`) to ``path``, creating its folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(plain(data), path)
+    return path
 
 
 def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
@@ -45,12 +99,7 @@ def load_checkpoint(checkpoint: str | Path, kind: str = "local", num_segments: i
     a coordinator checkpoint (Q-network plus the local policy it drives).
     """
     path = resolve(checkpoint, kind, num_segments)
-    if not path.is_file():
-        raise ValueError(f"checkpoint {path}: no such file")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many types for damaged files
-        raise ValueError(f"checkpoint {path}: cannot be read ({type(exc).__name__}: {exc})") from exc
+    data = read(path)
     if kind in RSL_RL_KINDS:
         if not isinstance(data, dict) or "actor_state_dict" not in data or not isinstance(data.get("infos"), dict):
             raise ValueError(f"checkpoint {path}: not a segarm {kind} checkpoint (expected rsl-rl keys and 'infos')")
@@ -113,8 +162,10 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
     if str(checkpoint) == "default":
         return default
     try:
-        data = torch.load(Path(checkpoint), map_location="cpu", weights_only=False)
-    except Exception:
+        data = read(checkpoint)
+    except ValueError as exc:
+        if "refused" in str(exc):  # (never guessed past: its loader would refuse it too)
+            raise
         return "local"
     if not isinstance(data, dict):
         return "local"

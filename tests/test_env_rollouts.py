@@ -1,6 +1,11 @@
 """Every view replays a rollout recorded before the tasks moved into ``segmented_arm_env.tasks``: the same
 observations, rewards, terminations, infos and states, step for step.
 
+The actions are drawn from a seeded generator, not from the state, so nothing feeds back but the env's own events.
+The single env computes in float64 (Pinocchio, numba): it is pinned to ``ATOL64``; the batched engine computes in
+float32, whose rounding differs between CPUs, torch kernel paths and library versions by ~1e-6 per value (5e-6
+measured on rewards): it is pinned to ``ATOL32``. :func:`test_pins_catch_one_reward_term` shows both still bite.
+
 Regenerate (only when a behaviour change is intended): ``python tests/test_env_rollouts.py``.
 """
 
@@ -14,11 +19,13 @@ import pytest
 import torch
 
 import segmented_arm_env as sae
+from segmented_arm_env.tasks.base import Task, Term, distance
 
 DATA = Path(__file__).parent / "data" / "env_rollouts.npz"
 INFO_KEYS = {"distance_to_goal", "is_success", "physics_unstable", "acting", "decided", "subgoal_distance",
              "subgoal_reached"}  # (the keys of the recording; later ones are checked by their own tests)
 STEPS = 40
+ATOL64, ATOL32 = 1e-6, 1e-4
 PARALLEL = {
     "default": {},
     "sparse_n2": {"num_segments": 2, "reward_mode": "sparse"},
@@ -113,10 +120,11 @@ def recorded() -> dict[str, np.ndarray]:
 
 
 def _check(recorded: dict, prefix: str, got: dict[str, np.ndarray]) -> None:
+    atol = ATOL32 if prefix.startswith("vec/") else ATOL64
     for key, value in got.items():
         want = recorded[f"{prefix}/{key}"]
         assert value.shape == want.shape, f"{prefix}/{key}: shape {value.shape} != {want.shape}"
-        np.testing.assert_allclose(value, want, rtol=0, atol=1e-6, err_msg=f"{prefix}/{key}")
+        np.testing.assert_allclose(value, want, rtol=0, atol=atol, err_msg=f"{prefix}/{key}")
 
 
 def _segments_only(recorded: dict, prefix: str, n: int) -> dict:
@@ -150,6 +158,22 @@ def test_gymnasium_env_replays_recorded_rollout(recorded, case):
 def test_vec_env_replays_recorded_rollout(recorded, case):
     torch.set_num_threads(1)
     _check(recorded, f"vec/{case}", _vec(*VEC[case]))
+
+
+@pytest.mark.parametrize("view", ["parallel", "flat", "vec"])
+def test_pins_catch_one_reward_term(recorded, view, monkeypatch):
+    """One more reward term, 1e-3 x the distance to the goal, fails each view's pin on its rewards."""
+    torch.set_num_threads(1)
+    terms = Task.target_terms
+    monkeypatch.setattr(Task, "target_terms", lambda self: (*terms(self), Term("extra", 1e-3, distance)))
+    if view == "parallel":
+        prefix, got = "parallel/default", _parallel({})
+    elif view == "flat":
+        prefix, got = "flat/dense", _flat({})
+    else:
+        prefix, got = "vec/flat", _vec("FlatArmVecEnv", {"max_cycles": 12})
+    with pytest.raises(AssertionError, match=f"{prefix}/reward"):
+        _check(recorded, prefix, got)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import agents
 import agents.policies.subgoals
 import segmented_arm_env as sae
 from agents.algorithms.dqn import DQNConfig, epsilon
-from agents.checkpoints import SHIPPED, load_checkpoint
+from agents.checkpoints import SHIPPED, load_checkpoint, read
 from agents.cli import main
 from agents.experiments import extend
 from agents.experts.fabrik import fabrik, span_range, waypoint
@@ -294,7 +294,7 @@ def test_coordinator_drives_either_env(tmp_path, trained, frame):
 
 
 def test_coordinator_of_another_action_table_is_refused(coordinator_checkpoint, tmp_path):
-    data = torch.load(coordinator_checkpoint["checkpoint"], weights_only=False)
+    data = read(coordinator_checkpoint["checkpoint"])
     data["steps_table"] = [0.0, *STEPS]  # e.g. a checkpoint from before the "hold" plan was removed
     path = tmp_path / "old.pt"
     torch.save(data, path)

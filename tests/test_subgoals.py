@@ -16,7 +16,7 @@ import torch
 import agents
 import segmented_arm_env as sae
 from agents.algorithms.ppo import distribution_of
-from agents.checkpoints import SHIPPED, load_checkpoint
+from agents.checkpoints import SHIPPED, load_checkpoint, read
 from agents.cli import main
 from agents.experts import avoid, fabrik, ik
 from agents.policies import subgoals as sg
@@ -234,7 +234,7 @@ def test_ppo_refines_the_continuous_goal_setter(tiny, tmp_path):
     start = tiny["imitation"]["checkpoint"]
     cfg = subgoal_ppo.PPOConfig(env_steps=30, steps=10, num_arms=4, sizes=(2,), critic_iterations=2, mini_batch=16)
     out = subgoal_ppo.train(start, config=cfg, log_dir=str(tmp_path), progress=False, mix=({},), save_every=10)
-    first = sg.load_net(torch.load(start, weights_only=False), start)
+    first = sg.load_net(read(start), start)
     trained = load_checkpoint(out["checkpoint"], "hierarchical")
     assert "RL (PPO" in trained["info"]["trained_by"] and len(out["history"]) == 3
     assert [r["arm_steps"] for r in out["history"]] == [tiny["imitation"]["history"][-1]["arm_steps"] + 40 * k
@@ -264,7 +264,7 @@ def test_subgoals_cli_smoke(tmp_path, capsys):
     # snapshots: the last DAgger round's (240 arm-steps), then RL's every 2 env steps and its last
     assert sorted(p.name for p in tmp_path.glob("subgoals_at_*.pt")) == [f"subgoals_at_{k}.pt" for k in (240, 248, 256,
                                                                                                          260)]
-    info = torch.load(tmp_path / "subgoals_imitation_continuous.pt", weights_only=False)["info"]
+    info = read(tmp_path / "subgoals_imitation_continuous.pt")["info"]
     assert info["config"]["teacher_influence"] == 0.5 and info["config"]["blind_teacher"]
     assert info["trained_by"] == "imitation (DAgger of the blind IK teacher)"
 
@@ -329,7 +329,7 @@ def test_goal_setter_search_benchmark_smoke(tmp_path, method):
     row = json.loads(out.stdout.splitlines()[-1])
     assert row["iteration"] == 0 and 0.0 <= row["greedy_2_1"] <= 1.0 and row["loss"] >= 0.0
     assert ("best_2_1" if method == "best-of-k" else "changed_2_1") in row
-    data = torch.load(tmp_path / f"subgoals_{method}.pt", map_location="cpu", weights_only=False)
+    data = read(tmp_path / f"subgoals_{method}.pt")
     assert sg.load_net(data, "search")(torch.zeros(1, 2, sg.FEATURES)).shape == (1, 2, 3)
 
 
@@ -354,7 +354,7 @@ def test_apg_rollout_replays_the_engine(n, task):
     every arm until its episode ends (the engine then resets it), stuck joints (at reset or mid-episode) included;
     its cost has a gradient in the goal-setter."""
     policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
-    net = sg.load_net(torch.load(SHIPPED / "hierarchical_default_any.pt", weights_only=False), "shipped")
+    net = sg.load_net(read(SHIPPED / "hierarchical_default_any.pt"), "shipped")
     env = train.SubgoalEnv(6, n, policy, seed=11, **task)
     model = subgoal_apg.rollout(copy.deepcopy(env, memo={id(policy): policy}), net, 40, subgoal_apg.APGConfig())
     ended = torch.zeros(6, dtype=torch.bool)
@@ -375,7 +375,7 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
     start = tiny["imitation"]["checkpoint"]
     cfg = subgoal_apg.APGConfig(iterations=2, horizon=12, num_arms=4, sizes=(2,))
     out = subgoal_apg.train(start, config=cfg, log_dir=str(tmp_path), progress=False, save_every=1)
-    first = sg.load_net(torch.load(start, weights_only=False), start)
+    first = sg.load_net(read(start), start)
     data = load_checkpoint(out["checkpoint"], "hierarchical")
     assert "analytic policy gradients" in data["info"]["trained_by"] and len(out["history"]) == 2
     row = out["history"][-1]

@@ -6,6 +6,8 @@ import copy
 
 from rsl_rl.runners import OnPolicyRunner
 
+from ..checkpoints import read, write
+
 TRAIN_CFG = {
     "num_steps_per_env": 32,
     "save_interval": 25,
@@ -81,11 +83,18 @@ class SegarmRunner(OnPolicyRunner):
         self.iterations_done = self.current_learning_iteration + 1
 
     def save(self, path: str, infos: dict | None = None) -> None:
+        """rsl-rl's checkpoint (its keys), written as plain data (:func:`agents.checkpoints.write`)."""
         done = self.current_learning_iteration + 1 if self._learning else self.iterations_done
-        super().save(path, {**self.meta, "iterations_done": done, **(infos or {})})
+        write(path, {**self.alg.save(), "iter": self.current_learning_iteration,
+                     "infos": {**self.meta, "iterations_done": done, **(infos or {})}})
+        self.logger.save_model(path, self.current_learning_iteration)
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
-        infos = super().load(path, load_cfg, strict, map_location)
+        """rsl-rl's ``load``, reading the file without running code (:func:`agents.checkpoints.read`)."""
+        loaded = read(path)
+        if self.alg.load(loaded, load_cfg, strict):
+            self.current_learning_iteration = loaded["iter"]
+        infos = loaded["infos"]
         done = (infos or {}).get("iterations_done")
         if load_cfg is None or load_cfg.get("iteration"):  # (a checkpoint from before this count: its iter)
             self.iterations_done = self.current_learning_iteration if done is None else done

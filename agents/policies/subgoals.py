@@ -26,7 +26,7 @@ from torch import nn
 from segmented_arm_env.config import make_config
 from segmented_arm_env.torch_kinematics import TorchArmFK
 
-from ..checkpoints import load_checkpoint, local_part
+from ..checkpoints import load_checkpoint, local_part, write
 from .fields import OBSTACLE_SLOT, SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
@@ -200,21 +200,17 @@ def with_local(checkpoint: str | Path, local: str | Path, folder: str | Path) ->
     if data.get("kind") != "subgoals":
         raise ValueError(f"checkpoint {checkpoint}: not a learned goal-setter (kind {data.get('kind')!r})")
     part = local_part(local)
-    path = Path(folder) / f"subgoals_{data['head']}.pt"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({**data, "info": {**data.get("info", {}), "local_from": str(local)},
-                "local": {"actor_state_dict": part["actor_state_dict"], "infos": part["infos"]}}, path)
-    return path
+    return write(Path(folder) / f"subgoals_{data['head']}.pt",
+                 {**data, "info": {**data.get("info", {}), "local_from": str(local)},
+                  "local": {"actor_state_dict": part["actor_state_dict"], "infos": part["infos"]}})
 
 
 def save(path: str | Path, net: nn.Module, head: str, local: dict, info: dict) -> Path:
     """A self-contained hierarchical checkpoint: the goal-setter and the local policy (rsl-rl actor) it drives."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"kind": "subgoals", "head": head, "state_dict": net.state_dict(), "hidden": net.encode[0].out_features,
-                "features": FEATURES, "bins": list(BINS), "max_step": MAX_STEP, "info": info,
-                "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}}, path)
-    return path
+    return write(path, {"kind": "subgoals", "head": head, "state_dict": net.state_dict(),
+                        "hidden": net.encode[0].out_features, "features": FEATURES, "bins": list(BINS),
+                        "max_step": MAX_STEP, "info": info,
+                        "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}})
 
 
 def load_net(data: dict, source: str | Path) -> nn.Module:

@@ -21,7 +21,7 @@ from segmented_arm_env.decision_env import DecisionVecEnv
 from ..algorithms import dqn
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import SegarmRunner, ppo_config
-from ..checkpoints import load_checkpoint, policy_from_checkpoint
+from ..checkpoints import load_checkpoint, policy_from_checkpoint, write
 from ..experts.ik import IKPlanner
 from ..policies.coordinators import (
     STEPS,
@@ -153,13 +153,11 @@ def save(path: str | Path, qnet, optim, env_steps: int, cfg: DQNConfig, num_segm
          local_checkpoint: str, env_cfg: dict, agnostic: bool = False) -> None:
     """A self-contained hierarchical checkpoint: the Q-network and the local policy it was trained over."""
     local = load_checkpoint(local_checkpoint)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"kind": "coordinator", "q_state_dict": qnet.state_dict(), "optimizer": optim.state_dict(),
-                "env_steps": env_steps, "dqn_config": asdict(cfg), "num_segments": num_segments,
-                "steps_table": list(STEPS), "env_cfg": env_cfg, "local_source": str(local_checkpoint),
-                "agnostic": agnostic,
-                "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}}, path)
+    write(path, {"kind": "coordinator", "q_state_dict": qnet.state_dict(), "optimizer": optim.state_dict(),
+                 "env_steps": env_steps, "dqn_config": asdict(cfg), "num_segments": num_segments,
+                 "steps_table": list(STEPS), "env_cfg": env_cfg, "local_source": str(local_checkpoint),
+                 "agnostic": agnostic,
+                 "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}})
 
 
 class CoordinatorVecEnv(DecisionVecEnv):

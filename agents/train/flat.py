@@ -20,7 +20,7 @@ from segmented_arm_env.vec_env import FlatArmVecEnv
 from ..algorithms import dqn
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import SegarmRunner, ppo_config
-from ..checkpoints import load_checkpoint
+from ..checkpoints import load_checkpoint, write
 from ..policies.flat import action_table
 
 FLAT_ENV = {"max_cycles": 400, "reward_mode": "progress"}
@@ -106,11 +106,9 @@ def train_dqn(num_segments: int = 4, seed: int = 0, config: DQNConfig | None = N
     optim = torch.optim.Adam(qnet.parameters(), lr=cfg.learning_rate)
 
     def checkpoint(env_steps: int) -> Path:
-        path = Path(log_dir) / f"flat_dqn_{env_steps}.pt"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"kind": "flat_dqn", "q_state_dict": qnet.state_dict(), "dqn_config": asdict(cfg),
-                    "num_segments": num_segments, "env_cfg": env_cfg, "obs_dim": int(obs_dim)}, path)
-        return path
+        return write(Path(log_dir) / f"flat_dqn_{env_steps}.pt",
+                     {"kind": "flat_dqn", "q_state_dict": qnet.state_dict(), "dqn_config": asdict(cfg),
+                      "num_segments": num_segments, "env_cfg": env_cfg, "obs_dim": int(obs_dim)})
 
     return dqn.learn(task, qnet, optim, cfg, gen, 0, log_dir, "flat_dqn", None if log_dir is None else checkpoint,
                      save_every, progress, "flat DQN")

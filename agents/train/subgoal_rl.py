@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from ..algorithms.dqn import Ring
 from ..algorithms.ppo import distribution_of
-from ..checkpoints import actor, load_checkpoint, local_part, resolve
+from ..checkpoints import actor, load_checkpoint, local_part, read, resolve
 from ..curves import summary_writer
 from ..policies import subgoals as sg
 from . import local as local_recipe
@@ -70,7 +70,7 @@ def reinforce(start: str | Path, local: str = "default", seed: int = 0, config: 
     cfg = config or RLConfig()
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    data = torch.load(start, map_location="cpu", weights_only=False)
+    data = read(start)
     net = sg.load_net(data, start).train()
     head = head or data["head"]
     before = int(data["info"].get("arm_steps", 0))
@@ -199,7 +199,7 @@ def joint(start: str | Path, local: str | Path | None = None, seed: int = 0, rou
     distribution = distribution_of(load_checkpoint(local)["infos"])  # (the actor PPO goes on with)
     ckpt, history = str(start), []
     for k in range(rounds):
-        net = sg.load_net(torch.load(ckpt, map_location="cpu", weights_only=False), ckpt)
+        net = sg.load_net(read(ckpt), ckpt)
 
         def coordinator(env, net=net) -> torch.Tensor:  # base-frame sub-goals of every arm (the env keeps the
             f = env.fields()  # ones of the arms not deciding)

@@ -34,7 +34,7 @@ from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.tasks import task_class
 
 from ..algorithms.dqn import Ring
-from ..checkpoints import actor, local_part
+from ..checkpoints import actor, local_part, read
 from ..curves import summary_writer
 from ..experts.avoid import TEACHER, TEACHER_STEP, ClearancePlanner
 from ..policies import subgoals as sg
@@ -258,7 +258,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     gen = torch.Generator().manual_seed(seed)
     policy = actor(local_part(local))[0]
     if start is not None:
-        net = sg.load_net(torch.load(start, map_location="cpu", weights_only=False), start).train()
+        net = sg.load_net(read(start), start).train()
         if head == "dqn" and not isinstance(net, sg.BranchQNet):
             net = sg.branch_from(net).train()
         head = "dqn" if isinstance(net, sg.BranchQNet) else "continuous"
@@ -369,7 +369,7 @@ def evaluate(net: nn.Module, num_segments: int, num_arms: int = 128, seed: int =
 def continuous_start(start: str | Path, algo: str) -> tuple[dict, nn.Module]:
     """The checkpoint data of goal-setter ``start`` and its network in train mode; a ``ValueError`` unless its head is
     the continuous one (what ``algo`` trains)."""
-    data = torch.load(start, map_location="cpu", weights_only=False)
+    data = read(start)
     if data.get("head") != "continuous":
         raise ValueError(f"start: {start} holds a {data.get('head')!r} goal-setter; {algo} trains the continuous head")
     return data, sg.load_net(data, start).train()
