@@ -19,7 +19,9 @@ from tensordict import TensorDict
 
 from segmented_arm_env import record
 
-SHIPPED = Path(__file__).parent / "shipped"
+from . import registry
+from .registry import SHIPPED  # noqa: F401 (re-exported: the shipped folder)
+
 RSL_RL_KINDS = ("local", "flat", "coordinator_ppo", "marl")  # rsl-rl's checkpoint format
 
 
@@ -71,25 +73,25 @@ def write(path: str | Path, data: dict) -> Path:
 
 
 def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
-    """``"default"`` -> the checkpoint of that kind shipped in the package; otherwise the path itself.
+    """A shipped model's file (a name of :mod:`agents.registry`, or ``"default"``: the default of ``kind``, a per-N
+    one first for ``num_segments``); otherwise the path itself."""
+    name = str(checkpoint)
+    if name == "default" and (isinstance(num_segments, bool) or not isinstance(num_segments, int)
+                              or num_segments < 1):
+        raise ValueError(f"num_segments: expected an integer >= 1, got {num_segments!r}")
+    record = registry.find(name, kind, num_segments) if name == "default" or not Path(name).is_file() else None
+    if record is not None:
+        return registry.path(record)
+    if name == "default":
+        raise ValueError(f"checkpoint 'default': no shipped {kind!r} model (agents/shipped/models.json)")
+    return Path(checkpoint)
 
-    The local policy ships once (it runs on any N), and so does the learned goal-setter
-    (``hierarchical_default_any.pt``); a per-N coordinator (``hierarchical_default_n{N}.pt``, installed by
-    ``segarm train coordinator --num-segments N --ship``) takes precedence for its N.
-    """
-    if str(checkpoint) != "default":
-        return Path(checkpoint)
-    if kind in ("hierarchical", "coordinator"):
-        path = SHIPPED / f"hierarchical_default_n{num_segments}.pt"
-        if path.is_file():
-            return path
-        if isinstance(num_segments, bool) or not isinstance(num_segments, int) or num_segments < 1:
-            raise ValueError(f"num_segments: expected an integer >= 1, got {num_segments!r}")
-        return SHIPPED / "hierarchical_default_any.pt"  # the learned goal-setter, any N
-    path = SHIPPED / f"{kind}_default.pt"
-    if not path.is_file():
-        raise ValueError(f"checkpoint 'default': no shipped {kind!r} checkpoint (looked for {path})")
-    return path
+
+GOAL_SETTER = "goal-setter"  # the kind a goal-setter checkpoint records (files from before the name: "subgoals")
+
+
+def is_goal_setter(data: dict) -> bool:
+    return data.get("kind") in (GOAL_SETTER, "subgoals")
 
 
 def load_checkpoint(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> dict:
@@ -106,7 +108,7 @@ def load_checkpoint(checkpoint: str | Path, kind: str = "local", num_segments: i
         found = data["infos"].get("kind", kind)
         if found != kind:
             raise ValueError(f"checkpoint {path}: a segarm {found} checkpoint, not {kind}")
-    elif kind == "hierarchical" and isinstance(data, dict) and data.get("kind") == "subgoals":
+    elif kind == "hierarchical" and isinstance(data, dict) and is_goal_setter(data):
         if "state_dict" not in data or "local" not in data:
             raise ValueError(f"checkpoint {path}: a damaged goal-setter checkpoint (no weights or local policy)")
     else:
@@ -170,7 +172,8 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
     if not isinstance(data, dict):
         return "local"
     # our own formats; the rest is rsl-rl's
-    own = {"coordinator": "hierarchical", "subgoals": "hierarchical", "flat_dqn": "flat_dqn"}
+    own = {"coordinator": "hierarchical", GOAL_SETTER: "hierarchical", "subgoals": "hierarchical",
+           "flat_dqn": "flat_dqn"}
     if data.get("kind") in own:
         return own[data["kind"]]
     infos = data.get("infos")
@@ -178,22 +181,19 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
     return found if found in ("flat", "coordinator_ppo", "marl") else "local"
 
 
-def shipped_name(checkpoint: str | Path, kind: str) -> str:
-    """The file a checkpoint of ``kind`` ships as: ``local_default.pt``, ``flat_default.pt``, or for a hierarchical
-    one ``hierarchical_default_any.pt`` if it runs on any N (the learned goal-setter, an N-agnostic DQN), else
-    ``hierarchical_default_n{N}.pt``."""
-    if kind != "hierarchical":
-        return f"{kind}_default.pt"
-    data = load_checkpoint(checkpoint, "hierarchical")
-    if data["kind"] == "subgoals":  # the learned goal-setter: one network for every N
-        return "hierarchical_default_any.pt"
-    return f"hierarchical_default_{'any' if data.get('agnostic') else 'n' + str(int(data['num_segments']))}.pt"
-
-
-def ship(checkpoint: str | Path, kind: str, folder: str | Path | None = None) -> Path:
-    """Copy a checkpoint into ``folder`` (default :data:`SHIPPED`) as the ``"default"`` of its kind."""
-    folder = Path(SHIPPED if folder is None else folder)
-    folder.mkdir(exist_ok=True)
-    target = folder / shipped_name(checkpoint, kind)
+def ship(checkpoint: str | Path, kind: str, command: str = "") -> Path:
+    """Copy a checkpoint into the package as the ``"default"`` of its kind: ``shipped_{kind}.pt`` (a coordinator
+    trained for one N: ``shipped_hierarchical_n{N}.pt``, the default for that N alone), registered in the manifest
+    with ``command``; the model it replaces as the default stays under its own name."""
+    data = load_checkpoint(checkpoint, kind)
+    per_n = kind == "hierarchical" and not is_goal_setter(data) and not data.get("agnostic")
+    n = int(data["num_segments"]) if per_n else None
+    name = f"shipped-{kind}" + (f"-n{n}" if per_n else "")
+    target = registry.SHIPPED / (name.replace("-", "_") + ".pt")
     shutil.copy(checkpoint, target)
+    record = {"name": name, "file": target.name, "kind": kind, "default": True,
+              "description": f"Shipped by --ship from {checkpoint}.", "teacher": "see its command",
+              "command": command, "seed": None, "arm_steps": None, "wall_time_s": None, "results": {},
+              "sha256": registry.sha256(target), **({"num_segments": n} if per_n else {})}
+    registry.register(record)
     return target

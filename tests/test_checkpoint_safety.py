@@ -29,8 +29,8 @@ class Payload:
 def crafted(folder: Path, layout: str = "local") -> tuple[Path, Path]:
     """A checkpoint shaped like a real one of ``layout`` (its keys), with the payload among its metadata."""
     marker = folder / "payload_ran"
-    real = checkpoints.read(checkpoints.SHIPPED / {"local": "local_ppo_beta.pt", "flat": "flat_default.pt",
-                                                   "hierarchical": "hierarchical_default_any.pt"}[layout])
+    real = checkpoints.read(checkpoints.SHIPPED / {"local": "local_ppo_beta.pt", "flat": "flat_ppo.pt",
+                                                   "hierarchical": "goal_setter_dagger.pt"}[layout])
     meta = "info" if layout == "hierarchical" else "infos"
     path = folder / f"crafted_{layout}.pt"
     torch.save({**real, meta: {**real[meta], "note": Payload(marker)}}, path)

@@ -90,9 +90,10 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, capsys):
         assert exc.value.code == 2
         assert f"argument {option}: expected an integer >=" in capsys.readouterr().err
     refused = (("flat", "apg"), ("local", "dqn"), ("coordinator", "td3"), ("hierarchical", "ppo"))
-    for what, algo in refused:  # (before any training)
-        assert main(["train", what, "--algo", algo, "--log-dir", str(tmp_path / what)]) == 2
-        assert "--algo" in capsys.readouterr().err and not (tmp_path / what).exists()
+    for what, algo in refused:  # (argparse, before any training: not one of the recipe's, or no --algo there)
+        with pytest.raises(SystemExit) as exc:
+            main(["train", what, "--algo", algo, "--log-dir", str(tmp_path / what)])
+        assert exc.value.code == 2 and "--algo" in capsys.readouterr().err and not (tmp_path / what).exists()
     assert main(["render", "--out", str(tmp_path / "x.webm")]) == 2  # refused before the rollout, nothing written
     assert "expected a .gif or .mp4 path" in capsys.readouterr().err and not (tmp_path / "x.webm").exists()
     with pytest.raises(ValueError, match="episodes"):
@@ -129,5 +130,5 @@ def test_recordings_draw_the_subgoals_the_segments_chase(checkpoint):
         world = np.einsum("nij,nj->ni", bases[:, :3, :3], observed) + bases[:, :3, 3]
         np.testing.assert_allclose(env.subgoals, world, atol=1e-5)
     assert steps > 10  # (several decisions)
-    flat, _ = recording_env(reach_controller(str(SHIPPED / "flat_default.pt"), 4)[0], num_segments=4)
+    flat, _ = recording_env(reach_controller(str(SHIPPED / "flat_ppo.pt"), 4)[0], num_segments=4)
     assert flat.cfg.subgoal_frame == "world"

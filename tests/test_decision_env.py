@@ -1,5 +1,7 @@
 """The coordinator's batched view and the named fields agents read (``fields()``)."""
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -13,7 +15,7 @@ from segmented_arm_env.observations import ArmFields
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
 # the shipped default hierarchy until session 13: the goal-setter over the local policy these runs were recorded with
-CLONE_LOCAL = str(SHIPPED / "hierarchical_clone_local.pt")
+CLONE_LOCAL = str(Path(__file__).parent / "data" / "goal_setter_clone_local.pt")
 
 
 def still(obs: torch.Tensor) -> torch.Tensor:

@@ -23,7 +23,7 @@ from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.multiagent import COORDINATOR
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
-PREVIOUS_IK_DQN = SHIPPED / "hierarchical_ik_dqn.pt"
+PREVIOUS_IK_DQN = SHIPPED / "ik_step_dqn.pt"
 
 TINY = DQNConfig(num_arms=8, env_steps=40, learning_starts=16, batch_size=16, target_update=10, eps_decay=20)
 
@@ -71,7 +71,7 @@ def test_hierarchical_controller_plays_every_agent(coordinator_checkpoint):
         agents.load(coordinator_checkpoint["checkpoint"], kind="hierarchical", num_segments=3)
 
 
-PREVIOUS = str(SHIPPED / "hierarchical_ik_dqn.pt")  # the previous shipped hierarchy: DQN steps toward IK plans
+PREVIOUS = str(SHIPPED / "ik_step_dqn.pt")  # the previous shipped hierarchy: DQN steps toward IK plans
 
 
 @pytest.mark.parametrize("checkpoint", ["default", PREVIOUS])
@@ -137,8 +137,8 @@ def test_a_hierarchy_over_another_local_policy(capsys):
 
 
 def test_train_subgoals_with_no_training_pairs_the_goal_setter_with_another_local_policy(tmp_path, capsys):
-    rl = str(SHIPPED / "local_rl.pt")
-    assert main(["train", "subgoals", "--start", "default", "--iterations", "0", "--local", rl, "--num-envs", "4",
+    rl = str(SHIPPED / "local_ppo_beta.pt")
+    assert main(["train", "goal-setter", "--start", "default", "--iterations", "0", "--local", rl, "--num-envs", "4",
                  "--log-dir", str(tmp_path)]) == 0
     out = tmp_path / "subgoals_continuous.pt"
     new, old = load_checkpoint(out, "hierarchical"), load_checkpoint("default", "hierarchical")
@@ -205,8 +205,8 @@ def test_extend_experiment_smoke(tmp_path):
 
 
 def test_shipped_files_exist():
-    assert (SHIPPED / "hierarchical_default_any.pt").is_file() and (SHIPPED / "local_default.pt").is_file()
-    assert load_checkpoint("default", "hierarchical")["kind"] == "subgoals"  # the learned goal-setter ships
+    assert (SHIPPED / "goal_setter_dagger.pt").is_file() and (SHIPPED / "local_clone.pt").is_file()
+    assert load_checkpoint("default", "hierarchical")["kind"] == "goal-setter"  # the learned goal-setter ships
 
 
 def test_evaluate_scripted_reference_json(capsys):
@@ -303,30 +303,37 @@ def test_coordinator_of_another_action_table_is_refused(coordinator_checkpoint, 
 
 
 def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeypatch, capsys):
-    """--ship of a coordinator trained for one N installs hierarchical_default_n{N}.pt; only an N-agnostic one
-    replaces hierarchical_default_any.pt (in a scratch copy of the shipped folder)."""
+    """--ship of a coordinator trained for one N installs shipped_hierarchical_n{N}.pt, the default for that N alone;
+    an N-agnostic one becomes the default for every other N; the models they replace as defaults keep their files
+    and names, and the manifest records both new ones with their checksums (in a scratch copy of the shipped
+    folder)."""
     import shutil
 
-    from agents import checkpoints
+    from agents import registry
 
     shipped = tmp_path / "shipped"
     shutil.copytree(SHIPPED, shipped)
-    before = (shipped / "hierarchical_default_any.pt").read_bytes()
-    monkeypatch.setattr(checkpoints, "SHIPPED", shipped)
-    assert main(["train", "hierarchical", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
+    before = (shipped / "goal_setter_dagger.pt").read_bytes()
+    monkeypatch.setattr(registry, "SHIPPED", shipped)
+    assert main(["train", "ik-step-finetune", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
                  "--demonstrations", "1", "--log-dir", str(tmp_path / "h"), "--threads", "1", "--ship"]) == 0
     out = capsys.readouterr().out
     result = json.loads(out[out.index("{\n") :])
-    assert result["shipped"] == str(shipped / "hierarchical_default_n2.pt")
-    assert (shipped / "hierarchical_default_any.pt").read_bytes() == before
+    assert result["shipped"] == str(shipped / "shipped_hierarchical_n2.pt")
     assert not agents.load("default", kind="hierarchical", num_segments=2).coordinator.agnostic  # the new one
     for n in (1, 3, 4):  # every other N: the goal-setter for any N, untouched
         assert isinstance(agents.load("default", kind="hierarchical", num_segments=n).coordinator,
                           LearnedCoordinator)
     assert main(["train", "coordinator", "--agnostic", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
                  "--log-dir", str(tmp_path / "c"), "--threads", "1", "--ship"]) == 0
-    assert (shipped / "hierarchical_default_any.pt").read_bytes() != before
+    assert (shipped / "goal_setter_dagger.pt").read_bytes() == before
     assert agents.load("default", kind="hierarchical", num_segments=3).coordinator.agnostic
+    assert isinstance(agents.load("goal-setter-dagger", kind="hierarchical", num_segments=3).coordinator,
+                      LearnedCoordinator)  # (the former default, by its name)
+    records = {r["name"]: r for r in registry.records()}
+    assert records["shipped-hierarchical"]["default"] and not records["goal-setter-dagger"]["default"]
+    for name in ("shipped-hierarchical", "shipped-hierarchical-n2"):
+        assert records[name]["sha256"] == registry.sha256(shipped / records[name]["file"])
 
 
 def test_coordinator_fields_name_the_env_observation():

@@ -81,7 +81,7 @@ def test_foreign_checkpoint_and_missing_file(tmp_path):
 
 
 def test_default_checkpoint_is_shipped():
-    assert (SHIPPED / "local_default.pt").is_file()
+    assert (SHIPPED / "local_clone.pt").is_file()
     data = load_checkpoint("default")
     assert data["infos"]["kind"] == "local" and data["infos"]["num_segments_trained"] == 4
 

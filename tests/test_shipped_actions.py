@@ -24,7 +24,7 @@ from agents.policies.hierarchical import scripted
 from segmented_arm_env.multiagent import COORDINATOR
 
 DATA = Path(__file__).parent / "data" / "shipped_actions.npz"
-PREVIOUS = SHIPPED / "hierarchical_ik_dqn.pt"  # the previous shipped hierarchy: a DQN choosing steps toward IK
+PREVIOUS = SHIPPED / "ik_step_dqn.pt"  # the previous shipped hierarchy: a DQN choosing steps toward IK
 SEEDS = (0, 1)
 STEPS = 30
 FIRST = 3  # closed-loop steps pinned to ATOL (step 3 of a local rollout on 8 segments differs by 1e-5 already)
@@ -46,13 +46,13 @@ CASES = {
     "previous_hierarchical_n4_world": ({"checkpoint": str(PREVIOUS), "kind": "hierarchical", "num_segments": 4},
                                        {"num_segments": 4}),
     "hierarchical_n4_obstacle": ({"kind": "hierarchical", "num_segments": 4}, {"num_segments": 4, "num_obstacles": 1}),
-    "apg16_hierarchical_n4_obstacle": ({"checkpoint": str(SHIPPED / "hierarchical_apg16.pt"),
+    "apg16_hierarchical_n4_obstacle": ({"checkpoint": str(SHIPPED / "goal_setter_apg16.pt"),
                                         "kind": "hierarchical", "num_segments": 4},
                                        {"num_segments": 4, "num_obstacles": 1}),  # (the default + RL on 4, 8, 16)
-    "apg8_hierarchical_n8_obstacle": ({"checkpoint": str(SHIPPED / "hierarchical_apg8.pt"),
+    "apg8_hierarchical_n8_obstacle": ({"checkpoint": str(SHIPPED / "goal_setter_apg8.pt"),
                                        "kind": "hierarchical", "num_segments": 8},
                                       {"num_segments": 8, "num_obstacles": 1}),  # (the default + RL on 2, 4, 8)
-    "dqn_hierarchical_n4": ({"checkpoint": str(SHIPPED / "hierarchical_dqn.pt"), "kind": "hierarchical",
+    "dqn_hierarchical_n4": ({"checkpoint": str(SHIPPED / "goal_setter_dqn_dagger.pt"), "kind": "hierarchical",
                              "num_segments": 4}, {"num_segments": 4}),
     "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
     "scripted_n4_world": ("scripted", {"num_segments": 4}),

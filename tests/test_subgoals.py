@@ -47,7 +47,7 @@ def test_training_loops_write_loadable_checkpoints(tiny):
     assert [row["learning_rate"] for row in history] == pytest.approx([1e-3, 1e-4])  # the cosine decay's two ends
     for head in ("continuous", "dqn"):
         data = load_checkpoint(tiny[head]["checkpoint"], "hierarchical")
-        assert data["kind"] == "subgoals" and data["head"] == head
+        assert data["kind"] == "goal-setter" and data["head"] == head
         assert "RL" in data["info"]["trained_by"]
         assert tiny[head]["history"] and tiny[head]["history"][-1]["updates"] > 0
 
@@ -171,20 +171,18 @@ def _forbid(monkeypatch):
             monkeypatch.setattr(owner, name, boom)
 
 
-SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "hierarchical_dqn.pt")
-SHIPPED_APG = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg.pt")
-SHIPPED_APG16 = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg16.pt")
-SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "hierarchical_apg8.pt")
+SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "goal_setter_dqn_dagger.pt")
+SHIPPED_APG16 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg16.pt")
+SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg8.pt")
 
 
 @pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
                                             ("default", 4, {"joint_failures": 2}),
                                             (SHIPPED_DQN, 6, {"num_obstacles": 1}),
-                                            (SHIPPED_APG, 3, {"num_obstacles": 1}),
                                             (SHIPPED_APG16, 5, {"num_obstacles": 1}),
                                             (SHIPPED_APG8, 16, {"num_obstacles": 1})])
 def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
-    """The shipped goal-setters (the default continuous one, the paper's DQN, the three RL taught by analytic
+    """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
     gradients) set every sub-goal with their networks alone."""
     controller = agents.load(source, kind="hierarchical", num_segments=n)
     assert isinstance(controller.coordinator, sg.LearnedCoordinator)
@@ -255,7 +253,7 @@ def test_ppo_refines_the_continuous_goal_setter(tiny, tmp_path):
 
 
 def test_subgoals_cli_smoke(tmp_path, capsys):
-    code = main(["train", "subgoals", "--iterations", "1", "--env-steps", "5", "--num-envs", "4", "--sizes", "2",
+    code = main(["train", "goal-setter", "--iterations", "1", "--env-steps", "5", "--num-envs", "4", "--sizes", "2",
                  "--mix", "free", "--num-segments", "2", "--log-dir", str(tmp_path), "--threads", "1",
                  "--teacher-influence", "0.5", "--save-every", "2", "--blind-teacher"])
     assert code == 0
@@ -306,7 +304,7 @@ def test_bad_goal_setter_checkpoints(tmp_path):
 
 
 def test_a_copy_of_the_batched_env_replays_the_same_episode():
-    """benchmarks/goal_setter_search.py's premise: a deep copy of the env goes on exactly as the env does."""
+    """benchmarks/studies/goal_setter_search.py's premise: a deep copy of the env goes on exactly as the env does."""
     policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
     env = train.SubgoalEnv(6, 2, policy, seed=3, **train.TASKS["obstacles"])
     disp = torch.full((6, 2, 3), 0.05)
@@ -320,8 +318,8 @@ def test_a_copy_of_the_batched_env_replays_the_same_episode():
 
 @pytest.mark.parametrize("method", ["best-of-k", "rollout"])
 def test_goal_setter_search_benchmark_smoke(tmp_path, method):
-    out = subprocess.run([sys.executable, "benchmarks/goal_setter_search.py", "--method", method, "--start",
-                          str(SHIPPED / "hierarchical_default_any.pt"), "--sizes", "2", "--arms", "16", "--copies",
+    out = subprocess.run([sys.executable, "benchmarks/studies/goal_setter_search.py", "--method", method, "--start",
+                          str(SHIPPED / "goal_setter_dagger.pt"), "--sizes", "2", "--arms", "16", "--copies",
                           "2", "--iterations", "1", "--updates", "2", "--horizon", "3", "--every", "1",
                           "--check-every", "99", "--out", str(tmp_path)],
                          cwd=ROOT, capture_output=True, text=True, check=True, timeout=300,
@@ -354,7 +352,7 @@ def test_apg_rollout_replays_the_engine(n, task):
     every arm until its episode ends (the engine then resets it), stuck joints (at reset or mid-episode) included;
     its cost has a gradient in the goal-setter."""
     policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
-    net = sg.load_net(read(SHIPPED / "hierarchical_default_any.pt"), "shipped")
+    net = sg.load_net(read(SHIPPED / "goal_setter_dagger.pt"), "shipped")
     env = train.SubgoalEnv(6, n, policy, seed=11, **task)
     model = subgoal_apg.rollout(copy.deepcopy(env, memo={id(policy): policy}), net, 40, subgoal_apg.APGConfig())
     ended = torch.zeros(6, dtype=torch.bool)

@@ -187,8 +187,7 @@ def test_cli_train_local_hold_subgoals(tmp_path, capsys):
     assert infos["subgoals"] == "hold_or_reach(hold=0.5)" and infos["env_cfg"]["subgoal_period"] == 40
 
 
-@pytest.mark.parametrize("name, distribution, at_least", [("local_rl.pt", "GaussianDistribution", 0.0),
-                                                           ("local_ppo_beta.pt", "BetaDistribution", 0.9)])
+@pytest.mark.parametrize("name, distribution, at_least", [("local_ppo_beta.pt", "BetaDistribution", 0.9)])
 def test_shipped_rl_local_policies_learned_by_ppo_alone(capsys, name, distribution, at_least):
     """The PPO-from-scratch local policies: no DAgger, no demonstration term, nothing taught on record; the Beta
     one (session 14) reaches its sub-goals on a held-out seed of the local protocol."""

@@ -18,7 +18,7 @@ from segmented_arm_env.config import make_config
 from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv
 
-from ..checkpoints import checkpoint_kind, load_checkpoint, policy_from_checkpoint
+from ..checkpoints import checkpoint_kind, is_goal_setter, load_checkpoint, policy_from_checkpoint
 from ..experts.ik import IKPlanner
 from ..policies.coordinators import DQNCoordinator, continuous_observation, step_size
 from ..policies.flat import greedy_actor
@@ -125,7 +125,7 @@ def _check_trained(n: int, num_segments: int | None) -> None:
 
 def _hierarchical(checkpoint, num_arms: int, seed: int, num_segments: int, device: str, env_cfg: dict) -> dict:
     data = load_checkpoint(checkpoint, "hierarchical", num_segments)
-    if data["kind"] == "subgoals":  # the learned goal-setter, in the env it trains in
+    if is_goal_setter(data):  # the learned goal-setter, in the env it trains in
         net = load_net(data, checkpoint)
         policy = policy_from_checkpoint(checkpoint, device, "hierarchical", num_segments)[0]
         return {**subgoal_rollout(net, num_segments, num_arms, seed, policy=policy, **env_cfg),

@@ -15,7 +15,7 @@ import numpy as np
 from segmented_arm_env import record
 from segmented_arm_env.multiagent import COORDINATOR, segment_agent
 
-from ..checkpoints import load_checkpoint
+from ..checkpoints import is_goal_setter, load_checkpoint
 from ..experts.avoid import ClearanceCoordinator, PlanTracker, TeacherCoordinator
 from ..experts.ik import DLSSegmentController, IKCoordinator
 from . import subgoals
@@ -143,7 +143,7 @@ def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "
     relay, that env's ``subgoal_period`` and ``goal_tolerance``, if not the defaults)."""
     _check_frame(subgoal_frame)
     data = load_checkpoint(checkpoint, "hierarchical", num_segments)
-    if data["kind"] == "subgoals":  # the learned goal-setter: base-frame sub-goals, any N
+    if is_goal_setter(data):  # the learned goal-setter: base-frame sub-goals, any N
         coordinator = subgoals.LearnedCoordinator(subgoals.load_net(data, checkpoint), num_segments)
     else:
         coordinator = DQNCoordinator(checkpoint, num_segments)
@@ -152,7 +152,7 @@ def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "
                              f"segments, got {num_segments}")
     segments = LocalController(checkpoint if local is None else local, num_segments, device,
                                kind="hierarchical" if local is None else "local")
-    plan_frame = "base" if data["kind"] == "subgoals" else coordinator.subgoal_frame
+    plan_frame = "base" if is_goal_setter(data) else coordinator.subgoal_frame
     return HierarchicalController(coordinator, segments, num_segments, plan_frame, subgoal_frame, subgoal_period,
                                   goal_tolerance)
 

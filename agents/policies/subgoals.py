@@ -26,7 +26,7 @@ from torch import nn
 from segmented_arm_env.config import make_config
 from segmented_arm_env.torch_kinematics import TorchArmFK
 
-from ..checkpoints import load_checkpoint, local_part, write
+from ..checkpoints import GOAL_SETTER, is_goal_setter, load_checkpoint, local_part, write
 from .fields import OBSTACLE_SLOT, SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
@@ -197,7 +197,7 @@ def with_local(checkpoint: str | Path, local: str | Path, folder: str | Path) ->
     hierarchical checkpoint embeds), written to ``folder/subgoals_{head}.pt``; its ``info`` records where that policy
     came from."""
     data = load_checkpoint(checkpoint, "hierarchical")
-    if data.get("kind") != "subgoals":
+    if not is_goal_setter(data):
         raise ValueError(f"checkpoint {checkpoint}: not a learned goal-setter (kind {data.get('kind')!r})")
     part = local_part(local)
     return write(Path(folder) / f"subgoals_{data['head']}.pt",
@@ -207,7 +207,7 @@ def with_local(checkpoint: str | Path, local: str | Path, folder: str | Path) ->
 
 def save(path: str | Path, net: nn.Module, head: str, local: dict, info: dict) -> Path:
     """A self-contained hierarchical checkpoint: the goal-setter and the local policy (rsl-rl actor) it drives."""
-    return write(path, {"kind": "subgoals", "head": head, "state_dict": net.state_dict(),
+    return write(path, {"kind": GOAL_SETTER, "head": head, "state_dict": net.state_dict(),
                         "hidden": net.encode[0].out_features, "features": FEATURES, "bins": list(BINS),
                         "max_step": MAX_STEP, "info": info,
                         "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}})
