@@ -170,7 +170,7 @@ def test_cli_train_coordinator_and_flat(tmp_path, capsys):
 
     from agents.cli import main
 
-    assert main(["train", "coordinator", "--num-segments", "2", "--num-envs", "8", "--env-steps", "60",
+    assert main(["train", "ik-step-dqn", "--num-segments", "2", "--num-envs", "8", "--env-steps", "60",
                  "--log-dir", str(tmp_path / "c"), "--threads", "1"]) == 0
     out = capsys.readouterr().out
     result = json.loads(out[out.index("{") :])

@@ -5,7 +5,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents.checkpoints import SHIPPED
 from agents.evaluation.batched import evaluate_batched, reach_rollout
 from agents.experts.fabrik import GeometricCoordinator
 from agents.train import subgoals as recipe
@@ -14,7 +13,11 @@ from segmented_arm_env.decision_env import DecisionVecEnv
 from segmented_arm_env.observations import ArmFields
 from segmented_arm_env.vec_env import LocalSegmentsVecEnv
 
-# the shipped default hierarchy until session 13: the goal-setter over the local policy these runs were recorded with
+pytestmark = pytest.mark.pins  # (numbers recorded on one machine: `make test` runs these again under
+# ATEN_CPU_CAPABILITY=default, another kernel path)
+
+# the default hierarchy before local-ppo-demo (now in tests/data, not shipped): the goal-setter over the local policy
+# these runs were recorded with
 CLONE_LOCAL = str(Path(__file__).parent / "data" / "goal_setter_clone_local.pt")
 
 

@@ -21,6 +21,9 @@ import torch
 import segmented_arm_env as sae
 from segmented_arm_env.tasks.base import Task, Term, distance
 
+pytestmark = pytest.mark.pins  # (numbers recorded on one machine: `make test` runs these again under
+# ATEN_CPU_CAPABILITY=default, another kernel path)
+
 DATA = Path(__file__).parent / "data" / "env_rollouts.npz"
 INFO_KEYS = {"distance_to_goal", "is_success", "physics_unstable", "acting", "decided", "subgoal_distance",
              "subgoal_reached"}  # (the keys of the recording; later ones are checked by their own tests)

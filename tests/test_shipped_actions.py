@@ -23,6 +23,9 @@ from agents.checkpoints import SHIPPED, read
 from agents.policies.hierarchical import scripted
 from segmented_arm_env.multiagent import COORDINATOR
 
+pytestmark = pytest.mark.pins  # (numbers recorded on one machine: `make test` runs these again under
+# ATEN_CPU_CAPABILITY=default, another kernel path)
+
 DATA = Path(__file__).parent / "data" / "shipped_actions.npz"
 PREVIOUS = SHIPPED / "ik_step_dqn.pt"  # the previous shipped hierarchy: a DQN choosing steps toward IK
 SEEDS = (0, 1)

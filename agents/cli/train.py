@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 
 import torch
 
@@ -22,6 +23,7 @@ from ..train import marl as marl_recipes
 from ..train import subgoal_apg, subgoal_ppo, subgoal_rl
 from ..train import subgoals as subgoal_recipes
 from ..train.finetune import finetune_local
+from . import recipes
 
 
 def auto_threads() -> int:
@@ -39,13 +41,14 @@ def distributed(args) -> int:
     """This process's rank under ``torchrun`` (``WORLD_SIZE`` > 1; else 0), ``args`` set for rsl-rl's multi-GPU path:
     the device ``cuda:LOCAL_RANK``, the seed + rank (each process its own arms), ranks > 0 logging into
     ``{log_dir}/rank{RANK}`` (rsl-rl averages the gradients and keeps the weights equal; rank 0 evaluates and
-    ships). Only the rsl-rl recipes (local, mappo, ippo, flat and coordinator with ``--algo ppo``) run so."""
+    ships). Only the rsl-rl recipes (local, mappo, ippo, flat and ik-step-dqn with ``--algo ppo``) run so."""
     world, rank = int(os.getenv("WORLD_SIZE", "1")), int(os.getenv("RANK", "0"))
     if world <= 1:
         return 0
-    if not (args.what in ("local", "mappo", "ippo") or (args.what in ("flat", "coordinator") and args.algo == "ppo")):
+    if not (args.what in ("local", "mappo", "ippo")
+            or (args.what in ("flat", "ik-step-dqn") and getattr(args, "algo", None) == "ppo")):
         raise ValueError(f"torchrun (WORLD_SIZE={world}): only the rsl-rl PPO recipes run on several GPUs "
-                         f"(local, mappo, ippo, flat/coordinator --algo ppo), got {args.what!r}")
+                         f"(local, mappo, ippo, flat/ik-step-dqn --algo ppo), got {args.what!r}")
     if not str(args.device).startswith("cuda"):
         raise ValueError(f"--device: torchrun (WORLD_SIZE={world}) needs --device cuda (one GPU per process, NCCL), "
                          f"got {args.device!r}")
@@ -58,20 +61,14 @@ def distributed(args) -> int:
     return rank
 
 
-ALGOS = {"flat": ("ppo", "dqn"), "coordinator": ("dqn", "ppo"), "subgoals": ("td3", "ppo", "dqn", "apg"),
-         "local": ("ppo",), "mappo": ("ppo",), "ippo": ("ppo",)}  # (--algo each recipe takes; the first: default)
-
-
 def run(args) -> int:
-    if args.algo is not None and args.algo not in ALGOS.get(args.what, ()):
-        raise ValueError(f"--algo {args.algo}: expected one of {', '.join(ALGOS.get(args.what, ()))} for "
-                         f"{args.what}" if args.what in ALGOS else f"--algo: {args.what} takes none, got {args.algo}")
-    torch.set_num_threads(args.threads or auto_threads())
-    rank = distributed(args)
+    """Train the recipe ``args.what`` (``segarm train RECIPE``) with its config (:mod:`agents.cli.recipes`)."""
+    cfg = recipes.config(args)
+    torch.set_num_threads(cfg.threads or auto_threads())
+    rank = distributed(cfg)
     if rank:
-        args.ship = False
-    return {"coordinator": coordinator, "hierarchical": hierarchical, "flat": flat, "local": local,
-            "subgoals": subgoals, "mappo": marl, "ippo": marl}[args.what](args)
+        cfg.ship = False
+    return RUN[cfg.what](cfg)
 
 
 def finish(args, result: dict, checkpoint: str, kind: str | None = None, log_dir: str | None = None,
@@ -85,7 +82,7 @@ def finish(args, result: dict, checkpoint: str, kind: str | None = None, log_dir
     if curve is not None:
         result["learning_curve"] = [str(p) for p in curve]
     if ship_as is not None:
-        result["shipped"] = str(ship(checkpoint, ship_as))
+        result["shipped"] = str(ship(checkpoint, ship_as, " ".join(["segarm", *sys.argv[1:]])))
     print(json.dumps(result, indent=1))
     return 0
 
@@ -98,7 +95,7 @@ def _dqn_config(args, **extra) -> DQNConfig:
                      eps_schedule=args.eps_schedule, **extra)
 
 
-def local(args) -> int:
+def local(args: recipes.Local) -> int:
     log_dir = args.log_dir or "runs/local"
     iterations = 700 if args.iterations is None else args.iterations
     env_cfg, ppo = dict(args.env), dict(args.ppo)
@@ -130,7 +127,7 @@ def local(args) -> int:
                   ship_as="local" if args.ship else None)
 
 
-def subgoals(args) -> int:
+def goal_setter(args: recipes.GoalSetter) -> int:
     """The learned goal-setter: DAgger of the clearance IK teacher (--iterations rounds, from --start if given), then
     RL (--env-steps, 0: none): --algo td3 (default) or dqn (the branching head), ppo (the continuous head,
     on-policy, anchored to the imitation) or apg (the continuous head, analytic policy gradients)."""
@@ -179,7 +176,7 @@ def subgoals(args) -> int:
                   f"learned goal-setter ({head}), seed {args.seed}", ship_as="hierarchical" if args.ship else None)
 
 
-def coordinator(args) -> int:
+def ik_step_dqn(args: recipes.IKStepDQN) -> int:
     if args.algo == "ppo":  # the continuous variant
         log_dir = args.log_dir or f"runs/coordinator_ppo_n{args.num_segments}"
         result = coordinator_recipes.train_ppo(args.num_segments, args.num_envs or 128, args.iterations or 700,
@@ -190,12 +187,12 @@ def coordinator(args) -> int:
                                        resume=args.resume, agnostic=args.agnostic, subgoal_frame=args.subgoal_frame)
     return finish(args, result, result["checkpoint"], "hierarchical", log_dir,
                   ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
-                  f"DQN coordinator, {args.num_segments} segments, seed {args.seed}",
+                  f"IK-step DQN, {args.num_segments} segments, seed {args.seed}",
                   ship_as="hierarchical" if args.ship else None)
 
 
-def hierarchical(args) -> int:
-    """Phase 2a (DQN coordinator, local frozen; or --coordinator), then 2b (the local policy under its plans)."""
+def ik_step_finetune(args: recipes.IKStepFinetune) -> int:
+    """Phase 2a (the IK-step DQN, local frozen; or --coordinator), then 2b (the local policy under its plans)."""
     log_dir = args.log_dir or f"runs/hierarchical_n{args.num_segments}"
     result = {}
     coordinator = args.coordinator
@@ -214,7 +211,7 @@ def hierarchical(args) -> int:
                   ship_as="hierarchical" if args.ship else None)
 
 
-def flat(args) -> int:
+def flat(args: recipes.Flat) -> int:
     algo = args.algo or "ppo"
     log_dir = args.log_dir or f"runs/flat_{algo}_n{args.num_segments}"
     if algo == "ppo":
@@ -230,7 +227,7 @@ def flat(args) -> int:
                   ship_as="flat" if args.ship and algo == "ppo" else None)
 
 
-def marl(args) -> int:
+def marl(args: recipes.MAPPO) -> int:
     """MAPPO (centralised critic) or IPPO (each segment's own critic): one shared segment policy, global reward."""
     log_dir = args.log_dir or f"runs/{args.what}_n{args.num_segments}"
     result = marl_recipes.train(args.what, num_envs=args.num_envs or 512, num_segments=args.num_segments,
@@ -240,3 +237,7 @@ def marl(args) -> int:
                   ["/episode_success", "/distance_to_goal", "Train/mean_reward"],
                   f"{args.what.upper()}, {args.num_segments} segments, seed {args.seed}",
                   ship_as="marl" if args.ship else None)
+
+
+RUN = {"local": local, "goal-setter": goal_setter, "ik-step-dqn": ik_step_dqn, "ik-step-finetune": ik_step_finetune,
+       "flat": flat, "mappo": marl, "ippo": marl}  # (each recipe of agents.cli.recipes: the function that trains it)

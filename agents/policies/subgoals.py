@@ -217,7 +217,7 @@ def load_net(data: dict, source: str | Path) -> nn.Module:
     dqn_bins = data.get("head") == "dqn" and data.get("bins") != list(BINS)  # (the continuous head has none)
     if data.get("features") != FEATURES or dqn_bins or data.get("max_step") != MAX_STEP:
         raise ValueError(f"checkpoint {source}: a goal-setter of another version (features {data.get('features')}, "
-                         f"bins {data.get('bins')}); retrain it (segarm train subgoals)")
+                         f"bins {data.get('bins')}); retrain it (segarm train goal-setter)")
     net = build(data["head"], int(data["hidden"]))
     try:
         net.load_state_dict(data["state_dict"])
