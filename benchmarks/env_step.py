@@ -1,6 +1,6 @@
 """Per-step median of the parallel env vs the bare library call in the same run.
 
-    python benchmarks/env_step.py [--json] [--quick]
+    python benchmarks/run.py env_step [--json] [--quick]
 
 Kinematic backend: N in {1, 4, 16, 64}, against Pinocchio ``forwardKinematics + updateFramePlacements``.
 MuJoCo backend: N in {1, 4, 8}, against ``mujoco.mj_step(m, d, frame_skip)``. Record results in RESULTS.md.

@@ -1,6 +1,6 @@
 """A probe for the batched obstacle checks: the link-capsule clearances eager against ``torch.compile``d.
 
-    python benchmarks/geometry_compile.py [--arms 4096] [--links 24] [--obstacles 4] [--rounds 15]
+    python benchmarks/run.py geometry_compile [--arms 4096] [--links 24] [--obstacles 4] [--rounds 15]
 
 One CPU thread, float32, fixed shapes (the engine's per-step call); medians over rounds after a warm-up, and the
 compile time of the first call (inductor's C++ backend; cached on disk after the first run). The engine does not

@@ -1,6 +1,6 @@
 """Step cost with obstacles and joint failures against the free-space step, same process, alternating rounds.
 
-    python benchmarks/hazard_step.py [--segments 4] [--arms 4096] [--rounds 15] [--clock wall|thread] [--json]
+    python benchmarks/run.py hazard_step [--segments 4] [--arms 4096] [--rounds 15] [--clock wall|thread] [--json]
 
 Single env (``parallel_env``, kinematic): free space vs 4 random obstacles (``max_obstacles=4``), and vs 4 stuck
 joints. Batched (``LocalSegmentsVecEnv`` and ``FlatArmVecEnv``, B arms, one CPU thread): the same. Actions are

@@ -1,6 +1,6 @@
 """Step time of the rsl-rl views when some arms finish every step (their episodes end and restart).
 
-    python benchmarks/reset_cost.py [--arms 4096] [--segments 4] [--fractions 0 0.02 0.1] [--rounds 100]
+    python benchmarks/run.py reset_cost [--arms 4096] [--segments 4] [--fractions 0 0.02 0.1] [--rounds 100]
 
 A fraction of the arms is put one step before ``max_cycles`` before every step, so that the step resets them
 (as a policy that succeeds often does with ``terminate_on_success``). One CPU thread, medians over the rounds.

@@ -1,7 +1,7 @@
 """PPO training throughput of the local policy: the old rsl-rl update (5 epochs x 4 mini-batches) against the new
 default (``agents.train.local.LOCAL_PPO``), back to back in one process, and the bare engine step for the ratio.
 
-    python benchmarks/train_throughput.py [--arms 256] [--segments 4] [--iterations 4] [--rounds 3] [--threads 2]
+    python benchmarks/run.py train_throughput [--arms 256] [--segments 4] [--iterations 4] [--rounds 3] [--threads 2]
                                           [--engine-arms 4096] [--json]
 
 Both runners are built first (``segarm train local``'s env and networks, seed 0, no logs), warmed by one

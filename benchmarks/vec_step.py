@@ -1,6 +1,6 @@
 """Segment-steps/s of ``LocalSegmentsVecEnv.step`` (FK + obs + reward + resets) vs the batched FK alone.
 
-    python benchmarks/vec_step.py [--device cuda] [--json] [--arms 256 4096 16384] [--segments 4 16 64]
+    python benchmarks/run.py vec_step [--device cuda] [--json] [--arms 256 4096 16384] [--segments 4 16 64]
                                   [--train-iterations 10]
 
 One CPU thread (``torch.set_num_threads(1)``), medians over rounds; then the PPO training throughput of

@@ -1,6 +1,7 @@
 """The docs follow the code: the README's Python blocks and every script in examples/ run as they are (in a
-scratch folder), its option table lists every ``EnvConfig`` field, its segment-observation table follows
-``task.SEGMENT_FIELDS``, its prose stays a short guide, and no doc points outside the repository."""
+scratch folder), the reference's option table (docs/reference.md) lists every ``EnvConfig`` field, its observation
+and state tables follow the declarations in ``record``, the README stays a short guide, and no doc points outside
+the repository."""
 
 import dataclasses
 import os
@@ -16,10 +17,12 @@ from segmented_arm_env import record
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+REFERENCE = (ROOT / "docs" / "reference.md").read_text()  # the option, observation and CLI tables
 BLOCKS = re.findall(r"```python\n(.*?)```", README, flags=re.S)
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 DOCS = [ROOT / "README.md", ROOT / "benchmarks" / "RESULTS.md", *sorted((ROOT / "docs").glob("**/*.md"))]
 MAX_PROSE_WORDS = 1500
+MAX_WORDS = 2500  # in all, tables and code included (`wc -w README.md`)
 
 
 def _run(args: list[str], cwd: Path) -> None:
@@ -32,7 +35,7 @@ def _section(text: str, heading: str) -> str:
     """The body of the markdown section whose heading line is ``heading`` (up to the next heading of any level)."""
     lines = text.splitlines()
     start = next((i for i, line in enumerate(lines) if line.strip() == heading), None)
-    assert start is not None, f"README: no section {heading!r}"
+    assert start is not None, f"no section {heading!r}"
     body = []
     for line in lines[start + 1 :]:
         if line.startswith("#"):
@@ -81,19 +84,19 @@ def test_readme_blocks_use_public_api_only():
 
 
 def test_options_table_lists_every_config_field():
-    documented = _table_names(_section(README, "## Options"))
+    documented = _table_names(_section(REFERENCE, "## Options"))
     fields = [f.name for f in dataclasses.fields(segmented_arm_env.EnvConfig)]
     missing = [name for name in fields if name not in documented]
-    assert not missing, f"EnvConfig fields missing from the README's option table: {missing}"
+    assert not missing, f"EnvConfig fields missing from the option table of docs/reference.md: {missing}"
     stale = [name for name in documented if name not in fields]
-    assert not stale, f"README option table rows that are not EnvConfig fields: {stale}"
+    assert not stale, f"docs/reference.md option table rows that are not EnvConfig fields: {stale}"
     assert len(documented) == len(set(documented)), "an option is listed twice"
 
 
 def test_options_table_defaults_match_the_code():
     defaults = {f.name: f.default for f in dataclasses.fields(segmented_arm_env.EnvConfig)
                 if f.default is not dataclasses.MISSING}
-    for row in _table_rows(_section(README, "## Options")):
+    for row in _table_rows(_section(REFERENCE, "## Options")):
         name = row[0].strip("`")
         if name in defaults:
             assert row[1] == f"`{defaults[name]!r}`".replace("'", '"'), (name, row[1], defaults[name])
@@ -109,7 +112,7 @@ def _size(field) -> str:
 
 
 def test_segment_observation_table_is_the_declaration():
-    section = _section(README, "### Segment observation")
+    section = _section(REFERENCE, "### Segment observation")
     rows = _declared_rows(section)
     assert rows[:-3] == [(f.name, _size(f)) for f in record.SEGMENT], "segment fields as record.SEGMENT declares"
     (name, size), obstacle, health = rows[-3:]
@@ -123,8 +126,8 @@ def test_segment_observation_table_is_the_declaration():
     assert list(record.SEGMENT_FIELDS) == [f.name for f in record.SEGMENT]
 
 
-def test_coordinator_and_state_tables_are_the_declarations():
-    section = _section(README, "### Coordinator observation and `state()`")
+def test_goal_setter_and_state_tables_are_the_declarations():
+    section = _section(REFERENCE, "### Goal-setter observation (`coordinator_0`) and `state()`")
     tables = [[]]
     for line in section.splitlines():
         if line.strip().startswith("|"):
@@ -138,12 +141,18 @@ def test_coordinator_and_state_tables_are_the_declarations():
     assert state[-2:] == [("obstacle", f"{record.size(record.STATE_OBSTACLE, 1)} per slot"), ("health", "6N")]
     for n in (1, 4, 7):
         assert record.coordinator_obs_size(n) == 6 * n + 8 and record.state_size(n) == 12 * n + 4
-    assert "`6N + 8`" in README and "`12N + 4`" in README
+    for doc in (README, REFERENCE):
+        assert "`6N + 8`" in doc and "`12N + 4`" in doc
 
 
 def test_readme_prose_is_short():
     words = prose_words(README)
     assert words <= MAX_PROSE_WORDS, f"README prose is {words} words (limit {MAX_PROSE_WORDS}); move details out"
+
+
+def test_readme_is_short_in_all():
+    words = len(README.split())
+    assert words <= MAX_WORDS, f"README is {words} words in all (limit {MAX_WORDS}); move details to docs/"
 
 
 def test_quickstart_is_make_demo_then_make_test():

@@ -1,13 +1,14 @@
-"""Two more ways to improve the goal-setter by RL from its rewards alone, with no teacher (session 18; neither ships).
+"""Two more ways to improve the goal-setter by RL from its rewards alone, with no teacher (neither ships).
 
-    python benchmarks/goal_setter_search.py --method best-of-k --copies 8 --iterations 5 --out runs/search_k8
-    python benchmarks/goal_setter_search.py --method rollout --copies 8 --horizon 60 --iterations 3 --out runs/rollout
+    python benchmarks/studies/goal_setter_search.py --method best-of-k --copies 8 --iterations 5 --out runs/search_k8
+    python benchmarks/studies/goal_setter_search.py --method rollout --copies 8 --horizon 60 --iterations 3 \
+        --out runs/rollout
 
-Both start from a goal-setter checkpoint (default: the imitation of the blind IK teacher, made by session 16's
-``segarm train subgoals ... --blind-teacher`` command) over ``local_ppo_demo.pt``, and alternate search and
-regression onto what the search found (expert iteration), on 4 and 8 segments in free space, one sphere on the path
-(twice; a collision ends the episode) and four stuck joints (``--sizes``). The batched env is deterministic, so a
-copy of it (``copy.deepcopy``) replays the same episodes.
+Both start from a goal-setter checkpoint (default: the imitation of the blind IK teacher, made by the
+``segarm train goal-setter ... --blind-teacher`` command of docs/history.md) over ``local_ppo_demo.pt``, and
+alternate search and regression onto what the search found (expert iteration), on 4 and 8 segments in free space,
+one sphere on the path (twice; a collision ends the episode) and four stuck joints (``--sizes``). The batched env is
+deterministic, so a copy of it (``copy.deepcopy``) replays the same episodes.
 
 - ``best-of-k``: every arm plays one episode in ``--copies`` copies of the same env: the network's own sub-goals in
   the first, with Gaussian noise (per decision, and a bias fixed for the episode) in the others. Each arm's fastest
@@ -33,7 +34,7 @@ import time
 import torch
 
 from agents.algorithms.dqn import Ring
-from agents.checkpoints import actor, local_part
+from agents.checkpoints import actor, local_part, read
 from agents.policies import subgoals as sg
 from agents.train import subgoals as S
 
@@ -158,7 +159,7 @@ def main() -> None:
     base = args.seed if args.seed is not None else (100_000 if search else 200_000)
     check = args.check_every or (5 if search else 3)
     torch.set_num_threads(1)
-    data = torch.load(args.start, map_location="cpu", weights_only=False)
+    data = read(args.start)
     net = sg.load_net(data, args.start).train()
     policy = actor(local_part(args.local))[0]
     gen = torch.Generator().manual_seed(0)

@@ -1,6 +1,6 @@
 """How still the shipped local policy holds: every sub-goal held where its tip starts, for 100 steps.
 
-    python benchmarks/hold_drift.py [--segments 4 9] [--episodes 10]
+    python benchmarks/studies/hold_drift.py [--segments 4 9] [--episodes 10]
 
 The coordinator holds the initial tips, as world-frame points (``subgoal_frame="world"``) or each in its segment's
 base frame (``"base"``). Reported: the largest action of the first step (at zero error), the worst tip-to-sub-goal

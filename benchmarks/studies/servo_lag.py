@@ -1,6 +1,6 @@
 """How far the MuJoCo servos lag their commands, and what it costs the shipped hierarchy, per servo bandwidth.
 
-    python benchmarks/servo_lag.py [--segments 4 16] [--bandwidths 50 100 200] [--episodes 100] [--seed 1000]
+    python benchmarks/studies/servo_lag.py [--segments 4 16] [--bandwidths 50 100 200] [--episodes 100] [--seed 1000]
 
 The shipped learned hierarchy plays reach episodes on the MuJoCo backend with ``SegmentSpec(bandwidth=w)``. After
 every env step: the largest |measured - commanded| joint angle of each segment. Printed per (N, w): reach success,

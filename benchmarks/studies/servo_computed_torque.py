@@ -1,6 +1,7 @@
 """Why the hold task fails on MuJoCo, and a prototype servo that fixes it at N <= 4 (not shipped).
 
-    python benchmarks/servo_computed_torque.py [--bandwidth 200] [--episodes 40] [--tasks hold:4 hold:8 reach:16]
+    python benchmarks/studies/servo_computed_torque.py [--bandwidth 200] [--episodes 40]
+        [--tasks hold:4 hold:8 reach:16]
 
 First, one hold episode's first step (seed 1000, N = 4) on both backends with the same commands: how far each of the
 end segment's joints moved, against the command (the shipped PD servos, ``SegmentSpec.bandwidth``). Then the

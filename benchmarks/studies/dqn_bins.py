@@ -1,8 +1,9 @@
 """Does the DQN goal-setter's discrete action set limit it? The goal-setter's teacher acting through its
 displacements rounded to the nearest bin, beside the teacher itself, on the batched engine (same local policy).
 
-    python benchmarks/dqn_bins.py [--arms 64] [--seed 777] [--bins -0.25,-0.08,...] [--cases 4:free 8:obstacles ...]
-    python benchmarks/dqn_bins.py --losses [--fit-steps 1500]
+    python benchmarks/studies/dqn_bins.py [--arms 64] [--seed 777] [--bins -0.25,-0.08,...]
+        [--cases 4:free 8:obstacles ...]
+    python benchmarks/studies/dqn_bins.py --losses [--fit-steps 1500]
 
 ``--bins`` (m, per axis; default the package's ``agents.policies.subgoals.BINS``). Prints one success rate per case
 and mode (``teacher``: its continuous displacements; ``binned``: the nearest bin of each). ``--losses``: how

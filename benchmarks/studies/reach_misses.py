@@ -1,6 +1,6 @@
 """How a hierarchy misses reach goals: the closest its end effector came in each missed episode, and where it ended.
 
-    python benchmarks/reach_misses.py [CKPT] [--backend mujoco] [--num-segments 16] [--episodes 60]
+    python benchmarks/studies/reach_misses.py [CKPT] [--backend mujoco] [--num-segments 16] [--episodes 60]
         [--max-cycles 200] [--seed 1000]
 
 PettingZoo env, one episode per seed from ``--seed`` on, the hierarchical controller acting for every agent

@@ -2,7 +2,7 @@
 run (alternating rounds; actions drawn beforehand; steps per second).
 
     pip install gymnasium-robotics   # in a venv beside this package (it is not a dependency)
-    python benchmarks/peers.py [--rounds 15] [--steps 300]
+    python benchmarks/studies/peers.py [--rounds 15] [--steps 300]
 
 Ours: the default config (kinematic backend) and MuJoCo, N = 4 and 8; theirs: ManySegmentSwimmer ``4x1`` and
 ``8x1`` (one joint per agent, MuJoCo physics). An episode that ends is reset outside the timed steps' count.

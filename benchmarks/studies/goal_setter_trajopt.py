@@ -1,6 +1,9 @@
 """Is the goal-setter's plateau the reward landscape or the network? Per-episode trajectory optimisation, then its fit.
 
-    python benchmarks/goal_setter_trajopt.py --checkpoint agents/shipped/hierarchical_apg.pt
+    python benchmarks/studies/goal_setter_trajopt.py --checkpoint CKPT
+
+``CKPT``: a goal-setter checkpoint (the finding in docs/history.md used the APG goal-setter trained from the
+blind teacher's imitation, whose commands are there).
 
 On the batched episodes of ``--seeds`` (``--arms`` each, ``--segments``, one sphere on the path), and of one free-space
 set, every arm gets its own offsets to the goal-setter's pre-``tanh`` sub-goal outputs, one per env step, optimised
@@ -58,7 +61,7 @@ def optimise(env: S.SubgoalEnv, net, steps: int, lr: float, cfg: A.APGConfig) ->
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--checkpoint", default="agents/shipped/hierarchical_apg.pt")
+    p.add_argument("--checkpoint", required=True, help="a goal-setter checkpoint")
     p.add_argument("--segments", type=int, default=4)
     p.add_argument("--arms", type=int, default=256)
     p.add_argument("--seeds", type=int, nargs="+", default=[101, 102])

@@ -1,6 +1,6 @@
 """How often random obstacles can be placed, and how many sit on the path, on the batched engine.
 
-    python benchmarks/placement.py [--arms 4096] [--seed 2]
+    python benchmarks/studies/placement.py [--arms 4096] [--seed 2]
 
 For N in {4, 8, 16}, 1 and 3 obstacles, both placements: the fraction of obstacle slots filled (a placement keeps
 clear of the start pose, the base and the goal; none valid leaves the slot empty) and, for ``"path"``, the fraction

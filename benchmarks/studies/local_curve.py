@@ -1,8 +1,8 @@
 """Learning curves of local-policy runs on the real protocols: every K-th checkpoint of each run directory evaluated
 with ``--task local`` and ``--task hold`` (PettingZoo env, the protocols of ``segarm evaluate``).
 
-    python benchmarks/local_curve.py RUN_DIR [RUN_DIR ...] [--labels A B] [--every 50] [--num-segments 8]
-        [--episodes 200] [--seed 777] [--reference default agents/shipped/local_rl.pt] [--out benchmarks/NAME]
+    python benchmarks/studies/local_curve.py RUN_DIR [RUN_DIR ...] [--labels A B] [--every 50] [--num-segments 8]
+        [--episodes 200] [--seed 777] [--reference default CKPT ...] [--out benchmarks/NAME]
 
 Writes ``OUT.csv`` (run, iteration, local, hold) and ``OUT.png`` (the two curves per run, the references' scores
 as dashed lines, the issue's targets 97 / 95% dotted).
@@ -39,7 +39,7 @@ if __name__ == "__main__":
     p.add_argument("--num-segments", type=int, default=8)
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=777)
-    p.add_argument("--reference", nargs="*", default=["default", "agents/shipped/local_rl.pt"])
+    p.add_argument("--reference", nargs="*", default=["default"])
     p.add_argument("--out", default="benchmarks/local_curve")
     args = p.parse_args()
     torch.set_num_threads(1)

@@ -1,7 +1,7 @@
 """The references on obstacles and joint failures: the shipped hierarchy and the scripted IK reference as they are
 (blind to obstacles and failures) and the obstacle-aware scripted reference, on the same held-out episodes.
 
-    python benchmarks/hazard_references.py [--segments 4 8 16] [--episodes 500] [--seed 5000] [--out DIR]
+    python benchmarks/studies/hazard_references.py [--segments 4 8 16] [--episodes 500] [--seed 5000] [--out DIR]
         [--controllers default scripted avoid]
 
 Each row is ``segarm evaluate {default,scripted,avoid} --task obstacles --num-obstacles K`` or ``--task failures
@@ -53,7 +53,7 @@ if __name__ == "__main__":
         [[r["num_segments"], r["task"], r.get("num_obstacles", r.get("joint_failures")), r["controller"],
           f"{100 * r['success_rate']:.1f}%", "" if r["collision_rate"] == "" else f"{100 * r['collision_rate']:.1f}%",
           r["episodes"]] for r in rows])
-    command = (f"python benchmarks/hazard_references.py --segments {' '.join(map(str, args.segments))} "
+    command = (f"python benchmarks/studies/hazard_references.py --segments {' '.join(map(str, args.segments))} "
                f"--episodes {args.episodes} --seed {args.seed}"
                + ("" if args.controllers == list(CONTROLLERS) else f" --controllers {' '.join(args.controllers)}"))
     (out / "hazards.md").write_text(f"{command}\n\n{table}\n")

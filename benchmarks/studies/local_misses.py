@@ -1,6 +1,6 @@
 """Where a local policy misses its sub-goals, and what its joints are doing there.
 
-    python benchmarks/local_misses.py CKPT [CKPT ...] [--arms 512] [--num-segments 8] [--seed 777]
+    python benchmarks/studies/local_misses.py CKPT [CKPT ...] [--arms 512] [--num-segments 8] [--seed 777]
 
 The local protocol's logic on the batched engine: every segment of ``--arms`` arms gets one random sub-goal in its
 base frame from the reset pose and has 40 steps to come within 0.05 m of it. For the missed ones: how far the

@@ -1,7 +1,7 @@
 """The env step and the batched step of this code against an earlier commit's, in one process (alternating
 rounds, so that the shared machine's drifts hit both alike).
 
-    python benchmarks/ab_versions.py [--rev d30121c] [--rounds 21] [--clock {wall,cpu}]
+    python benchmarks/studies/ab_versions.py [--rev d30121c] [--rounds 21] [--clock {wall,cpu}]
 
 The earlier ``segmented_arm_env`` is extracted with ``git archive`` into a scratch folder and imported under
 another name (its modules import each other relatively). Reported: per-step medians (us for ``parallel_env``,
@@ -27,7 +27,7 @@ from segmented_arm_env.bench import paired_medians
 
 def load_old(rev: str):
     root = Path(tempfile.mkdtemp(prefix="sae_old_"))
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     archive = subprocess.run(["git", "-C", str(repo), "archive", rev, "segmented_arm_env"], capture_output=True,
                              check=True).stdout
     subprocess.run(["tar", "-x", "-C", str(root)], input=archive, check=True)
