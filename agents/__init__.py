@@ -37,7 +37,7 @@ def load(checkpoint: str = "default", kind: str = "local", num_segments: int = 4
         return load_hierarchical(checkpoint, num_segments, device, **options)
     if kind == "flat":
         return FlatController(checkpoint, num_segments, device)
-    if kind == "marl":  # (imported here: it builds on the goal-setter's features, agents.policies.subgoals)
+    if kind == "marl":  # (imported here: it builds on the goal-setter's features, agents.policies.goal_setter)
         from .policies.marl import MarlController
 
         return MarlController(checkpoint, num_segments, device)

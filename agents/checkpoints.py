@@ -17,7 +17,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
-from segmented_arm_env import record
+from segmented_arm_env.engine import record
 
 from . import registry
 from .registry import SHIPPED  # noqa: F401 (re-exported: the shipped folder)

@@ -13,8 +13,8 @@ import time
 import numpy as np
 import torch
 
-from segmented_arm_env import geometry
 from segmented_arm_env.bench import paired_medians
+from segmented_arm_env.robot import geometry
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -24,7 +24,7 @@ import time
 import torch
 
 from agents.train.local import LEGACY_PPO, LOCAL_PPO, make_runner
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
 CONFIGS = {"old (5 epochs x 4 mini-batches)": LEGACY_PPO, "new (LOCAL_PPO)": LOCAL_PPO}
 

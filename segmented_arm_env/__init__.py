@@ -17,10 +17,10 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from .config import EnvConfig, default_config, make_config
-from .flat_env import SegmentedArmReachEnv
-from .kinematics import ArmKinematics
-from .multiagent import COORDINATOR, SegmentedArmParallelEnv
-from .spec import ArmSpec, SegmentSpec
+from .robot.kinematics import ArmKinematics
+from .robot.spec import ArmSpec, SegmentSpec
+from .views.flat_env import SegmentedArmReachEnv
+from .views.multiagent import COORDINATOR, SegmentedArmParallelEnv
 
 __version__ = "0.1.0"
 
@@ -43,14 +43,14 @@ def env(**cfg) -> OrderEnforcingWrapper:
 def __getattr__(name: str):
     """The torch/rsl-rl views load on first use, so the single envs do not import torch."""
     if name in ("LocalSegmentsVecEnv", "FlatArmVecEnv"):
-        from . import vec_env
+        from .views import vec_env
 
         return getattr(vec_env, name)
     raise AttributeError(f"module 'segmented_arm_env' has no attribute {name!r}")
 
 
 if "SegmentedArmReach-v0" not in gymnasium.registry:
-    gymnasium.register(id="SegmentedArmReach-v0", entry_point="segmented_arm_env.flat_env:SegmentedArmReachEnv",
+    gymnasium.register(id="SegmentedArmReach-v0", entry_point="segmented_arm_env.views.flat_env:SegmentedArmReachEnv",
                        max_episode_steps=None)
 
 __all__ = [

@@ -16,8 +16,8 @@ import pinocchio as pin
 import torch
 
 import segmented_arm_env as sae
-from segmented_arm_env.models import build_mujoco
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+from segmented_arm_env.robot.models import build_mujoco
+from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
 
 def paired_medians(fns: list[Callable[[], object]], rounds: int, calls: int = 1, warmup: bool = False,

@@ -5,7 +5,7 @@ import pytest
 
 import segmented_arm_env as sae
 from segmented_arm_env import ArmSpec, SegmentSpec
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 
 def zero_actions(env):
@@ -120,7 +120,7 @@ def test_every_joint_tracks_a_step_critically_damped(bandwidth):
     """With ``bandwidth`` every joint, at the base of the arm or at its end, follows a held target like a critically
     damped joint of that bandwidth (plus the joint's own damping): overshoot under 5%, within 5% of the target after
     10 / bandwidth seconds."""
-    from segmented_arm_env.backends import MujocoBackend
+    from segmented_arm_env.engine.backends import MujocoBackend
 
     arm = ArmSpec(num_segments=4, segment=SegmentSpec(bandwidth=bandwidth))
     for joint in (0, 23):  # the base joint carries the whole arm (~300x the inertia of the last one)
@@ -136,7 +136,7 @@ def test_every_joint_tracks_a_step_critically_damped(bandwidth):
 def test_one_gain_for_every_joint_underdamps_the_base():
     """The fixed gains (bandwidth=None) of the default kp, kv: the base joint of 4 segments overshoots (why the
     default scales the gains with the carried inertia)."""
-    from segmented_arm_env.backends import MujocoBackend
+    from segmented_arm_env.engine.backends import MujocoBackend
 
     backend = MujocoBackend(ArmSpec(num_segments=4, segment=SegmentSpec(bandwidth=None)), frame_skip=10)
     backend.reset(np.zeros((1, 4, 6)))

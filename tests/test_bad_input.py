@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import segmented_arm_env as sae
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 
 def snapshot(env):

@@ -18,18 +18,21 @@ from agents.evaluation import evaluate_batched
 from agents.experiments import paper
 from agents.policies.flat import action_table
 from agents.train import flat
-from agents.train.coordinator import train
 from agents.train.finetune import finetune_local
+from agents.train.ik_step_dqn import train
 
 TINY = DQNConfig(num_arms=8, env_steps=40, learning_starts=16, batch_size=16, target_update=10, eps_decay=20)
 
 
 def test_flat_ppo_smoke(tmp_path):
-    result = flat.train(num_envs=16, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path))
+    result = flat.train(num_envs=64, num_segments=2, iterations=20, seed=0, log_dir=str(tmp_path))
     data = load_checkpoint(result["checkpoint"], "flat")
     assert data["infos"]["kind"] == "flat" and data["infos"]["num_actions"] == 12
-    ev = evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
-    assert ev["episodes"] == 8 and 0.0 <= ev["success_rate"] <= 1.0 and math.isfinite(ev["mean_final_error"])
+    start = flat.train(num_envs=64, num_segments=2, iterations=0, seed=0, log_dir=str(tmp_path / "start"))
+    ev, untrained = (evaluate_batched(r["checkpoint"], num_arms=32, seed=1) for r in (result, start))
+    # it learns: the final error falls below the untrained start's (0.68-0.79 of it measured over train seeds 0-4;
+    # holding still ends 1.96 away)
+    assert ev["episodes"] == 32 and ev["mean_final_error"] < 0.9 * untrained["mean_final_error"]
 
 
 def _flat_obs_of(env) -> np.ndarray:
@@ -78,10 +81,14 @@ def test_flat_dqn_action_table_and_smoke(tmp_path):
     table = action_table(2)
     assert table.shape == (25, 12) and torch.all(table[0] == 0)
     assert torch.all(table.abs().sum(-1)[1:] == 1) and table[1, 0] == 1 and table[2, 0] == -1
-    result = flat.train_dqn(2, seed=0, config=TINY, log_dir=str(tmp_path), progress=False)
+    small = {"num_arms": 16, "learning_starts": 16, "batch_size": 64, "target_update": 50, "eps_decay": 200}
+    result = flat.train_dqn(2, seed=0, config=DQNConfig(env_steps=400, **small), log_dir=str(tmp_path), progress=False)
     assert math.isfinite(result["final_loss"])
-    ev = evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
-    assert ev["episodes"] == 8 and 0.0 <= ev["success_rate"] <= 1.0
+    start = flat.train_dqn(2, seed=0, config=DQNConfig(env_steps=0, **small), log_dir=str(tmp_path / "start"),
+                           progress=False)
+    ev, untrained = (evaluate_batched(r["checkpoint"], num_arms=32, seed=1) for r in (result, start))
+    # it learns: 0.55-0.60 of the untrained start's final error measured over train seeds 0-3
+    assert ev["episodes"] == 32 and ev["mean_final_error"] < 0.8 * untrained["mean_final_error"]
 
 
 def test_phase_2b_finetunes_the_local_policy(tmp_path):
@@ -106,11 +113,11 @@ def test_phase_2b_on_several_arm_sizes_at_once(tmp_path):
 
 
 def test_continuous_coordinator_smoke(tmp_path):
-    from agents.policies.coordinators import step_size
-    from agents.train.coordinator import CoordinatorVecEnv, train_ppo
+    from agents.policies.ik_step import step_size
+    from agents.train.ik_step_dqn import IKStepVecEnv, train_ppo
 
     assert step_size(torch.tensor([-1.0, 1.0])).tolist() == pytest.approx([0.05, 0.05 * 2**7])
-    env = CoordinatorVecEnv(4, num_segments=2, subgoal_period=3, max_cycles=8)
+    env = IKStepVecEnv(4, num_segments=2, subgoal_period=3, max_cycles=8)
     obs = env.get_observations()["policy"]
     assert obs.shape == (4, 10) and torch.all(obs[:, -1] == 1)  # every arm decides at reset
     for _ in range(9):
@@ -118,15 +125,21 @@ def test_continuous_coordinator_smoke(tmp_path):
     assert torch.isfinite(rewards).all() and "time_outs" in extras
     result = train_ppo(2, num_envs=8, iterations=2, log_dir=str(tmp_path))
     ev = evaluate_batched(result["checkpoint"], num_arms=8, seed=1)
-    assert ev["coordinator"] == "ppo" and 0.0 <= ev["success_rate"] <= 1.0
+    # over the IK planner and the shipped local policy, any step size reaches: 8 / 8 measured, trained or untrained
+    assert ev["coordinator"] == "ppo" and ev["success_rate"] >= 0.75
 
 
-def test_paper_experiment_smoke(tmp_path):
+@pytest.mark.parametrize("equal_wall", [False, pytest.param(True, marks=pytest.mark.slow)])  # (True: 45-155 s)
+def test_paper_experiment_smoke(tmp_path, equal_wall):
     rows = paper.run(segments=(2,), seeds=(0,), arm_steps=8000, out=tmp_path, count_pretraining=False,
-                     eval_arms=8, progress=False, equal_wall=True)
-    walls = {m + paper.WALL for m in paper.METHODS if m != "hierarchical"}
+                     eval_arms=8, progress=False, equal_wall=equal_wall)
+    walls = {m + paper.WALL for m in paper.METHODS if m != "hierarchical"} if equal_wall else set()
     assert {r["method"] for r in rows} == set(paper.METHODS) | walls
-    assert all(r["arm_steps"] == 8000 and 0.0 <= r["success_rate"] <= 1.0 for r in rows if r["method"] not in walls)
+    assert all(r["arm_steps"] == 8000 for r in rows if r["method"] not in walls)
+    # at equal arm-steps the hierarchy (over the shipped local policy) reaches, the others not yet: 8 / 8 against
+    # 0 / 8 each measured (at equal wall-clock time, at most 1 / 8)
+    success = {r["method"]: r["success_rate"] for r in rows}
+    assert success["hierarchical"] >= 0.75 > max(success[m] for m in paper.METHODS if m != "hierarchical"), success
     for name in ("paper.csv", "paper_curves.csv", "paper_reward.csv", "fig5_success.png", "fig6_reward.png",
                  "table1.md"):
         assert (tmp_path / name).stat().st_size > 0

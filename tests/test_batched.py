@@ -6,8 +6,8 @@ import torch
 
 import segmented_arm_env as sae
 from segmented_arm_env import ArmKinematics, ArmSpec, SegmentSpec
-from segmented_arm_env.torch_kinematics import TorchArmFK
-from segmented_arm_env.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv, TorchArm
+from segmented_arm_env.robot.torch_kinematics import TorchArmFK
+from segmented_arm_env.views.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv, TorchArm
 
 SPECS = [ArmSpec(num_segments=1), ArmSpec(num_segments=4), ArmSpec(num_segments=7),
          ArmSpec(num_segments=3, segment=SegmentSpec(axes=("z", "y", "x", (0, 1, 1), "y", "z"), length=2.0))]

@@ -46,7 +46,8 @@ def test_demo_writes_gif(tmp_path, capsys, controller):
     assert main(["demo", "--controller", controller, "--episodes", "2", "--gif", str(gif)]) == 0
     out = capsys.readouterr().out
     result = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
-    assert result["episodes"] == 2 and result["num_segments"] == 4 and 0.0 <= result["success_rate"] <= 1.0
+    assert result["episodes"] == 2 and result["num_segments"] == 4
+    assert result["success_rate"] >= 0.5, result  # both reach both goals (in 23 and 17.5 steps on average) measured
     assert gif.stat().st_size > 1000
 
 
@@ -60,7 +61,8 @@ def test_render_writes_a_video(tmp_path, capsys, checkpoint, backend, suffix):
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     frames = iio.imread(out)  # (frames, height, width, 3)
     assert result["frames"] == result["steps"] + 1 == len(frames) and frames.shape[1:3] == (64, 96)
-    assert result["num_segments"] == 3 and result["backend"] == backend and isinstance(result["success"], bool)
+    assert result["num_segments"] == 3 and result["backend"] == backend
+    assert result["success"] is True, result  # (reached in 32 and 20 steps measured)
 
 
 def test_bench_json(capsys, tmp_path):

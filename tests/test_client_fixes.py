@@ -82,7 +82,7 @@ def test_segments_only_envs_have_homogeneous_agents(source):
 
 def test_ik_source_hands_out_the_oracle_plan_and_a_dls_arm_reaches_the_goal():
     from agents.experts.ik import DLSSegmentController
-    from segmented_arm_env import oracle
+    from segmented_arm_env.engine import oracle
 
     env = sae.parallel_env(num_segments=3, subgoal_source="ik")
     kin = sae.ArmKinematics(env.cfg.arm)

@@ -6,12 +6,12 @@ import pytest
 import torch
 
 from agents.evaluation.batched import evaluate_batched, reach_rollout
-from agents.experts.fabrik import GeometricCoordinator
-from agents.train import subgoals as recipe
+from agents.experts.fabrik import GeometricGoalSetter
+from agents.train import goal_setter_dagger as recipe
 from segmented_arm_env.config import make_config
-from segmented_arm_env.decision_env import DecisionVecEnv
-from segmented_arm_env.observations import ArmFields
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+from segmented_arm_env.engine.observations import ArmFields
+from segmented_arm_env.views.decision_env import DecisionVecEnv
+from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
 pytestmark = pytest.mark.pins  # (numbers recorded on one machine: `make test` runs these again under
 # ATEN_CPU_CAPABILITY=default, another kernel path)
@@ -63,20 +63,20 @@ def test_seeded_rollouts_match_the_engine_loops_they_replaced():
     """Recorded from the loops that drove the engine directly (before the view): same seed, same numbers."""
     arm = make_config(num_segments=3).arm
     policy = recipe.actor(recipe.local_part(CLONE_LOCAL))[0]
-    fabrik = reach_rollout(GeometricCoordinator(arm), policy, 3, num_arms=8, seed=2, subgoal_frame="world",
+    fabrik = reach_rollout(GeometricGoalSetter(arm), policy, 3, num_arms=8, seed=2, subgoal_frame="world",
                            max_cycles=60)
     assert fabrik["success_rate"] == 0.75 and fabrik["mean_steps"] == 30.0
     assert fabrik["mean_final_error"] == pytest.approx(0.2377421111, abs=1e-5)  # (float32 over 60 closed-loop steps)
-    # (the shipped goal-setter: checked against the engine loop with the session-8 network, 32.625 steps and
-    # 0.0337079875 m; re-recorded through the view for each network shipped since, session 11 the last)
+    # (the shipped goal-setter: checked against the engine loop with the first learned network, 32.625 steps
+    # and 0.0337079875 m; re-recorded through the view for each network shipped since, the clone-local one the last)
     learned = evaluate_batched(CLONE_LOCAL, num_arms=8, seed=1, num_segments=3)
     assert learned["success_rate"] == 1.0 and learned["mean_steps"] == 30.125
     assert learned["mean_final_error"] == pytest.approx(0.0358192436, abs=1e-5)
 
 
 def test_seeded_goal_setter_dagger_matches_the_engine_loop_it_replaced():
-    """A short seeded DAgger run of the goal-setter: recorded when SubgoalEnv drove the engine in its own loop (the
-    teacher is again that of the recording, avoid.TEACHER: session 10's reference changes are off for it)."""
+    """A short seeded DAgger run of the goal-setter: recorded when GoalSetterEnv drove the engine in its own loop (the
+    teacher is again that of the recording, avoid.TEACHER: the later reference changes are off for it)."""
     config = recipe.ImitationConfig(rounds=2, steps=12, num_arms=8, sizes=(3,), updates=3, batch=16, teacher_rounds=2,
                                     teacher_influence=0.5)  # (the teacher's influence when it was recorded)
     torch.manual_seed(0)

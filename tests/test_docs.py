@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import segmented_arm_env
-from segmented_arm_env import record
+from segmented_arm_env.engine import record
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

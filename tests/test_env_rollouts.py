@@ -37,7 +37,7 @@ PARALLEL = {
     "random_subgoals": {"subgoal_source": "random", "reward_mode": "progress", "subgoal_hold": 2,
                         "subgoal_timeout": 7, "action_penalty": 0.1, "hold_penalty": 0.2},
     "absolute_short": {"action_mode": "absolute", "max_cycles": 15, "terminate_on_success": False},
-    # (recorded at the servo bandwidth of then, 50 rad/s; the default is 200 since session 16)
+    # (recorded at the servo bandwidth of then, 50 rad/s; the default is 200 since 2026-12)
     "mujoco_n2": {"num_segments": 2, "backend": "mujoco", "frame_skip": 4,
                   "arm": sae.ArmSpec(num_segments=2, segment=sae.SegmentSpec(bandwidth=50.0))},
 }

@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import segmented_arm_env as sae
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 
 def test_check_env_with_every_render_mode(monkeypatch):

@@ -8,9 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from segmented_arm_env.geometry import link_floor_clearance, link_link_clearance, link_obstacle_clearance, link_pairs
-from segmented_arm_env.models import build_mjspec
-from segmented_arm_env.spec import NUM_JOINTS, ArmSpec
+from segmented_arm_env.robot.geometry import (
+    link_floor_clearance,
+    link_link_clearance,
+    link_obstacle_clearance,
+    link_pairs,
+)
+from segmented_arm_env.robot.models import build_mjspec
+from segmented_arm_env.robot.spec import NUM_JOINTS, ArmSpec
 
 R = 0.03  # the default link radius (SegmentSpec.radius)
 DISTMAX = 100.0  # far above any distance here, so mj_geomDistance never caps

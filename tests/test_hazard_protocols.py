@@ -13,9 +13,9 @@ from agents.cli import main
 from agents.evaluation.protocols import TEACHERS, hazard_reach, reach_controller
 from agents.evaluation.rollout import evaluate
 from agents.experts import avoid
+from agents.policies.goal_setter import MAX_STEP
 from agents.policies.hierarchical import avoiding
-from agents.policies.subgoals import MAX_STEP
-from segmented_arm_env import oracle
+from segmented_arm_env.engine import oracle
 
 
 def _json(capsys, argv: list[str]) -> dict:
@@ -33,9 +33,11 @@ def test_evaluate_obstacles_and_failures_json(capsys):
     assert out["task"] == "failures" and out["joint_failures"] == 2 and "collision_rate" not in out
 
 
-def test_demo_with_an_obstacle(tmp_path, capsys):
+@pytest.mark.parametrize("episodes, seed", [(1, 1), pytest.param(2, 0, marks=pytest.mark.slow)])  # (seed 0: 200 steps)
+def test_demo_with_an_obstacle(tmp_path, capsys, episodes, seed):
     gif = tmp_path / "d.gif"
-    assert main(["demo", "--num-obstacles", "1", "--episodes", "2", "--num-segments", "2", "--gif", str(gif)]) == 0
+    assert main(["demo", "--num-obstacles", "1", "--episodes", str(episodes), "--seed", str(seed), "--num-segments",
+                 "2", "--gif", str(gif)]) == 0
     out = capsys.readouterr().out
     assert "obstacle(s) in the way" in out and '"collision_rate"' in out and gif.stat().st_size > 0
 
@@ -124,7 +126,7 @@ def test_the_avoid_segments_track_the_planned_angles():
 def test_the_avoid_coordinator_relaxes_its_influence_when_stalled():
     env = sae.parallel_env(num_segments=2, num_obstacles=1)
     obs, _ = env.reset(seed=3)
-    coordinator = avoid.ClearanceCoordinator(env, patience=3)
+    coordinator = avoid.ClearanceGoalSetter(env, patience=3)
     start = coordinator.influence
     for _ in range(4):  # the env does not move: no plan brings the end effector nearer
         coordinator.plan(None, obs[sae.COORDINATOR])
@@ -141,7 +143,7 @@ def test_the_goal_setters_teacher_plays_over_the_local_policy():
     env.reset(seed=5)
     make, _, info = reach_controller("teacher", 3)
     coordinator = make(env).coordinator
-    assert isinstance(coordinator, avoid.TeacherCoordinator) and info["controller"] == "teacher"
+    assert isinstance(coordinator, avoid.TeacherGoalSetter) and info["controller"] == "teacher"
     kin = coordinator.planner.kin
     world, base = coordinator.plan(None, None)
     now = oracle.targets(kin, env.joint_angles)[1]

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import agents
-import agents.policies.subgoals
+import agents.policies.goal_setter
 import segmented_arm_env as sae
 from agents.algorithms.dqn import DQNConfig, epsilon
 from agents.checkpoints import SHIPPED, load_checkpoint, read
@@ -16,12 +16,12 @@ from agents.cli import main
 from agents.experiments import extend
 from agents.experts.fabrik import fabrik, span_range, waypoint
 from agents.experts.ik import IKPlanner
-from agents.policies.coordinators import STEPS, DQNCoordinator
-from agents.policies.subgoals import LearnedCoordinator
-from agents.train.coordinator import train
-from segmented_arm_env.decision_env import DecisionVecEnv
-from segmented_arm_env.multiagent import COORDINATOR
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+from agents.policies.goal_setter import LearnedGoalSetter
+from agents.policies.ik_step import STEPS, IKStepDQN
+from agents.train.ik_step_dqn import train
+from segmented_arm_env.views.decision_env import DecisionVecEnv
+from segmented_arm_env.views.multiagent import COORDINATOR
+from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
 PREVIOUS_IK_DQN = SHIPPED / "ik_step_dqn.pt"
 
@@ -35,14 +35,16 @@ def coordinator_checkpoint(tmp_path_factory):
 
 def test_dqn_smoke_training_round_trip(coordinator_checkpoint, tmp_path):
     result = coordinator_checkpoint
-    assert math.isfinite(result["final_loss"]) and result["episodes"] >= 0
+    # even while exploring, the steps toward IK plans reach: 6-15 episodes ended in 40 steps, all of them successes,
+    # measured (seeds 0-3)
+    assert math.isfinite(result["final_loss"]) and result["episodes"] >= 3 and result["train_success_last_200"] >= 0.6
     data = load_checkpoint(result["checkpoint"], "coordinator")
     assert data["env_steps"] == TINY.env_steps and data["num_segments"] == 2
     assert data["steps_table"] == list(STEPS)
     again = train(2, "default", seed=0, config=TINY, log_dir=str(tmp_path), resume=result["checkpoint"],
                   progress=False)
     assert load_checkpoint(again["checkpoint"], "coordinator")["env_steps"] == 2 * TINY.env_steps
-    coord = DQNCoordinator(result["checkpoint"])
+    coord = IKStepDQN(result["checkpoint"])
     tips, goal = torch.zeros(3, 2, 3), torch.ones(3, 3)
     assert coord.act(tips, goal, 2.0).shape == (3,)
     with pytest.raises(ValueError, match="num_segments"):
@@ -147,7 +149,7 @@ def test_train_subgoals_with_no_training_pairs_the_goal_setter_with_another_loca
     ref = load_checkpoint(rl)["actor_state_dict"]
     assert all(torch.equal(new["local"]["actor_state_dict"][k], v) for k, v in ref.items())
     with pytest.raises(ValueError, match="not a learned goal-setter"):
-        agents.policies.subgoals.with_local(PREVIOUS_IK_DQN, rl, tmp_path / "x")
+        agents.policies.goal_setter.with_local(PREVIOUS_IK_DQN, rl, tmp_path / "x")
 
 
 def test_ik_planner_steps_toward_the_solution():
@@ -166,7 +168,7 @@ def test_ik_planner_steps_toward_the_solution():
 
 def test_fabrik_keeps_spans_and_reaches_reachable_targets():
     lo, hi = span_range(sae.ArmSpec())
-    assert 0 < lo < hi <= 1.0
+    assert (lo, hi) == pytest.approx((0.437, 0.937), abs=0.01)  # (a 1 m segment: 0.4374, 0.9371 measured)
     tips = torch.tensor([[[0.0, 0.0, 0.9], [0.0, 0.0, 1.8], [0.0, 0.0, 2.7]]])
     target = torch.tensor([[1.0, 0.5, 1.5]])
     plan = fabrik(tips, target, lo, hi, iters=20)
@@ -299,7 +301,7 @@ def test_coordinator_of_another_action_table_is_refused(coordinator_checkpoint, 
     path = tmp_path / "old.pt"
     torch.save(data, path)
     with pytest.raises(ValueError, match="retrain"):
-        DQNCoordinator(path, 2)
+        IKStepDQN(path, 2)
 
 
 def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeypatch, capsys):
@@ -323,13 +325,13 @@ def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeyp
     assert not agents.load("default", kind="hierarchical", num_segments=2).coordinator.agnostic  # the new one
     for n in (1, 3, 4):  # every other N: the goal-setter for any N, untouched
         assert isinstance(agents.load("default", kind="hierarchical", num_segments=n).coordinator,
-                          LearnedCoordinator)
+                          LearnedGoalSetter)
     assert main(["train", "coordinator", "--agnostic", "--num-segments", "2", "--num-envs", "8", "--env-steps", "40",
                  "--log-dir", str(tmp_path / "c"), "--threads", "1", "--ship"]) == 0
     assert (shipped / "goal_setter_dagger.pt").read_bytes() == before
     assert agents.load("default", kind="hierarchical", num_segments=3).coordinator.agnostic
     assert isinstance(agents.load("goal-setter-dagger", kind="hierarchical", num_segments=3).coordinator,
-                      LearnedCoordinator)  # (the former default, by its name)
+                      LearnedGoalSetter)  # (the former default, by its name)
     records = {r["name"]: r for r in registry.records()}
     assert records["shipped-hierarchical"]["default"] and not records["goal-setter-dagger"]["default"]
     for name in ("shipped-hierarchical", "shipped-hierarchical-n2"):
@@ -353,7 +355,7 @@ def test_coordinator_fields_name_the_env_observation():
 def test_the_dqn_coordinator_trains_through_a_vecenv_view():
     from rsl_rl.env import VecEnv
 
-    from agents.train.coordinator import PlanVecEnv
+    from agents.train.ik_step_dqn import PlanVecEnv
 
     env = PlanVecEnv(6, num_segments=2, seed=0)
     assert isinstance(env, VecEnv) and env.num_actions == len(STEPS)

@@ -15,7 +15,7 @@ import segmented_arm_env as sae
 from agents.checkpoints import SHIPPED, load_checkpoint
 from agents.cli import main
 from agents.train.local import make_runner, train
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +94,8 @@ def test_evaluate_default_json(task, capsys, tmp_path):
     for key in ("success_rate", "mean_final_error", "episodes", "num_segments"):
         assert key in result
     assert result["episodes"] == 3 and result["num_segments"] == 4
-    assert 0.0 <= result["success_rate"] <= 1.0 and math.isfinite(result["mean_final_error"])
+    # the shipped policy: 3 / 3 measured for every task on seeds 7, 8 and 100 (errors 0.01-0.05 m)
+    assert result["success_rate"] >= 2 / 3 and math.isfinite(result["mean_final_error"])
     # the result also as CSV (one row per episode; per episode and segment for the local task), markdown and PNG
     assert result["files"] == {kind: str(tmp_path / f"evaluate.{kind}") for kind in ("csv", "md", "png")}
     with open(result["files"]["csv"], newline="") as f:

@@ -6,7 +6,7 @@ import torch
 from agents.checkpoints import load_checkpoint
 from agents.cli import main
 from agents.train.local import HardReplay
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
 
 def _env(coordinator, **cfg):

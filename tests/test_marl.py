@@ -12,8 +12,8 @@ import segmented_arm_env as sae
 from agents.checkpoints import checkpoint_kind, load_checkpoint
 from agents.cli import main
 from agents.evaluation import evaluate_batched
+from agents.policies.goal_setter import FEATURES
 from agents.policies.marl import MarlController
-from agents.policies.subgoals import FEATURES
 from agents.train import marl
 from agents.train.marl import SegmentsReachVecEnv
 
@@ -61,18 +61,24 @@ def test_view_inputs_match_the_controller(tmp_path):
 
 @pytest.mark.parametrize("algo", ["mappo", "ippo"])
 def test_smoke_training_and_controller(tmp_path, algo):
-    result = marl.train(algo, num_envs=8, num_segments=2, iterations=2, seed=0, log_dir=str(tmp_path),
+    result = marl.train(algo, num_envs=8, num_segments=2, iterations=20, seed=0, log_dir=str(tmp_path),
                         max_cycles=20)
-    assert result["arm_steps"] == 2 * 32 * 8 and result["segment_samples"] == 2 * result["arm_steps"]
+    assert result["arm_steps"] == 20 * 32 * 8 and result["segment_samples"] == 2 * result["arm_steps"]
     data = load_checkpoint(result["checkpoint"], "marl")
     infos = data["infos"]
     assert infos["kind"] == "marl" and infos["algo"] == algo and infos["critic"] == marl.CRITICS[algo]
-    assert infos["obs_dim"] == FEATURES and infos["iterations_done"] == 2 and infos["env_cfg"]["max_cycles"] == 20
+    assert infos["obs_dim"] == FEATURES and infos["iterations_done"] == 20 and infos["env_cfg"]["max_cycles"] == 20
     assert infos["critic_obs_dim"] == FEATURES + (12 * 2 + 4 if algo == "mappo" else 0)
     assert "critic_state_dict" in data and checkpoint_kind(result["checkpoint"]) == "marl"
     assert list(tmp_path.glob("events.out.tfevents.*"))  # TensorBoard
     ev = evaluate_batched(result["checkpoint"], num_arms=6, seed=1, num_segments=3)  # any N
-    assert ev["episodes"] == 6 and ev["num_segments"] == 3 and 0 <= ev["success_rate"] <= 1
+    start = marl.train(algo, num_envs=8, num_segments=2, iterations=0, seed=0, log_dir=str(tmp_path / "start"),
+                       max_cycles=20, progress=False)
+    untrained = evaluate_batched(start["checkpoint"], num_arms=6, seed=1, num_segments=3)
+    # it learns, and what it learns on 2 segments carries to 3: 0.32-0.59 of the untrained start's final error
+    # measured (train seeds 0-3, both algorithms)
+    assert ev["episodes"] == 6 and ev["num_segments"] == 3
+    assert ev["mean_final_error"] < 0.75 * untrained["mean_final_error"], (ev, untrained)
     assert math.isfinite(ev["mean_final_error"]) and ev["controller"] == algo
     for n in (2, 3):  # the shared segment policy runs on another N
         controller = agents.load(result["checkpoint"], kind="marl", num_segments=n)
@@ -87,7 +93,7 @@ def test_smoke_training_and_controller(tmp_path, algo):
             obs, *_ = env.step(actions)
     resumed = marl.train(algo, num_envs=8, num_segments=2, iterations=1, seed=0, log_dir=str(tmp_path / "more"),
                          resume=result["checkpoint"], progress=False, max_cycles=20)
-    assert load_checkpoint(resumed["checkpoint"], "marl")["infos"]["iterations_done"] == 3
+    assert load_checkpoint(resumed["checkpoint"], "marl")["infos"]["iterations_done"] == 21
 
 
 def test_controller_rejects_bad_input(tmp_path):
@@ -126,4 +132,13 @@ def test_cli(tmp_path, capsys):
                  "1000", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["episodes"] == 2 and out["num_segments"] == 3 and out["controller"] == "mappo"
-    assert out["max_cycles"] == 15 and 0 <= out["success_rate"] <= 1 and "mean_final_error" in out
+    errors = []
+    for seed in (1000, 1001):  # the same episodes played through the controller: the CLI reports them
+        controller = agents.load(checkpoint, kind="marl", num_segments=3)
+        env = sae.parallel_env(num_segments=3, max_cycles=15)
+        obs, _ = env.reset(seed=seed)
+        while env.agents:
+            obs, *_ = env.step(controller.act(obs))
+        errors.append(float(np.linalg.norm(env.tip_positions[-1] - env.goal)))
+    assert out["max_cycles"] == 15 and out["mean_final_error"] == pytest.approx(np.mean(errors), abs=1e-6)
+    assert out["success_rate"] == 0.0 and out["mean_steps"] == 15  # one iteration on two arms: 1.3-2.8 m away

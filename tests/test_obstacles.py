@@ -13,9 +13,10 @@ import torch
 from pettingzoo.test import parallel_api_test
 
 import segmented_arm_env as sae
-from segmented_arm_env import geometry, kernels, record, torch_kinematics
-from segmented_arm_env.hazards import MARGIN
-from segmented_arm_env.vec_env import TorchArm
+from segmented_arm_env.engine import record
+from segmented_arm_env.engine.hazards import MARGIN
+from segmented_arm_env.robot import geometry, kernels, torch_kinematics
+from segmented_arm_env.views.vec_env import TorchArm
 
 C = sae.COORDINATOR
 

@@ -17,7 +17,7 @@ from pettingzoo.test import (
 )
 
 import segmented_arm_env as sae
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 SIZES = [1, 2, 4, 7]
 

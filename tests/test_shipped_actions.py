@@ -21,7 +21,7 @@ import agents
 import segmented_arm_env as sae
 from agents.checkpoints import SHIPPED, read
 from agents.policies.hierarchical import scripted
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 pytestmark = pytest.mark.pins  # (numbers recorded on one machine: `make test` runs these again under
 # ATEN_CPU_CAPABILITY=default, another kernel path)

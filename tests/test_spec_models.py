@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from segmented_arm_env import ArmKinematics, ArmSpec, SegmentSpec
-from segmented_arm_env.models import build_mujoco, tip_name
+from segmented_arm_env.robot.models import build_mujoco, tip_name
 
 
 def rot(axis: str, a: float) -> np.ndarray:
@@ -150,7 +150,7 @@ def test_from_urdf_reproduces_the_default_segment(tmp_path):
 @pytest.mark.parametrize("n", [1, 4, 7])
 def test_single_arm_fk_reads_pinocchio_in_place(n):
     """The single env's FK is a view of Pinocchio's frame placements: it must be in use and equal to a copy."""
-    from segmented_arm_env.backends import PinocchioFK
+    from segmented_arm_env.engine.backends import PinocchioFK
 
     spec = ArmSpec(num_segments=n)
     fk, reference = PinocchioFK(spec), ArmKinematics(spec)

@@ -19,11 +19,12 @@ from agents.algorithms.ppo import distribution_of
 from agents.checkpoints import SHIPPED, load_checkpoint, read
 from agents.cli import main
 from agents.experts import avoid, fabrik, ik
-from agents.policies import subgoals as sg
-from agents.train import subgoal_apg, subgoal_ppo, subgoal_rl
-from agents.train import subgoals as train
-from segmented_arm_env import kinematics, oracle
-from segmented_arm_env.multiagent import COORDINATOR
+from agents.policies import goal_setter as sg
+from agents.train import goal_setter_apg, goal_setter_ppo, goal_setter_rl
+from agents.train import goal_setter_dagger as train
+from segmented_arm_env.engine import oracle
+from segmented_arm_env.robot import kinematics
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,8 +36,8 @@ def tiny(tmp_path_factory):
     cfg = train.ImitationConfig(rounds=2, steps=8, num_arms=8, updates=5, sizes=(3,), teacher_rounds=1,
                                 final_learning_rate=1e-4, clearance_weight=1.0)
     first = train.imitate(config=cfg, log_dir=str(out), progress=False)
-    rl = subgoal_rl.RLConfig(env_steps=40, num_arms=8, sizes=(3,), warmup=10, batch=16, log_every=20)
-    paths = {head: subgoal_rl.reinforce(first["checkpoint"], config=rl, log_dir=str(out), progress=False, head=head)
+    rl = goal_setter_rl.RLConfig(env_steps=40, num_arms=8, sizes=(3,), warmup=10, batch=16, log_every=20)
+    paths = {head: goal_setter_rl.reinforce(first["checkpoint"], config=rl, log_dir=str(out), progress=False, head=head)
              for head in ("continuous", "dqn")}
     return {"imitation": first, **paths}
 
@@ -55,7 +56,7 @@ def test_training_loops_write_loadable_checkpoints(tiny):
 def test_clearance_loss_penalises_sub_goals_nearer_the_sphere_than_the_teachers():
     """DAgger's optional clearance term: zero for the teacher's own sub-goals and for moving away from the sphere,
     ((d / MAX_STEP) ** 2) per segment for moving d toward it from where the teacher keeps the tip."""
-    env = train.SubgoalEnv(4, 3, None, 1, **train.TASKS["obstacles"])
+    env = train.GoalSetterEnv(4, 3, None, 1, **train.TASKS["obstacles"])
     x, label = env.features(), torch.zeros(4, 3, 3)
     centre = x[..., sg.SLOTS_AT : sg.SLOTS_AT + 3]  # (the nearest sphere's centre from every tip)
     toward = 0.1 * centre / centre.norm(dim=-1, keepdim=True)
@@ -65,7 +66,7 @@ def test_clearance_loss_penalises_sub_goals_nearer_the_sphere_than_the_teachers(
     gap = centre.norm(dim=-1) - x[..., sg.SLOTS_AT + 6]  # each tip's gap to the sphere; counted from 0.05 m nearer:
     within = train._closer(x[:1, :1], toward[:1, :1], label[:1, :1], within=float(gap[0, 0]) - 0.05)
     assert float(within) == pytest.approx((0.05 / sg.MAX_STEP) ** 2, rel=1e-4)
-    free = train.SubgoalEnv(2, 3, None, 1)  # no obstacle slots filled: nothing to keep clear of
+    free = train.GoalSetterEnv(2, 3, None, 1)  # no obstacle slots filled: nothing to keep clear of
     assert float(train._closer(free.features(), toward[:2], label[:2]).abs().max()) == 0.0
     # the DQN's clearance margin: each branch's bins, the other axes at the teacher's (here 0)
     bins = train._closer_bins(x, label)
@@ -136,7 +137,7 @@ def test_features_agree_between_the_engine_and_the_observations():
     t = {k: torch.as_tensor(np.asarray(v)) for k, v in
          {"q": e.q, "tips": e.tips, "bases": e.bases, "goal": e.goal, "s": e.spheres, "p": e.sphere_present}.items()}
     want = sg.features(t["q"], t["tips"], t["bases"], t["goal"], t["s"], t["p"])
-    coordinator = sg.LearnedCoordinator(sg.SubgoalNet(), 4)
+    coordinator = sg.LearnedGoalSetter(sg.GoalSetterNet(), 4)
     captured = {}
     original = sg.features
 
@@ -185,7 +186,7 @@ def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
     """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
     gradients) set every sub-goal with their networks alone."""
     controller = agents.load(source, kind="hierarchical", num_segments=n)
-    assert isinstance(controller.coordinator, sg.LearnedCoordinator)
+    assert isinstance(controller.coordinator, sg.LearnedGoalSetter)
     assert isinstance(controller.coordinator.net, sg.BranchQNet) == (source == SHIPPED_DQN)
     env = sae.parallel_env(num_segments=n, **cfg)
     obs, _ = env.reset(seed=11)
@@ -204,8 +205,8 @@ def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
 
 def test_joint_phase_two_smoke(tiny, tmp_path):
     """Phase 2: PPO of the local policy under the goal-setter, then RL of the goal-setter over it."""
-    rl = subgoal_rl.RLConfig(env_steps=5, num_arms=4, sizes=(2,), warmup=1, batch=4)
-    out = subgoal_rl.joint(tiny["continuous"]["checkpoint"], rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
+    rl = goal_setter_rl.RLConfig(env_steps=5, num_arms=4, sizes=(2,), warmup=1, batch=4)
+    out = goal_setter_rl.joint(tiny["continuous"]["checkpoint"], rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
                            num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False)
     data = load_checkpoint(out["checkpoint"], "hierarchical")
     assert data["info"]["local_source"] == out["local"] and out["local"].endswith(".pt")
@@ -217,8 +218,8 @@ def test_joint_phase_two_smoke(tiny, tmp_path):
 def test_joint_phase_two_goes_on_with_the_local_policys_distribution(tiny, tmp_path):
     """Phase 2 over a Beta local policy (the PPO-alone one) fine-tunes that Beta actor; an unknown one is refused."""
     beta = str(SHIPPED / "local_ppo_beta.pt")
-    rl = subgoal_rl.RLConfig(env_steps=2, num_arms=4, sizes=(2,), warmup=10**9)
-    out = subgoal_rl.joint(tiny["continuous"]["checkpoint"], beta, rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
+    rl = goal_setter_rl.RLConfig(env_steps=2, num_arms=4, sizes=(2,), warmup=10**9)
+    out = goal_setter_rl.joint(tiny["continuous"]["checkpoint"], beta, rounds=1, ppo_iterations=1, rl=rl, num_envs=4,
                            num_segments=2, log_dir=str(tmp_path), mix=({},), progress=False, critic_warmup=0)
     infos = load_checkpoint(out["local"])["infos"]
     assert distribution_of(infos) == "beta" and infos["resumed_from"] == beta
@@ -230,15 +231,15 @@ def test_ppo_refines_the_continuous_goal_setter(tiny, tmp_path):
     """PPO of the goal-setter: the critic alone first (the network as it started), then clipped updates anchored to
     the start; arm-steps count on, the checkpoint says RL; a DQN start or an empty budget is refused."""
     start = tiny["imitation"]["checkpoint"]
-    cfg = subgoal_ppo.PPOConfig(env_steps=30, steps=10, num_arms=4, sizes=(2,), critic_iterations=2, mini_batch=16)
-    out = subgoal_ppo.train(start, config=cfg, log_dir=str(tmp_path), progress=False, mix=({},), save_every=10)
+    cfg = goal_setter_ppo.PPOConfig(env_steps=30, steps=10, num_arms=4, sizes=(2,), critic_iterations=2, mini_batch=16)
+    out = goal_setter_ppo.train(start, config=cfg, log_dir=str(tmp_path), progress=False, mix=({},), save_every=10)
     first = sg.load_net(read(start), start)
     trained = load_checkpoint(out["checkpoint"], "hierarchical")
     assert "RL (PPO" in trained["info"]["trained_by"] and len(out["history"]) == 3
     assert [r["arm_steps"] for r in out["history"]] == [tiny["imitation"]["history"][-1]["arm_steps"] + 40 * k
                                                         for k in (1, 2, 3)]
     assert out["history"][0]["kl"] == 0.0 and out["history"][-1]["kl"] > 0.0  # (the policy moves from rollout 3)
-    x = train.SubgoalEnv(2, 2, None, 0).features()
+    x = train.GoalSetterEnv(2, 2, None, 0).features()
     with torch.no_grad():
         assert 0.0 < float((out["net"](x) - first(x)).abs().max()) < 0.5
     assert len(list(tmp_path.glob("subgoals_at_*.pt"))) == 3
@@ -247,9 +248,10 @@ def test_ppo_refines_the_continuous_goal_setter(tiny, tmp_path):
                  "--threads", "1"]) == 0
     assert "RL (PPO" in load_checkpoint(tmp_path / "cli" / "subgoals_ppo.pt", "hierarchical")["info"]["trained_by"]
     with pytest.raises(ValueError, match="continuous"):
-        subgoal_ppo.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False, mix=({},))
+        goal_setter_ppo.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False, mix=({},))
     with pytest.raises(ValueError, match="env_steps"):
-        subgoal_ppo.train(start, config=subgoal_ppo.PPOConfig(env_steps=5, steps=10), log_dir=None, progress=False)
+        goal_setter_ppo.train(start, config=goal_setter_ppo.PPOConfig(env_steps=5, steps=10), log_dir=None,
+                              progress=False)
 
 
 def test_subgoals_cli_smoke(tmp_path, capsys):
@@ -272,8 +274,8 @@ def test_blind_teacher_plans_as_if_there_were_no_obstacles():
     student's features still hold them; the sighted teacher detours on the same states."""
     policy = agents.load("default", kind="local", num_segments=3).policy
     kw = {"num_obstacles": 1, "obstacle_placement": "path", "obstacle_radius": (0.25, 0.3)}
-    blind = train.SubgoalEnv(16, 3, policy, seed=5, blind_teacher=True, **kw)
-    sighted = train.SubgoalEnv(16, 3, policy, seed=5, **kw)
+    blind = train.GoalSetterEnv(16, 3, policy, seed=5, blind_teacher=True, **kw)
+    sighted = train.GoalSetterEnv(16, 3, policy, seed=5, **kw)
     ids = torch.arange(16)
     f = blind.view.fields()
     assert bool((f.present[:, 0] > 0.5).all()) and torch.equal(blind.features(ids), sighted.features(ids))
@@ -296,7 +298,7 @@ def test_bad_goal_setter_checkpoints(tmp_path):
         agents.load(str(bad), kind="hierarchical")
     old_bins = {"kind": "subgoals", "state_dict": {}, "local": {}, "head": "dqn", "features": sg.FEATURES,
                 "bins": [-0.25, -0.08, -0.025, 0.0, 0.025, 0.08, 0.25], "max_step": sg.MAX_STEP, "hidden": 8}
-    torch.save(old_bins, bad)  # (session 10's DQN bins)
+    torch.save(old_bins, bad)  # (the earlier DQN bins)
     with pytest.raises(ValueError, match="another version"):
         agents.load(str(bad), kind="hierarchical")
     with pytest.raises(ValueError, match="head"):
@@ -306,7 +308,7 @@ def test_bad_goal_setter_checkpoints(tmp_path):
 def test_a_copy_of_the_batched_env_replays_the_same_episode():
     """benchmarks/studies/goal_setter_search.py's premise: a deep copy of the env goes on exactly as the env does."""
     policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
-    env = train.SubgoalEnv(6, 2, policy, seed=3, **train.TASKS["obstacles"])
+    env = train.GoalSetterEnv(6, 2, policy, seed=3, **train.TASKS["obstacles"])
     disp = torch.full((6, 2, 3), 0.05)
     env.step(disp)
     twin = copy.deepcopy(env, memo={id(policy): policy})
@@ -325,8 +327,12 @@ def test_goal_setter_search_benchmark_smoke(tmp_path, method):
                          cwd=ROOT, capture_output=True, text=True, check=True, timeout=300,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     row = json.loads(out.stdout.splitlines()[-1])
-    assert row["iteration"] == 0 and 0.0 <= row["greedy_2_1"] <= 1.0 and row["loss"] >= 0.0
-    assert ("best_2_1" if method == "best-of-k" else "changed_2_1") in row
+    # iteration 0 plays the shipped start (0.69 / 0.88 of 16 arms measured) before two regression steps (loss 0.04)
+    assert row["iteration"] == 0 and row["greedy_2_1"] >= 0.5 and 0.0 < row["loss"] < 0.5, row
+    if method == "best-of-k":  # copy 0 is the greedy episode: the best copy succeeds wherever it does (0.81 measured)
+        assert row["best_2_1"] >= row["greedy_2_1"]
+    else:
+        assert "changed_2_1" in row
     data = read(tmp_path / f"subgoals_{method}.pt")
     assert sg.load_net(data, "search")(torch.zeros(1, 2, sg.FEATURES)).shape == (1, 2, 3)
 
@@ -334,7 +340,7 @@ def test_goal_setter_search_benchmark_smoke(tmp_path, method):
 def test_outcome_of_an_episode_ended_by_a_collision_survives_the_reset():
     """The step's collision flags and clearances are those of the step, not of the new episode's pose."""
     policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
-    env = train.SubgoalEnv(16, 3, policy, seed=4, **{**train.TASKS["obstacles"], "terminate_on_collision": True})
+    env = train.GoalSetterEnv(16, 3, policy, seed=4, **{**train.TASKS["obstacles"], "terminate_on_collision": True})
     crashes = 0
     for _ in range(60):
         f = env.view.fields()  # (every tip pulled toward the first sphere's centre)
@@ -353,8 +359,8 @@ def test_apg_rollout_replays_the_engine(n, task):
     its cost has a gradient in the goal-setter."""
     policy = agents.checkpoints.actor(agents.checkpoints.local_part("default"))[0]
     net = sg.load_net(read(SHIPPED / "goal_setter_dagger.pt"), "shipped")
-    env = train.SubgoalEnv(6, n, policy, seed=11, **task)
-    model = subgoal_apg.rollout(copy.deepcopy(env, memo={id(policy): policy}), net, 40, subgoal_apg.APGConfig())
+    env = train.GoalSetterEnv(6, n, policy, seed=11, **task)
+    model = goal_setter_apg.rollout(copy.deepcopy(env, memo={id(policy): policy}), net, 40, goal_setter_apg.APGConfig())
     ended = torch.zeros(6, dtype=torch.bool)
     for t in range(40):
         ids = torch.nonzero(env.deciding)[:, 0]
@@ -371,15 +377,15 @@ def test_apg_rollout_replays_the_engine(n, task):
 
 def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
     start = tiny["imitation"]["checkpoint"]
-    cfg = subgoal_apg.APGConfig(iterations=2, horizon=12, num_arms=4, sizes=(2,))
-    out = subgoal_apg.train(start, config=cfg, log_dir=str(tmp_path), progress=False, save_every=1)
+    cfg = goal_setter_apg.APGConfig(iterations=2, horizon=12, num_arms=4, sizes=(2,))
+    out = goal_setter_apg.train(start, config=cfg, log_dir=str(tmp_path), progress=False, save_every=1)
     first = sg.load_net(read(start), start)
     data = load_checkpoint(out["checkpoint"], "hierarchical")
     assert "analytic policy gradients" in data["info"]["trained_by"] and len(out["history"]) == 2
     row = out["history"][-1]
     assert row["arm_steps"] == tiny["imitation"]["history"][-1]["arm_steps"] + 2 * 12 * 16 and row["grad_norm"] > 0
     assert {"success_2_0", "success_2_1", "collision_2_1", "success_2_3"} <= set(row)  # (the default mix: 4 envs)
-    x = train.SubgoalEnv(2, 2, None, 0).features()
+    x = train.GoalSetterEnv(2, 2, None, 0).features()
     with torch.no_grad():
         assert 0.0 < float((out["net"](x) - first(x)).abs().max()) < 0.5
     assert len(list(tmp_path.glob("subgoals_at_*.pt"))) == 2
@@ -390,6 +396,6 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
     assert "analytic" in info["trained_by"] and info["config"]["clearance_weight"] == 2.5
     assert info["config"]["horizon"] == 10 and info["config"]["iterations"] == 2  # (--env-steps 20 / --horizon 10)
     with pytest.raises(ValueError, match="continuous"):
-        subgoal_apg.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False)
+        goal_setter_apg.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False)
     with pytest.raises(ValueError, match="horizon"):
-        subgoal_apg.train(start, config=subgoal_apg.APGConfig(horizon=0), log_dir=None, progress=False)
+        goal_setter_apg.train(start, config=goal_setter_apg.APGConfig(horizon=0), log_dir=None, progress=False)

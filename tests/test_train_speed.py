@@ -128,7 +128,7 @@ def test_auto_threads_without_a_load_average(monkeypatch):
 def test_hold_or_reach_keeps_tips_or_draws_reachable_points():
     from agents.train.local import hold_or_reach
     from segmented_arm_env.tasks import local as local_task
-    from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+    from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
     env = LocalSegmentsVecEnv(64, num_segments=3, seed=0)
     e = env.fields()
@@ -149,7 +149,7 @@ def test_hold_or_reach_in_the_base_frame():
     of the segment's reach there; the world-frame draws (the same generator) are those sub-goals moved to the world."""
     from agents.train.local import hold_or_reach
     from segmented_arm_env import maths
-    from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+    from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
     def env(frame):
         return LocalSegmentsVecEnv(32, num_segments=3, seed=0, coordinator=lambda e: e.fields().tips,
@@ -167,7 +167,7 @@ def test_hold_or_reach_in_the_base_frame():
 
 def test_hold_or_reach_top_is_the_hold_task():
     from agents.train.local import hold_or_reach
-    from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+    from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
     env = LocalSegmentsVecEnv(16, num_segments=3, seed=0, coordinator=lambda e: e.fields().tips)
     tips = env.fields().tips
@@ -190,7 +190,7 @@ def test_cli_train_local_hold_subgoals(tmp_path, capsys):
 @pytest.mark.parametrize("name, distribution, at_least", [("local_ppo_beta.pt", "BetaDistribution", 0.9)])
 def test_shipped_rl_local_policies_learned_by_ppo_alone(capsys, name, distribution, at_least):
     """The PPO-from-scratch local policies: no DAgger, no demonstration term, nothing taught on record; the Beta
-    one (session 14) reaches its sub-goals on a held-out seed of the local protocol."""
+    one reaches its sub-goals on a held-out seed of the local protocol."""
     path = ROOT / "agents" / "shipped" / name
     infos = load_checkpoint(path)["infos"]
     assert infos["kind"] == "local" and not set(TEACHING) & set(infos)  # PPO from scratch

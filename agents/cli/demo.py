@@ -9,7 +9,7 @@ import torch
 import segmented_arm_env as sae
 
 from ..evaluation.protocols import reach_controller
-from ..evaluation.rollout import evaluate, recording_env, run_episode, summary, table, video_path, write_video
+from ..evaluation.rollout import evaluate, recording_env, summary, table, video_path, write_video
 
 WHAT = {"hierarchical": "shipped hierarchy: the learned goal-setter (one network sets every segment's sub-goal, in "
                         "its base frame; no IK while it acts) + the shared local policy in every segment",
@@ -32,19 +32,14 @@ def run(args) -> int:
     seen = "observed" if observe else ("read from the scene" if args.controller == "avoid" else "unobserved")
     hazards = f", {args.num_obstacles} obstacle(s) in the way, {seen}" if scene is not None else ""
     print(f"{WHAT[args.controller]}; {6 * n}-DOF arm ({n} segments, {args.backend} backend{hazards})")
-    stats = evaluate(env, controller, args.episodes, seed=args.seed, scene=scene)
+    frames: list | None = [] if args.gif else None  # (every episode played, in the order of the table)
+    stats = evaluate(env, controller, args.episodes, seed=args.seed, scene=scene, frames=frames)
     print(table(stats))
     result = summary(stats, n)
     if scene is None:
         del result["collision_rate"]
     print(json.dumps(result))
     if args.gif:
-        frames: list = []
-        options = None
-        if scene is not None:
-            scene.reset(seed=args.seed)
-            options = {"obstacles": scene.obstacles}
-        run_episode(env, controller, args.seed, frames, options)
-        print(f"wrote {write_video(frames, args.gif)} ({len(frames)} frames)")
+        print(f"wrote {write_video(frames, args.gif)} ({len(frames)} frames, {len(stats)} episodes)")
     env.close()
     return 0

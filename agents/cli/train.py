@@ -15,13 +15,13 @@ from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import ship
 from ..curves import export
 from ..evaluation.batched import evaluate_batched
-from ..policies.subgoals import with_local
-from ..train import coordinator as coordinator_recipes
+from ..policies.goal_setter import with_local
 from ..train import flat as flat_recipes
+from ..train import goal_setter_apg, goal_setter_ppo, goal_setter_rl
+from ..train import goal_setter_dagger as goal_setter_recipes
+from ..train import ik_step_dqn as ik_step_recipes
 from ..train import local as local_recipe
 from ..train import marl as marl_recipes
-from ..train import subgoal_apg, subgoal_ppo, subgoal_rl
-from ..train import subgoals as subgoal_recipes
 from ..train.finetune import finetune_local
 from . import recipes
 
@@ -134,19 +134,19 @@ def goal_setter(args: recipes.GoalSetter) -> int:
     log_dir = args.log_dir or "runs/subgoals"
     head = "dqn" if args.algo == "dqn" else "continuous"
     sizes, arms = tuple(args.sizes), args.num_envs or 64
-    mix = tuple(subgoal_recipes.TASKS[k] for k in args.mix)
+    mix = tuple(goal_setter_recipes.TASKS[k] for k in args.mix)
     result, checkpoint = {}, args.start
     rounds = 30 if args.iterations is None else args.iterations
     if rounds:
-        cfg = subgoal_recipes.ImitationConfig(rounds=rounds, num_arms=arms, sizes=sizes,
+        cfg = goal_setter_recipes.ImitationConfig(rounds=rounds, num_arms=arms, sizes=sizes,
                                               teacher_rounds=args.teacher_rounds, learning_rate=args.learning_rate,
                                               final_learning_rate=args.final_learning_rate, updates=args.updates,
                                               near_weight=args.near_weight, clearance_weight=args.clearance_weight,
                                               clearance_within=args.clearance_within,
                                               teacher_influence=args.teacher_influence,
                                               blind_teacher=args.blind_teacher)
-        imitation = subgoal_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix, start=checkpoint,
-                                            save_every=args.save_every)
+        imitation = goal_setter_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix,
+                                                start=checkpoint, save_every=args.save_every)
         result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = imitation["checkpoint"]
     if checkpoint is None:
@@ -155,19 +155,19 @@ def goal_setter(args: recipes.GoalSetter) -> int:
     if not rounds and not env_steps and args.local != "default":  # no training: the --start goal-setter over --local
         checkpoint = str(with_local(checkpoint, args.local, log_dir))
     if env_steps and args.algo == "apg":  # first-order RL through the differentiable kinematic arm
-        cfg = subgoal_apg.APGConfig(iterations=max(1, env_steps // args.horizon), horizon=args.horizon, num_arms=arms,
-                                    sizes=sizes, clearance_weight=args.barrier_weight)
+        cfg = goal_setter_apg.APGConfig(iterations=max(1, env_steps // args.horizon), horizon=args.horizon,
+                                        num_arms=arms, sizes=sizes, clearance_weight=args.barrier_weight)
         every = None if args.save_every is None else max(1, args.save_every // cfg.horizon)  # (in iterations)
-        rl = subgoal_apg.train(checkpoint, args.local, args.seed, cfg, log_dir, mix=mix, save_every=every)
+        rl = goal_setter_apg.train(checkpoint, args.local, args.seed, cfg, log_dir, mix=mix, save_every=every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = rl["checkpoint"]
     elif env_steps and args.algo == "ppo":  # on-policy, anchored to the imitation
-        rl = subgoal_ppo.train(checkpoint, args.local, args.seed, subgoal_ppo.PPOConfig(
+        rl = goal_setter_ppo.train(checkpoint, args.local, args.seed, goal_setter_ppo.PPOConfig(
             env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, mix=mix, save_every=args.save_every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = rl["checkpoint"]
     elif env_steps:
-        rl = subgoal_rl.reinforce(checkpoint, args.local, args.seed, subgoal_rl.RLConfig(
+        rl = goal_setter_rl.reinforce(checkpoint, args.local, args.seed, goal_setter_rl.RLConfig(
             env_steps=env_steps, num_arms=arms, sizes=sizes), log_dir, head=head, mix=mix, save_every=args.save_every)
         result["rl"] = {k: rl[k] for k in ("checkpoint", "wall_time_s")}
         checkpoint = rl["checkpoint"]
@@ -179,11 +179,11 @@ def goal_setter(args: recipes.GoalSetter) -> int:
 def ik_step_dqn(args: recipes.IKStepDQN) -> int:
     if args.algo == "ppo":  # the continuous variant
         log_dir = args.log_dir or f"runs/coordinator_ppo_n{args.num_segments}"
-        result = coordinator_recipes.train_ppo(args.num_segments, args.num_envs or 128, args.iterations or 700,
+        result = ik_step_recipes.train_ppo(args.num_segments, args.num_envs or 128, args.iterations or 700,
                                                args.seed, log_dir, args.local)
         return finish(args, result, result["checkpoint"], "coordinator_ppo")
     log_dir = args.log_dir or f"runs/coordinator_n{args.num_segments}"
-    result = coordinator_recipes.train(args.num_segments, args.local, args.seed, _dqn_config(args), log_dir=log_dir,
+    result = ik_step_recipes.train(args.num_segments, args.local, args.seed, _dqn_config(args), log_dir=log_dir,
                                        resume=args.resume, agnostic=args.agnostic, subgoal_frame=args.subgoal_frame)
     return finish(args, result, result["checkpoint"], "hierarchical", log_dir,
                   ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
@@ -197,7 +197,7 @@ def ik_step_finetune(args: recipes.IKStepFinetune) -> int:
     result = {}
     coordinator = args.coordinator
     if coordinator is None:
-        result["phase_2a"] = coordinator_recipes.train(args.num_segments, args.local, args.seed, _dqn_config(args),
+        result["phase_2a"] = ik_step_recipes.train(args.num_segments, args.local, args.seed, _dqn_config(args),
                                                        log_dir=f"{log_dir}/coordinator",
                                                        subgoal_frame=args.subgoal_frame, agnostic=args.agnostic)
         coordinator = result["phase_2a"]["checkpoint"]

@@ -15,17 +15,17 @@ import torch
 from tensordict import TensorDict
 
 from segmented_arm_env.config import make_config
-from segmented_arm_env.decision_env import DecisionVecEnv
-from segmented_arm_env.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv
+from segmented_arm_env.views.decision_env import DecisionVecEnv
+from segmented_arm_env.views.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv
 
 from ..checkpoints import checkpoint_kind, is_goal_setter, load_checkpoint, policy_from_checkpoint
 from ..experts.ik import IKPlanner
-from ..policies.coordinators import DQNCoordinator, continuous_observation, step_size
 from ..policies.flat import greedy_actor
+from ..policies.goal_setter import load_net
+from ..policies.ik_step import IKStepDQN, continuous_observation, step_size
 from ..policies.local import local_actions
-from ..policies.subgoals import load_net
+from ..train.goal_setter_dagger import evaluate as subgoal_rollout
 from ..train.marl import SegmentsReachVecEnv, first_episodes  # (the view lives with its trainer)
-from ..train.subgoals import evaluate as subgoal_rollout
 
 EVAL_TOLERANCE = 0.05  # the local task's tolerance (the policy is trained on a tighter one)
 Plan = Callable[[DecisionVecEnv], torch.Tensor]  # view -> (B, N, 3) sub-goals in the view's frame (its fields())
@@ -130,7 +130,7 @@ def _hierarchical(checkpoint, num_arms: int, seed: int, num_segments: int, devic
         policy = policy_from_checkpoint(checkpoint, device, "hierarchical", num_segments)[0]
         return {**subgoal_rollout(net, num_segments, num_arms, seed, policy=policy, **env_cfg),
                 "task": "reach", "seed": seed, "coordinator": "learned"}
-    coord = DQNCoordinator(checkpoint, num_segments)
+    coord = IKStepDQN(checkpoint, num_segments)
     n = coord.num_segments
     policy = policy_from_checkpoint(checkpoint, device, "hierarchical", n)[0]
     env_cfg = {"subgoal_frame": coord.subgoal_frame, **env_cfg}  # as trained

@@ -6,14 +6,14 @@ import numpy as np
 from tqdm import tqdm
 
 import segmented_arm_env as sae
-from segmented_arm_env.multiagent import COORDINATOR
 from segmented_arm_env.tasks import task_class
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 from .. import load
 from ..checkpoints import checkpoint_kind
-from ..policies.hierarchical import avoiding, ik_hierarchy, scripted, teacher
+from ..policies.goal_setter import LearnedGoalSetter
+from ..policies.hierarchical import LINE_LOCAL, avoiding, ik_hierarchy, scripted, teacher
 from ..policies.local import LocalController
-from ..policies.subgoals import LearnedCoordinator
 from .rollout import asdict, evaluate, summary
 
 __all__ = ["HAZARDS", "hazard_reach", "hold_and_move_last", "local_subgoals", "reach", "reach_controller"]
@@ -131,16 +131,17 @@ def hazard_reach(make_controller, num_segments: int, episodes: int, task: str = 
 
 
 TEACHERS = ("teacher", "blind-teacher")
-CLASSICAL = ("scripted", "avoid", *TEACHERS)  # (names in place of a checkpoint: the classical references)
+CLASSICAL = ("scripted", "avoid", "line", *TEACHERS)  # (names in place of a checkpoint: the classical references)
 
 
 def reach_controller(checkpoint: str, num_segments: int, local: str | None = None) -> tuple:
     """How a checkpoint plays the reach task: ``(make_controller(env), env settings, description)``.
 
     ``"scripted"``: the classical reference (IK-oracle coordinator + DLS in every segment); ``"avoid"``: its
-    obstacle-aware variant (:mod:`agents.experts.avoid`); ``"teacher"`` / ``"blind-teacher"``: the learned
-    goal-setter's DAgger teacher (obstacle-aware, or blind to the obstacles) over the shipped hierarchy's local policy
-    (or ``local``), the teacher a student imitates; a hierarchical
+    obstacle-aware variant (:mod:`agents.experts.avoid`); ``"line"``: sub-goals evenly spaced on the base-to-goal
+    line (:mod:`agents.experts.line`) over the reward-only local policy ``local-ppo-beta`` (or ``local``);
+    ``"teacher"`` / ``"blind-teacher"``: the learned goal-setter's DAgger teacher (obstacle-aware, or blind to the
+    obstacles) over the shipped hierarchy's local policy (or ``local``), the teacher a student imitates; a hierarchical
     checkpoint (``"default"`` included), a flat one or a MAPPO / IPPO one plays every agent (a flat or MAPPO / IPPO
     one on its training episode length); a local one drives the segments under the IK-oracle coordinator.
     ``local``: a local-policy checkpoint driving the segments of a hierarchical one in place of its own.
@@ -151,6 +152,13 @@ def reach_controller(checkpoint: str, num_segments: int, local: str | None = Non
         segments = load("default", "hierarchical", n, local=local).segments
         return ((lambda env: teacher(env, segments, blind=checkpoint == "blind-teacher")), {},
                 {"coordinator": f"{checkpoint}-planner", "controller": checkpoint, "local": str(local or "default")})
+    if checkpoint == "line":  # sub-goals on the base-to-goal line over the reward-only local policy (or ``local``)
+        def line(env):
+            c = env.cfg
+            return load("line", "hierarchical", n, local=local, subgoal_frame=c.subgoal_frame,
+                        subgoal_period=c.subgoal_period, goal_tolerance=c.goal_tolerance)
+
+        return line, {}, {"coordinator": "line", "controller": "line", "local": str(local or LINE_LOCAL)}
     if local is not None and kind != "hierarchical":
         raise ValueError(f"local: a local policy replaces a hierarchical checkpoint's own; {checkpoint!r} is not one")
     if checkpoint == "scripted":
@@ -159,7 +167,7 @@ def reach_controller(checkpoint: str, num_segments: int, local: str | None = Non
         return avoiding, {}, {"coordinator": "clearance-ik-oracle", "controller": "avoid"}
     if kind == "hierarchical":  # the learned goal-setter observes the obstacles; the IK-step DQN does not
         controller = load(checkpoint, "hierarchical", n, local=local)
-        learned = isinstance(controller.coordinator, LearnedCoordinator)
+        learned = isinstance(controller.coordinator, LearnedGoalSetter)
         info = {"coordinator": "learned" if learned else "dqn-ik-steps", "observes_obstacles": learned}
 
         def make(env):  # (for the env's sub-goal frame, and the period and tolerance a relay keeps)

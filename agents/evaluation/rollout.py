@@ -10,7 +10,7 @@ from tqdm import tqdm
 
 import segmented_arm_env as sae
 from segmented_arm_env.bench import markdown_table
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 
 @dataclass
@@ -53,19 +53,30 @@ def run_episode(env, controller, seed: int, frames: list | None = None, options:
                         float(np.mean([s["subgoal_reached"] for s in segs])), collided)
 
 
-def evaluate(env, controller, episodes: int, seed: int = 0, progress: bool = True, scene=None) -> list[EpisodeStats]:
+HOLD = 12  # frames that repeat an episode's last frame in a recording (half a second at 25 fps)
+
+
+def evaluate(env, controller, episodes: int, seed: int = 0, progress: bool = True, scene=None,
+             frames: list | None = None) -> list[EpisodeStats]:
     """``episodes`` episodes of seeds ``seed, seed + 1, ...``; with ``scene`` (a ``parallel_env`` with obstacles
     and/or failures), each episode gets the obstacles and failed joints the scene draws for its seed, given to
     ``env``'s reset (so an env without obstacle slots simulates them unobserved, and every controller meets the
-    same episodes)."""
+    same episodes). With ``frames``, every episode's frames are appended to it, each episode's last held for
+    :data:`HOLD` frames."""
+    def played(seed_k: int) -> EpisodeStats:
+        own: list | None = None if frames is None else []
+        stats = run_episode(env, controller, seed_k, own, options(seed_k))
+        if own is not None:
+            frames.extend(own + own[-1:] * HOLD)
+        return stats
+
     def options(seed_k: int) -> dict | None:
         if scene is None:
             return None
         _, infos = scene.reset(seed=seed_k)
         return {"obstacles": scene.obstacles, "failed_joints": list(infos[COORDINATOR]["failed_joints"])}
 
-    return [run_episode(env, controller, seed + k, options=options(seed + k))
-            for k in tqdm(range(episodes), disable=not progress, desc="episodes", leave=False)]
+    return [played(seed + k) for k in tqdm(range(episodes), disable=not progress, desc="episodes", leave=False)]
 
 
 def summary(stats: list[EpisodeStats], num_segments: int) -> dict:

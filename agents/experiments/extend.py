@@ -1,7 +1,7 @@
 """More segments without retraining: the local policy trained on 4 segments, unchanged, on longer arms.
 
-One learned goal-setter (:mod:`agents.train.subgoals`: DAgger of the IK teacher, then RL by
-:mod:`agents.train.subgoal_rl`) is trained once, on arms of at most 8 segments, over the frozen local policy, and
+One learned goal-setter (:mod:`agents.train.goal_setter_dagger`: DAgger of the IK teacher, then RL by
+:mod:`agents.train.goal_setter_rl`) is trained once, on arms of at most 8 segments, over the frozen local policy, and
 evaluated on every N; the scripted references are measured alongside: the IK-oracle coordinator (full solution, and a
 0.3 rad step toward it) and the geometric one (FABRIK on the tip points, no arm model beyond the segment span).
 Optionally (``agnostic_on``) the previous hierarchy's N-agnostic DQN over IK plans too.
@@ -19,9 +19,9 @@ from segmented_arm_env.config import make_config
 from ..algorithms.dqn import DQNConfig
 from ..checkpoints import policy_from_checkpoint, resolve
 from ..evaluation.batched import evaluate_batched, reach_rollout
-from ..experts.fabrik import GeometricCoordinator
+from ..experts.fabrik import GeometricGoalSetter
 from ..experts.ik import IKPlanner
-from ..train import coordinator, subgoal_rl, subgoals
+from ..train import goal_setter_dagger, goal_setter_rl, ik_step_dqn
 
 COLUMNS = ["num_segments", "coordinator", "success_rate", "mean_final_error", "mean_steps", "train_wall_s"]
 
@@ -38,30 +38,30 @@ def run(segments=(4, 5, 6, 8, 12, 16), local: str = "default", env_steps: int = 
     local = str(resolve(local, "local"))
     policy = policy_from_checkpoint(local)[0]
     free = ({},)
-    imitation = subgoals.imitate(local, seed, subgoals.ImitationConfig(rounds=rounds, sizes=tuple(train_on)),
-                                 str(out / "subgoals"), progress, mix=free)
+    config = goal_setter_dagger.ImitationConfig(rounds=rounds, sizes=tuple(train_on))
+    imitation = goal_setter_dagger.imitate(local, seed, config, str(out / "subgoals"), progress, mix=free)
     learned = [("learned", imitation)]
     if env_steps:
-        rl = subgoal_rl.reinforce(imitation["checkpoint"], local, seed, subgoal_rl.RLConfig(
+        rl = goal_setter_rl.reinforce(imitation["checkpoint"], local, seed, goal_setter_rl.RLConfig(
             env_steps=env_steps, sizes=tuple(train_on)), str(out / "subgoals"), progress, mix=free)
         rl["wall_time_s"] += imitation["wall_time_s"]
         learned.append(("learned-rl", rl))
     agnostic = None
     if agnostic_on:
         cfg = DQNConfig(num_arms=min(num_arms, 128), env_steps=6000, eps_decay=3000, learning_starts=1000)
-        agnostic = coordinator.train(agnostic_on, local, seed, cfg, log_dir=str(out / "coordinator_any"),
+        agnostic = ik_step_dqn.train(agnostic_on, local, seed, cfg, log_dir=str(out / "coordinator_any"),
                                      progress=progress, agnostic=True)
     rows = []
     for n in segments:
         for name, trained in learned:
-            result = subgoals.evaluate(trained["net"], n, num_arms, seed + 10_000, policy=policy)
+            result = goal_setter_dagger.evaluate(trained["net"], n, num_arms, seed + 10_000, policy=policy)
             rows.append(_row(n, name, result, trained["wall_time_s"], trained["checkpoint"]))
         if agnostic is not None:
             result = evaluate_batched(agnostic["checkpoint"], num_arms, seed + 10_000, num_segments=n)
             rows.append(_row(n, "dqn-ik-agnostic", result, agnostic["wall_time_s"], agnostic["checkpoint"]))
         arm = make_config(num_segments=n).arm
         for name, planner in (("ik-oracle", IKPlanner(arm)), ("ik-oracle-step-0.3", IKPlanner(arm, 0.3)),
-                              ("geometric-fabrik", GeometricCoordinator(arm))):
+                              ("geometric-fabrik", GeometricGoalSetter(arm))):
             frame = "base" if isinstance(planner, IKPlanner) else "world"  # FABRIK plans points only
             result = reach_rollout(planner, policy, n, num_arms, seed + 10_000, subgoal_frame=frame)
             rows.append(_row(n, name, result, 0.0, ""))

@@ -30,7 +30,7 @@ from ..algorithms.ppo import TRAIN_CFG
 from ..checkpoints import load_checkpoint, resolve
 from ..curves import read_rows, read_scalars, write_rows
 from ..evaluation.batched import evaluate_batched
-from ..train import flat, marl, subgoals
+from ..train import flat, goal_setter_dagger, marl
 
 METHODS = ("hierarchical", "flat-ppo", "flat-dqn", "mappo", "ippo")
 RSL_RL = ("flat-ppo", "mappo", "ippo")  # PPO through rsl-rl: PPO_ENVS arms x num_steps_per_env per iteration
@@ -68,10 +68,11 @@ def run_one(method: str, n: int, seed: int, arm_steps: int, out: Path, local: st
     dqn = DQNConfig(num_arms=DQN_ARMS, env_steps=dqn_steps, eps_decay=max(1, dqn_steps // 2),
                     learning_starts=min(1000, arm_steps // 4), eps_end=0.1 if method == "flat-dqn" else 0.05)
     if method == "hierarchical":  # the learned goal-setter, DAgger of the IK teacher over the whole budget
-        rounds = max(1, arm_steps // (subgoals.ImitationConfig.steps * HIER_ARMS))
-        subgoals.imitate(str(resolve(local, "local")), seed, subgoals.ImitationConfig(  # (the phase-1 policy)
-            rounds=rounds, num_arms=HIER_ARMS, sizes=(n,), teacher_rounds=max(1, rounds // 3)), str(log), progress,
-            mix=({},), save_every=max(1, rounds // points))
+        rounds = max(1, arm_steps // (goal_setter_dagger.ImitationConfig.steps * HIER_ARMS))
+        config = goal_setter_dagger.ImitationConfig(rounds=rounds, num_arms=HIER_ARMS, sizes=(n,),
+                                                    teacher_rounds=max(1, rounds // 3))
+        goal_setter_dagger.imitate(str(resolve(local, "local")), seed, config, str(log), progress,  # (phase-1 policy)
+                                   mix=({},), save_every=max(1, rounds // points))
         files, per_step = "subgoals_at_*.pt", 1
         evaluate = partial(evaluate_batched, num_segments=n)
     elif method in RSL_RL:

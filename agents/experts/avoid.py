@@ -8,18 +8,20 @@ that sphere instead of the goal. An iteration that would bring a link within ``S
 or replaced by the push alone. The plan is a bounded step (``max_step`` rad of joint travel) along this flow from
 the current pose, re-planned at every decision: the arm follows the flow around the obstacles rather than jumping
 to a far solution through them. In the reference controller every segment tracks its share of the planned angles
-(:class:`PlanTracker`), and the coordinator relaxes the push when it stalls the task (:class:`ClearanceCoordinator`)."""
+(:class:`PlanTracker`), and the coordinator relaxes the push when it stalls the task (:class:`ClearanceGoalSetter`)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
-from segmented_arm_env import ArmKinematics, ArmSpec, geometry, oracle
+from segmented_arm_env import ArmKinematics, ArmSpec
 from segmented_arm_env.config import EnvConfig
-from segmented_arm_env.record import SEGMENT_FIELDS
+from segmented_arm_env.engine import oracle
+from segmented_arm_env.engine.record import SEGMENT_FIELDS
+from segmented_arm_env.robot import geometry
 
-from .ik import DLSSegmentController, IKCoordinator, IKPlanner
+from .ik import DLSSegmentController, IKGoalSetter, IKPlanner
 
 
 def detour(ee: np.ndarray, goal: np.ndarray, spheres: np.ndarray, margin: float, goal_aware: bool = True
@@ -54,7 +56,7 @@ PUSH_CAP = 2.0  # the null-space push moves the joints at most this many task st
 SAFETY = 0.03  # m: no plan step brings a link nearer than this to an obstacle (unless it is already)
 # the goal-setter's teacher: uncapped push, no floor, the full detour margin. Those three keep the reference's own arm,
 # which follows the plan's angles, clear; a student imitating through the tip-tracking local policy learnt worse
-# from them (benchmarks/RESULTS.md, session 11): the stronger push gives its imitation errors more room
+# from them (docs/history.md): the stronger push gives its imitation errors more room
 TEACHER = {"push_cap": None, "safety": None, "goal_aware": False}
 TEACHER_STEP = 0.25  # (rad) the teacher's joint travel per decision
 
@@ -149,7 +151,7 @@ class ClearancePlanner(IKPlanner):
         return float(clear.min()), z
 
 
-class ClearanceCoordinator(IKCoordinator):
+class ClearanceGoalSetter(IKGoalSetter):
     """The obstacle-aware oracle coordinator of one ``parallel_env``: it reads the true angles, goal and obstacles.
     When ``patience`` plans in a row bring the end effector no nearer to the goal (the push holding it in a local
     minimum), it halves the clearance influence for the rest of the episode (the safety floor stays). ``angles``:
@@ -183,7 +185,7 @@ class PlanTracker(DLSSegmentController):
     the coordinator's planned configuration (at the rate limit), so that the whole chain, not just each tip, follows
     the clearance-keeping plan. Before the first plan (or with no plan) it tracks its sub-goal by DLS."""
 
-    def __init__(self, cfg: EnvConfig, coordinator: ClearanceCoordinator):
+    def __init__(self, cfg: EnvConfig, coordinator: ClearanceGoalSetter):
         super().__init__(cfg)
         self.coordinator = coordinator
 
@@ -195,12 +197,12 @@ class PlanTracker(DLSSegmentController):
         return self.action(q, plan.reshape(q.shape) - q)
 
 
-class TeacherCoordinator(IKCoordinator):
+class TeacherGoalSetter(IKGoalSetter):
     """The learned goal-setter's DAgger teacher as the coordinator of one ``parallel_env``, to measure the student
     against the teacher it imitates, over the same local policy: a bounded step (:data:`TEACHER_STEP`) of the
     clearance planner with the :data:`TEACHER` settings (``blind``: obstacles ignored, plain DLS steps), every
     planned tip in its base frame at most ``box`` per axis from that tip now, as the teacher labels a decision
-    (:meth:`agents.train.subgoals.SubgoalEnv.teach`)."""
+    (:meth:`agents.train.goal_setter_dagger.GoalSetterEnv.teach`)."""
 
     def __init__(self, env, box: float, blind: bool = False):
         super().__init__(env)

@@ -12,8 +12,8 @@ import math
 
 import torch
 
-from segmented_arm_env.spec import ArmSpec
-from segmented_arm_env.torch_kinematics import TorchArmFK
+from segmented_arm_env.robot.spec import ArmSpec
+from segmented_arm_env.robot.torch_kinematics import TorchArmFK
 
 
 def span_range(arm: ArmSpec, samples: int = 4096, seed: int = 0) -> tuple[float, float]:
@@ -59,7 +59,7 @@ def waypoint(ee: torch.Tensor, goal: torch.Tensor, step: float) -> torch.Tensor:
     return ee + diff * (step / norm.clamp(min=step))
 
 
-class GeometricCoordinator:
+class GeometricGoalSetter:
     """Scripted, N-agnostic coordinator: FABRIK sub-goals toward the goal (or a waypoint ``step`` along the way)."""
 
     def __init__(self, arm: ArmSpec, step: float = math.inf, iters: int = 4):

@@ -14,13 +14,14 @@ import math
 import numpy as np
 import torch
 
-from segmented_arm_env import ArmKinematics, ArmSpec, oracle
+from segmented_arm_env import ArmKinematics, ArmSpec
 from segmented_arm_env.config import EnvConfig
-from segmented_arm_env.kinematics import dls_step
-from segmented_arm_env.multiagent import segment_agent
-from segmented_arm_env.record import SEGMENT_FIELDS
-from segmented_arm_env.spec import SegmentSpec
-from segmented_arm_env.torch_kinematics import TorchSegmentFK
+from segmented_arm_env.engine import oracle
+from segmented_arm_env.engine.record import SEGMENT_FIELDS
+from segmented_arm_env.robot.kinematics import dls_step
+from segmented_arm_env.robot.spec import SegmentSpec
+from segmented_arm_env.robot.torch_kinematics import TorchSegmentFK
+from segmented_arm_env.views.multiagent import segment_agent
 
 
 def solve_ik(kin: ArmKinematics, goal: np.ndarray, q0: np.ndarray, **kwargs) -> np.ndarray:
@@ -69,7 +70,7 @@ class IKPlanner:
         return oracle.targets(self.kin, q)
 
 
-class IKCoordinator:
+class IKGoalSetter:
     """Oracle coordinator of one ``parallel_env``: the tips of a whole-chain IK solution from the current pose.
 
     It reads the true joint angles and goal from the env it is bound to. ``plan`` (the coordinator interface of
@@ -80,7 +81,7 @@ class IKCoordinator:
     def __init__(self, env):
         cfg: EnvConfig = env.cfg
         if cfg.coordinator_action == "discrete":
-            raise ValueError("IKCoordinator drives the continuous coordinator action (world-frame tip targets)")
+            raise ValueError("IKGoalSetter drives the continuous coordinator action (world-frame tip targets)")
         self.env, self.planner = env, IKPlanner(cfg.arm)
 
     def reset(self) -> None:

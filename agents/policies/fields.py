@@ -12,8 +12,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from segmented_arm_env.multiagent import COORDINATOR as COORDINATOR_AGENT
-from segmented_arm_env.record import (
+from segmented_arm_env.engine.record import (
     COORDINATOR,
     COORDINATOR_OBSTACLE,
     SEGMENT_FIELDS,
@@ -21,6 +20,7 @@ from segmented_arm_env.record import (
     field_slices,
     size,
 )
+from segmented_arm_env.views.multiagent import COORDINATOR as COORDINATOR_AGENT
 
 OBSTACLE_SLOT = size(COORDINATOR_OBSTACLE, 1)  # one obstacle slot of the coordinator, after its arm's fields
 

@@ -8,8 +8,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from segmented_arm_env.multiagent import COORDINATOR, segment_agent
-from segmented_arm_env.record import SEGMENT_CORE
+from segmented_arm_env.engine.record import SEGMENT_CORE
+from segmented_arm_env.views.multiagent import COORDINATOR, segment_agent
 
 from ..algorithms.dqn import DQNConfig, q_network
 from ..checkpoints import checkpoint_kind, load_checkpoint, policy_from_checkpoint

@@ -12,15 +12,15 @@ from typing import Protocol
 
 import numpy as np
 
-from segmented_arm_env import record
-from segmented_arm_env.multiagent import COORDINATOR, segment_agent
+from segmented_arm_env.engine import record
+from segmented_arm_env.views.multiagent import COORDINATOR, segment_agent
 
 from ..checkpoints import is_goal_setter, load_checkpoint
-from ..experts.avoid import ClearanceCoordinator, PlanTracker, TeacherCoordinator
-from ..experts.ik import DLSSegmentController, IKCoordinator
-from . import subgoals
-from .coordinators import DQNCoordinator
+from ..experts.avoid import ClearanceGoalSetter, PlanTracker, TeacherGoalSetter
+from ..experts.ik import DLSSegmentController, IKGoalSetter
+from . import goal_setter
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_observation
+from .ik_step import IKStepDQN
 from .local import LocalController
 
 FRAMES = ("world", "base")
@@ -135,6 +135,9 @@ class HierarchicalController:
         return actions
 
 
+LINE_LOCAL = "local-ppo-beta"  # the reward-only local policy the ``line`` goal-setter drives by default
+
+
 def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "cpu", subgoal_frame: str = "world",
                       subgoal_period: int = 10, goal_tolerance: float = 0.05,
                       local: str | Path | None = None) -> HierarchicalController:
@@ -142,11 +145,17 @@ def load_hierarchical(checkpoint: str | Path, num_segments: int, device: str = "
     it embeds (or the local-policy checkpoint ``local`` in its place), for an env of ``subgoal_frame`` (and, with a
     relay, that env's ``subgoal_period`` and ``goal_tolerance``, if not the defaults)."""
     _check_frame(subgoal_frame)
+    if str(checkpoint) == "line":  # the classical reference: sub-goals on the base-to-goal line, world frame
+        from ..experts.line import LineGoalSetter
+
+        segments = LocalController(LINE_LOCAL if local is None else local, num_segments, device)
+        return HierarchicalController(LineGoalSetter(num_segments), segments, num_segments, "world", subgoal_frame,
+                                      subgoal_period, goal_tolerance)
     data = load_checkpoint(checkpoint, "hierarchical", num_segments)
     if is_goal_setter(data):  # the learned goal-setter: base-frame sub-goals, any N
-        coordinator = subgoals.LearnedCoordinator(subgoals.load_net(data, checkpoint), num_segments)
+        coordinator = goal_setter.LearnedGoalSetter(goal_setter.load_net(data, checkpoint), num_segments)
     else:
-        coordinator = DQNCoordinator(checkpoint, num_segments)
+        coordinator = IKStepDQN(checkpoint, num_segments)
         if coordinator.num_segments != num_segments:
             raise ValueError(f"num_segments: checkpoint {checkpoint} coordinates {coordinator.num_segments} "
                              f"segments, got {num_segments}")
@@ -166,7 +175,7 @@ def ik_hierarchy(env, segments: Segments, subgoal_frame: str = "base") -> Hierar
     """
     _check_frame(subgoal_frame)
     cfg = env.cfg
-    coordinator = IKCoordinator(env)
+    coordinator = IKGoalSetter(env)
     plan_frame = "base" if cfg.subgoal_frame == "base" else subgoal_frame
     return HierarchicalController(coordinator, segments, cfg.num_segments, plan_frame, cfg.subgoal_frame,
                                   cfg.subgoal_period, cfg.goal_tolerance)
@@ -184,16 +193,16 @@ def avoiding(env, influence: float | None = None, track: str = "joints") -> Hier
     if track not in ("joints", "tips"):
         raise ValueError(f"track: expected 'joints' or 'tips', got {track!r}")
     cfg = env.cfg
-    coordinator = ClearanceCoordinator(env, influence)
+    coordinator = ClearanceGoalSetter(env, influence)
     segments = PlanTracker(cfg, coordinator) if track == "joints" else DLSSegmentController(cfg)
     return HierarchicalController(coordinator, segments, cfg.num_segments, "base", cfg.subgoal_frame,
                                   cfg.subgoal_period, cfg.goal_tolerance)
 
 
 def teacher(env, segments: Segments, blind: bool = False) -> HierarchicalController:
-    """The learned goal-setter's DAgger teacher (:class:`~agents.experts.avoid.TeacherCoordinator`, in the
+    """The learned goal-setter's DAgger teacher (:class:`~agents.experts.avoid.TeacherGoalSetter`, in the
     goal-setter's sub-goal box; ``blind``: obstacles ignored) over ``segments``, the local policy a student runs
     over: what the student imitates, played out."""
     cfg = env.cfg
-    return HierarchicalController(TeacherCoordinator(env, subgoals.MAX_STEP, blind), segments, cfg.num_segments, "base",
-                                  cfg.subgoal_frame, cfg.subgoal_period, cfg.goal_tolerance)
+    return HierarchicalController(TeacherGoalSetter(env, goal_setter.MAX_STEP, blind), segments, cfg.num_segments,
+                                  "base", cfg.subgoal_frame, cfg.subgoal_period, cfg.goal_tolerance)

@@ -8,8 +8,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from segmented_arm_env import record
-from segmented_arm_env.multiagent import segment_agent
+from segmented_arm_env.engine import record
+from segmented_arm_env.views.multiagent import segment_agent
 
 from ..checkpoints import policy_from_checkpoint
 from .fields import check_agents

@@ -1,6 +1,6 @@
 """The multi-agent baselines' shared segment policy (MAPPO / IPPO) as a controller for a ``parallel_env``.
 
-One rsl-rl actor drives every segment: its input is :func:`agents.policies.subgoals.features` of its segment
+One rsl-rl actor drives every segment: its input is :func:`agents.policies.goal_setter.features` of its segment
 (its angles and tip, the end effector, the goal, goal - end effector and how many segments follow, all in its own
 base frame: N-agnostic), trained on the arm's global reach reward with no sub-goals and no coordinator
 (:mod:`agents.train.marl`). The controller rebuilds those features from the PettingZoo observations: every
@@ -17,12 +17,12 @@ import torch
 from tensordict import TensorDict
 
 from segmented_arm_env.config import make_config
-from segmented_arm_env.multiagent import COORDINATOR, segment_agent
-from segmented_arm_env.torch_kinematics import TorchArmFK
+from segmented_arm_env.robot.torch_kinematics import TorchArmFK
+from segmented_arm_env.views.multiagent import COORDINATOR, segment_agent
 
 from ..checkpoints import policy_from_checkpoint
 from .fields import SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
-from .subgoals import FEATURES, observed_features
+from .goal_setter import FEATURES, observed_features
 
 
 class MarlController:

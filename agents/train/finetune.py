@@ -9,9 +9,9 @@ import torch
 
 from ..algorithms.dqn import DQNConfig
 from ..checkpoints import load_checkpoint, resolve
-from ..policies.coordinators import STEPS, DQNCoordinator
+from ..policies.ik_step import STEPS, IKStepDQN
 from . import local
-from .coordinator import save
+from .ik_step_dqn import save
 
 
 def finetune_local(checkpoint: str | Path, iterations: int = 0, num_envs: int = 64, seed: int = 0,
@@ -41,7 +41,7 @@ def finetune_local(checkpoint: str | Path, iterations: int = 0, num_envs: int = 
     start = resolve(local_checkpoint or data.get("local_source", "default"))  # full rsl-rl checkpoint
 
     def coordinator_for(n: int):
-        coord = DQNCoordinator(checkpoint, n)
+        coord = IKStepDQN(checkpoint, n)
 
         def coordinator(env) -> torch.Tensor:
             f = env.fields()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from segmented_arm_env.vec_env import FlatArmVecEnv
+from segmented_arm_env.views.vec_env import FlatArmVecEnv
 
 from ..algorithms import dqn
 from ..algorithms.dqn import DQNConfig

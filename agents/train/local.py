@@ -11,8 +11,9 @@ from pathlib import Path
 
 import torch
 
-from segmented_arm_env import maths, record
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+from segmented_arm_env import maths
+from segmented_arm_env.engine import record
+from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
 from ..algorithms.dagger import DemonstrationLoss, dagger
 from ..algorithms.dqn import Ring

@@ -2,7 +2,7 @@
 
 Every segment of every arm is one row of :class:`SegmentsReachVecEnv` (B arms x N segments, as in
 ``LocalSegmentsVecEnv``), and one rsl-rl PPO policy over all rows is the shared segment policy. A row's actor
-input is its segment's :func:`~agents.policies.subgoals.features` (its angles and tip, the end effector, the goal,
+input is its segment's :func:`~agents.policies.goal_setter.features` (its angles and tip, the end effector, the goal,
 goal - end effector, how many segments follow; all in its own base frame, so the policy runs on any N). Every row
 of an arm gets the arm's global reach reward (``reward_mode="dense"``: ``-d + success_bonus * reached``), and
 shares its done and time-out. There are no sub-goals and no coordinator. The two differ in the critic only:
@@ -26,11 +26,11 @@ import torch
 from tensordict import TensorDict
 from tqdm import tqdm
 
-from segmented_arm_env.vec_env import ArmVecEnv, SegmentRows, _check_actions
+from segmented_arm_env.views.vec_env import ArmVecEnv, SegmentRows, _check_actions
 
 from ..algorithms.ppo import SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint
-from ..policies.subgoals import FEATURES, field_features
+from ..policies.goal_setter import FEATURES, field_features
 
 MARL_ENV = {"max_cycles": 400, "reward_mode": "dense"}
 CRITICS = {"mappo": "central", "ippo": "local"}  # algorithm -> critic input
@@ -47,7 +47,7 @@ MARL_CFG = marl_ppo_config()
 class SegmentsReachVecEnv(SegmentRows, ArmVecEnv):
     """rsl-rl ``VecEnv`` whose rows are the B x N segments of B arms on the global reach task.
 
-    Observation groups: ``policy`` = the segment's features (:data:`~agents.policies.subgoals.FEATURES` floats);
+    Observation groups: ``policy`` = the segment's features (:data:`~agents.policies.goal_setter.FEATURES` floats);
     ``critic`` = that plus its arm's state (``critic="central"``, MAPPO) or that alone (``"local"``, IPPO).
     Rewards: the arm's global reward on each of its rows; all rows of an arm share its done and time-out, and
     finished arms reset inside ``step()``. ``cfg``: env options over :data:`MARL_ENV`'s ``reward_mode`` (the
@@ -124,7 +124,7 @@ def make_runner(algo: str, num_envs: int, num_segments: int, seed: int, log_dir:
     meta = {"kind": "marl", "algo": algo, "critic": CRITICS[algo], "num_segments_trained": num_segments,
             "num_envs": num_envs, "env_cfg": env_cfg, "actor_cfg": MARL_CFG["actor"],
             "obs_dim": int(obs["policy"].shape[-1]), "critic_obs_dim": int(obs["critic"].shape[-1]),
-            "num_actions": 6, "inputs": "agents.policies.subgoals.features"}
+            "num_actions": 6, "inputs": "agents.policies.goal_setter.features"}
     return MarlRunner(env, cfg, log_dir, device, meta, progress, algo.upper()), env
 
 

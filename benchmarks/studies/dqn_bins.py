@@ -5,7 +5,7 @@ displacements rounded to the nearest bin, beside the teacher itself, on the batc
         [--cases 4:free 8:obstacles ...]
     python benchmarks/studies/dqn_bins.py --losses [--fit-steps 1500]
 
-``--bins`` (m, per axis; default the package's ``agents.policies.subgoals.BINS``). Prints one success rate per case
+``--bins`` (m, per axis; default the package's ``agents.policies.goal_setter.BINS``). Prints one success rate per case
 and mode (``teacher``: its continuous displacements; ``binned``: the nearest bin of each). ``--losses``: how
 precisely each imitation loss teaches the branching Q head the teacher's bins, offline: decision states of
 teacher-driven arms (N = 4 and 8, free and one sphere, 240 steps of 64 arms each), 85% to fit a head warm-started
@@ -18,13 +18,13 @@ import argparse
 import torch
 
 from agents.checkpoints import actor, load_checkpoint, local_part
-from agents.policies import subgoals as sg
-from agents.train import subgoals as train
+from agents.policies import goal_setter as sg
+from agents.train import goal_setter_dagger as train
 
 
 def run(n: int, task: str, arms: int, seed: int, bins: torch.Tensor | None, policy) -> float:
     """Success rate of one episode per arm with the teacher's displacements (rounded to ``bins`` if given)."""
-    env = train.SubgoalEnv(arms, n, policy, seed, **train.TASKS[task])
+    env = train.GoalSetterEnv(arms, n, policy, seed, **train.TASKS[task])
     finished = torch.zeros(arms, dtype=torch.bool)
     success = torch.zeros(arms, dtype=torch.bool)
     while not bool(finished.all()):
@@ -44,7 +44,7 @@ def losses(fit_steps: int, policy) -> None:
     cases = [(n, task) for n in (4, 8) for task in ("free", "obstacles")]
     data = []
     for n, task in cases:
-        env, xs, ys = train.SubgoalEnv(64, n, policy, 31 + n, **train.TASKS[task]), [], []
+        env, xs, ys = train.GoalSetterEnv(64, n, policy, 31 + n, **train.TASKS[task]), [], []
         for _ in range(240):
             ids = torch.nonzero(env.deciding)[:, 0]
             disp = torch.zeros(64, n, 3)

@@ -35,8 +35,8 @@ import torch
 
 from agents.algorithms.dqn import Ring
 from agents.checkpoints import actor, local_part, read
-from agents.policies import subgoals as sg
-from agents.train import subgoals as S
+from agents.policies import goal_setter as sg
+from agents.train import goal_setter_dagger as S
 
 OBSTACLES = {**S.TASKS["obstacles"], "terminate_on_collision": True}
 MIX = (S.TASKS["free"], OBSTACLES, OBSTACLES, S.TASKS["failures"])
@@ -174,7 +174,7 @@ def main() -> None:
         for n in args.sizes:
             for j, cfg in enumerate(MIX):
                 def make(n=n, cfg=cfg, seed=base + 1000 * it + 10 * n + j):
-                    return S.SubgoalEnv(arms, n, policy, seed, **cfg)
+                    return S.GoalSetterEnv(arms, n, policy, seed, **cfg)
 
                 found = (best_of_k(net, make, args, gen, bufs[(n, j)]) if search else
                          rollout(net, make, args, gen, bufs[(n, j)], improve=bool(cfg.get("num_obstacles"))))

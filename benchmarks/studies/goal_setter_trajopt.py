@@ -7,7 +7,7 @@ blind teacher's imitation, whose commands are there).
 
 On the batched episodes of ``--seeds`` (``--arms`` each, ``--segments``, one sphere on the path), and of one free-space
 set, every arm gets its own offsets to the goal-setter's pre-``tanh`` sub-goal outputs, one per env step, optimised
-by Adam (``--steps``) on the analytic policy gradients' cost (``agents.train.subgoal_apg.rollout``: the progress
+by Adam (``--steps``) on the analytic policy gradients' cost (``agents.train.goal_setter_apg.rollout``: the progress
 potential plus the clearance barrier, 80 steps); each arm keeps the offsets that scored best on its real outcome (a
 clean success, then no collision, then the cost). That is the landscape: how far the same network's sub-goals,
 changed per episode, get. Then the network is regressed (``--updates`` Adam steps) onto the optimised sub-goals at
@@ -24,8 +24,8 @@ import time
 import torch
 
 from agents.checkpoints import actor, local_part
-from agents.train import subgoal_apg as A
-from agents.train import subgoals as S
+from agents.train import goal_setter_apg as A
+from agents.train import goal_setter_dagger as S
 
 LOCAL = "agents/shipped/local_ppo_demo.pt"
 
@@ -34,7 +34,7 @@ def rates(r: dict) -> tuple[float, float]:
     return round(float(r["success"].float().mean()) * 100, 1), round(float(r["collided"].float().mean()) * 100, 1)
 
 
-def optimise(env: S.SubgoalEnv, net, steps: int, lr: float, cfg: A.APGConfig) -> tuple[dict, torch.Tensor,
+def optimise(env: S.GoalSetterEnv, net, steps: int, lr: float, cfg: A.APGConfig) -> tuple[dict, torch.Tensor,
                                                                                           torch.Tensor]:
     """Per-arm offsets optimised on ``env``'s episodes (see the module): the rates before and after, and the
     optimised rollout's decision features and sub-goal displacements."""
@@ -77,8 +77,8 @@ def main() -> None:
     policy = actor(local_part(LOCAL))[0].requires_grad_(False)
     cfg = A.APGConfig()
 
-    def episodes(seed: int, task: dict, arms: int) -> S.SubgoalEnv:
-        return S.SubgoalEnv(arms, args.segments, policy, seed, **task)
+    def episodes(seed: int, task: dict, arms: int) -> S.GoalSetterEnv:
+        return S.GoalSetterEnv(arms, args.segments, policy, seed, **task)
 
     sets = [(seed, S.TASKS["obstacles"], args.arms) for seed in args.seeds] + [(103, {}, args.arms // 2)]
     net.requires_grad_(False)

@@ -13,7 +13,7 @@ import numpy as np
 
 import agents
 import segmented_arm_env as sae
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 
 def drift(n: int, frame: str, episodes: int, steps: int = 100) -> dict:

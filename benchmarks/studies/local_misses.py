@@ -15,7 +15,7 @@ import torch
 
 from agents.checkpoints import policy_from_checkpoint
 from agents.experts.ik import SegmentIKExpert
-from segmented_arm_env.vec_env import LocalSegmentsVecEnv
+from segmented_arm_env.views.vec_env import LocalSegmentsVecEnv
 
 BANDS = (0.0, 0.4, 0.6, 0.8, 1.01)
 

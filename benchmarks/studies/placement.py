@@ -13,7 +13,7 @@ import argparse
 import torch
 
 import segmented_arm_env as sae
-from segmented_arm_env.vec_env import TorchArm
+from segmented_arm_env.views.vec_env import TorchArm
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -21,8 +21,8 @@ import agents
 import segmented_arm_env as sae
 from agents.evaluation.protocols import hold_and_move_last, local_subgoals, reach
 from agents.policies.local import LocalController
-from segmented_arm_env import backends
-from segmented_arm_env.multiagent import COORDINATOR
+from segmented_arm_env.engine import backends
+from segmented_arm_env.views.multiagent import COORDINATOR
 
 
 def first_step(n: int = 4, seed: int = 1000) -> None:

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from .kinematics import ArmKinematics
-from .maths import to_local
+from ..maths import to_local
+from ..robot.kinematics import ArmKinematics
 
 Array = Any
 

@@ -10,9 +10,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from . import record
-from .config import EnvConfig, make_config
-from .engine import OneStep
+from ..config import EnvConfig, make_config
+from ..engine import OneStep, record
 from .single import NumpyArm
 from .validation import as_action, as_discrete
 
@@ -183,7 +182,7 @@ class SegmentedArmParallelEnv(ParallelEnv):
             sub_d = dists[:-1].tolist()
             sub_r = [d < self.cfg.goal_tolerance for d in sub_d]
             acting = e.coordinated and bool(e.decision[0])
-            clearance, failed = float(e.min_clearance[0]), e.failed_joints
+            clearance, failed = float(e.hazards.min_clearance[0]), e.hazards.failed_joints
         else:
             dist, success, unstable, decided, acting = out.distance, out.success, out.unstable, out.decided, out.acting
             sub_d, sub_r = out.subgoal_distance, out.subgoal_reached
@@ -234,4 +233,5 @@ class SegmentedArmParallelEnv(ParallelEnv):
     def obstacles(self) -> np.ndarray:
         """(M, 4) the episode's obstacles (fixed, then random or given), world frame: x, y, z, r."""
         e = self._engine
-        return e.spheres[0][e.sphere_present[0] > 0].copy()
+        hz = e.hazards
+        return hz.spheres[0][hz.sphere_present[0] > 0].copy()

@@ -9,9 +9,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import hazards, maths
-from .tasks import base as terms
-from .tasks import local as random_subgoals
+from .. import maths
+from ..tasks import base as terms
+from ..tasks import local as random_subgoals
+from . import hazards
+from .state import EngineState
 
 Array = Any
 _INF = float("inf")
@@ -44,7 +46,7 @@ class StepResult:
                        float(self.distance[0]), bool(self.success[0]), sub_d, sub_r, bool(self.terminated[0]),
                        bool(self.truncated[0]), bool(self.unstable[0]), bool(self.decided[0]),
                        engine.coordinated and bool(engine.decision[0]), bool(self.collision[0]),
-                       float(self.min_clearance[0]), engine.failed_joints)
+                       float(self.min_clearance[0]), engine.hazards.failed_joints)
 
 
 class OneStep(NamedTuple):
@@ -68,7 +70,7 @@ class OneStep(NamedTuple):
 
 
 
-class Stepping:
+class Stepping(EngineState):
     """The step of an :class:`~segmented_arm_env.engine.ArmEngine`."""
 
     def _advance(self, segment_actions: Array) -> tuple[Array, Array, Array, Array, Array]:
@@ -76,21 +78,21 @@ class Stepping:
         angles: on MuJoCo the pose lags the command, no wind-up; kinematic: q = q_cmd), the backend, FK, frames, then
         one distance and reward for every segment's sub-goal and, in the last column, the global goal. Returns the
         clipped actions, the (B,) unstable flags, and the (B, N + 1) distances, reached flags and rewards."""
-        cfg = self.cfg
+        cfg, hz = self.cfg, self.hazards
         action = self._clip(segment_actions, -1.0, 1.0)
-        if self.failures_pending:
+        if hz.failures_pending:
             hazards.activate(self)
         self.q_cmd = maths.joint_targets(self.xp, self.q, action, *self.limits, cfg.max_joint_step, cfg.action_mode)
         if cfg.overdrive_penalty:  # (what the joints cannot follow: the command beyond [-1, 1] or into a limit)
             moved = (self.q_cmd - self.q) / cfg.max_joint_step if cfg.action_mode == "delta" else action
             self._overdrive = ((segment_actions - moved) ** 2).mean(-1)
-        if self.any_failed:
+        if hz.any_failed:
             self.q_cmd = hazards.hold_failed(self, self.q_cmd)
         q, unstable = (self.q_cmd, self._false) if self.backend is None else self.backend.step(self.q_cmd)
         self.q[...] = q
         self._kinematics(q)
         self._frame_subgoals()
-        if self.checks:
+        if hz.checks:
             hazards.check(self, self.points)
         dists = maths.norm(self._errors)  # (target_distances)
         reached = dists < cfg.goal_tolerance
@@ -102,9 +104,9 @@ class Stepping:
     def _rewards(self, dists: Array, reached: Array, action: Array) -> Array:
         """(B, N + 1) rewards: the task's target terms for every sub-goal and the goal, then its segment terms added
         to the segments' columns."""
-        log = self.reward_log if self.log_terms else None
-        if self.checks:  # (per segment its own links, for the goal any link)
-            collision = self.collision_row[:, -dists.shape[1]:]  # (every segment's, then the arm's for the goal)
+        log, hz = self.reward_log if self.log_terms else None, self.hazards
+        if hz.checks:  # (per segment its own links, for the goal any link)
+            collision = hz.collision_row[:, -dists.shape[1]:]  # (every segment's, then the arm's for the goal)
             x = _tuple_new(terms.Inputs, (dists, reached, self.prev_dist, self.cfg.goal_tolerance, None, collision))
             rewards = terms.total(self.target_terms, x, None, log)
         else:  # (tuple.__new__: the hot path skips the named tuple's Python-level constructor)
@@ -147,8 +149,9 @@ class Stepping:
             self._apply_subgoals(self._decided_subgoals(coordinator_action), decided)
             self.since_decision = self.since_decision * ~decided
         action, unstable, dists, reached, rewards = self._advance(segment_actions)
-        collision = self.collision if self.checks else self._false
-        clean = ~self.collided if self.checks else True
+        hz = self.hazards
+        collision = hz.collision if hz.checks else self._false
+        clean = ~hz.collided if hz.checks else True
         dist, success, g_reward = dists[:, -1], self.task.success(reached[:, -1], clean), rewards[:, -1]
         sub_dist = sub_reached = s_reward = None
         if self.subgoals:
@@ -160,7 +163,7 @@ class Stepping:
          truncated) = self._bookkeeping(self.steps, self.since_decision, self.coord_acc, self.decision, success,
                                         all_reached, g_reward, unstable, collision)
         return StepResult(g_reward, s_reward, c_reward, dist, success, sub_dist, sub_reached, terminated, truncated,
-                          unstable, decided, collision, self.min_clearance)
+                          unstable, decided, collision, hz.min_clearance)
 
     def step_one(self, segment_actions: Array, coordinator_action: Array | None = None) -> OneStep:
         """:meth:`step` of one arm on numpy (the single env's hot path, where small array operations on (1,) counters
@@ -174,11 +177,12 @@ class Stepping:
             self._apply_subgoals(self._decided_subgoals(coordinator_action))
         _, unstable, dists, reached, rewards = self._advance(segment_actions)
         (d,), (r,), (hit,) = dists.tolist(), rewards.tolist(), reached.tolist()
-        collision, clearance = (bool(self.collision[0]), float(self.min_clearance[0])) if self.checks else (False, _INF)
-        success = self.task.success(hit[n], not (self.checks and self.collided[0]))
+        hz = self.hazards
+        collision, clearance = (bool(hz.collision[0]), float(hz.min_clearance[0])) if hz.checks else (False, _INF)
+        success = self.task.success(hit[n], not (hz.checks and hz.collided[0]))
         unstable = bool(unstable.item(0))
         steps, since, decision, acc, c_reward, terminated, truncated = self._bookkeeping(
             self.steps.item(0), since, self.coord_acc.item(0), True, success, all(hit[:n]), r[n], unstable, collision)
         self.steps[0], self.since_decision[0], self.decision[0], self.coord_acc[0] = steps, since, decision, acc
         return _tuple_new(OneStep, (r[:n], c_reward, r[n], d[n], success, d[:n], hit[:n], terminated, truncated,
-                                    unstable, decided, decision, collision, clearance, self.failed_joints))
+                                    unstable, decided, decision, collision, clearance, hz.failed_joints))

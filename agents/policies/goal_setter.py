@@ -7,7 +7,7 @@ segment's features (:func:`features`: its angles, its tip, the end effector, the
 all in its own base frame) are encoded, pooled over the arm (mean and max: the same network for every N), and the
 head maps a segment's code and the pooled context to its displacement. Two heads exist:
 
-- :class:`SubgoalNet`, continuous: ``d_i = MAX_STEP * tanh(.)`` (imitation: what ships; optionally TD3 + BC);
+- :class:`GoalSetterNet`, continuous: ``d_i = MAX_STEP * tanh(.)`` (imitation: what ships; optionally TD3 + BC);
 - :class:`BranchQNet`, the paper's DQN: one branch per segment and axis choosing the displacement from
   :data:`BINS` (action branching, heads shared across segments).
 
@@ -24,15 +24,15 @@ import torch
 from torch import nn
 
 from segmented_arm_env.config import make_config
-from segmented_arm_env.torch_kinematics import TorchArmFK
+from segmented_arm_env.robot.torch_kinematics import TorchArmFK
 
 from ..checkpoints import GOAL_SETTER, is_goal_setter, load_checkpoint, local_part, write
 from .fields import OBSTACLE_SLOT, SEGMENT_FIELDS, coordinator_fields, coordinator_obs_size
 
 MAX_STEP = 0.25  # (m) the largest sub-goal displacement per axis and decision, in the segment's base frame
 # the DQN's displacements per axis (m): a ladder from 0.01 m (a segment near its sub-goal holds still) to MAX_STEP.
-# The teacher acting through its nearest bins reaches 100 / 98% (N = 8, free / one sphere); through session 10's 7
-# bins (0, +-0.025, +-0.08, +-0.25) 61 / 47% (benchmarks/RESULTS.md, session 12)
+# The teacher acting through its nearest bins reaches 100 / 98% (N = 8, free / one sphere); through the earlier 7
+# bins (0, +-0.025, +-0.08, +-0.25) 61 / 47% (docs/history.md)
 BINS = (-0.25, -0.12, -0.06, -0.03, -0.01, 0.0, 0.01, 0.03, 0.06, 0.12, 0.25)
 OBSTACLE_SLOTS = 2  # obstacles each segment sees, nearest to it and the segments after it first
 FOLLOWING = 7  # segments after this one that a segment tells apart (more look the same: a long arm generalises)
@@ -138,7 +138,7 @@ class _Pooled(nn.Module):
         return torch.cat([h, context], dim=-1)
 
 
-class SubgoalNet(_Pooled):
+class GoalSetterNet(_Pooled):
     """Continuous displacements: (B, N, FEATURES) -> (B, N, 3) in [-1, 1] (times :data:`MAX_STEP`)."""
 
     def __init__(self, hidden: int = 128):
@@ -170,7 +170,7 @@ class BranchQNet(_Pooled):
 BIN_VALUES = torch.tensor(BINS)
 
 
-def branch_from(net: SubgoalNet) -> BranchQNet:
+def branch_from(net: GoalSetterNet) -> BranchQNet:
     """A branching Q-network warm-started from a continuous goal-setter: its encoder and its head's hidden layers
     copied, the Q outputs and the dueling value fresh."""
     dqn = BranchQNet(net.encode[0].out_features)
@@ -189,7 +189,7 @@ def displacement(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
 def build(head: str, hidden: int = 128) -> nn.Module:
     if head not in ("continuous", "dqn"):
         raise ValueError(f"head: expected 'continuous' or 'dqn', got {head!r}")
-    return SubgoalNet(hidden) if head == "continuous" else BranchQNet(hidden)
+    return GoalSetterNet(hidden) if head == "continuous" else BranchQNet(hidden)
 
 
 def with_local(checkpoint: str | Path, local: str | Path, folder: str | Path) -> Path:
@@ -226,7 +226,7 @@ def load_net(data: dict, source: str | Path) -> nn.Module:
     return net.eval()
 
 
-class LearnedCoordinator:
+class LearnedGoalSetter:
     """The trained goal-setter as the coordinator of a ``parallel_env``: ``plan`` (of
     :class:`~agents.policies.hierarchical.HierarchicalController`) maps the segments' and the coordinator's
     observations to every segment's sub-goal, in the world frame and in its own base frame."""

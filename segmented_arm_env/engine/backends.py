@@ -7,9 +7,9 @@ import math
 import mujoco
 import numpy as np
 
-from .kinematics import ArmKinematics
-from .models import build_mujoco
-from .spec import ArmSpec
+from ..robot.kinematics import ArmKinematics
+from ..robot.models import build_mujoco
+from ..robot.spec import ArmSpec
 
 
 class PinocchioFK:

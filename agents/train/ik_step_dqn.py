@@ -1,6 +1,6 @@
 """Phase 2a: the coordinator trained over the frozen shared local policy, on the batched engine.
 
-The DQN coordinator (:mod:`agents.policies.coordinators`): double DQN, target network, replay, linear or
+The DQN coordinator (:mod:`agents.policies.ik_step`): double DQN, target network, replay, linear or
 exponential epsilon decay; one transition per arm and decision window. The continuous variant: rsl-rl PPO chooses
 the plan's step; its rsl-rl view has one row per arm and acts at every env step, as ``coordinator_0`` does in the
 PettingZoo env (the action is applied when the arm's coordinator decides and ignored in between; the reward is
@@ -16,14 +16,14 @@ from pathlib import Path
 
 import torch
 
-from segmented_arm_env.decision_env import DecisionVecEnv
+from segmented_arm_env.views.decision_env import DecisionVecEnv
 
 from ..algorithms import dqn
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint, policy_from_checkpoint, write
 from ..experts.ik import IKPlanner
-from ..policies.coordinators import (
+from ..policies.ik_step import (
     STEPS,
     PlanActions,
     agnostic_features,
@@ -58,7 +58,7 @@ def _env_cfg(env_cfg: dict) -> dict:
 
 class PlanVecEnv(DecisionVecEnv):
     """rsl-rl view of the DQN coordinator over a frozen local policy: one row per arm, the action an index into the
-    plan table (:data:`~agents.policies.coordinators.STEPS`), applied when the arm decides and ignored in between.
+    plan table (:data:`~agents.policies.ik_step.STEPS`), applied when the arm decides and ignored in between.
 
     Observation ``policy``: the coordinator's features (N-agnostic with ``agnostic``). ``step`` returns the window's
     coordinator reward (paid when the window closes) and in ``extras``: ``decided`` (the arms whose action was
@@ -86,7 +86,7 @@ class PlanVecEnv(DecisionVecEnv):
         return obs, reward, done, extras
 
 
-class CoordinatorTask:
+class IKStepTask:
     """The DQN coordinator's learner side of :class:`PlanVecEnv`: an arm's transition opens when it decides and
     closes with its window (its next decision, or the end of its episode), carrying the window's reward."""
 
@@ -121,7 +121,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
 
     ``resume`` restores the Q-network, the optimiser and the step count (so epsilon goes on decaying), not the
     replay buffer. ``save_every``: also write a checkpoint every this many env steps (learning curves).
-    ``agnostic``: the input does not depend on N (:func:`~agents.policies.coordinators.agnostic_features`), so the
+    ``agnostic``: the input does not depend on N (:func:`~agents.policies.ik_step.agnostic_features`), so the
     checkpoint coordinates an arm of any N.
     """
     cfg = config or DQNConfig()
@@ -129,7 +129,7 @@ def train(num_segments: int = 4, local_checkpoint: str = "default", seed: int = 
     gen = torch.Generator().manual_seed(seed)
     policy = policy_from_checkpoint(local_checkpoint)[0]
     env_cfg = _env_cfg(env_cfg)
-    task = CoordinatorTask(PlanVecEnv(cfg.num_arms, num_segments, seed=seed, agnostic=agnostic, policy=policy,
+    task = IKStepTask(PlanVecEnv(cfg.num_arms, num_segments, seed=seed, agnostic=agnostic, policy=policy,
                                       **env_cfg))
     qnet = dqn.q_network(obs_size(num_segments, agnostic), cfg.hidden, len(STEPS))
     optim = torch.optim.Adam(qnet.parameters(), lr=cfg.learning_rate)
@@ -160,7 +160,7 @@ def save(path: str | Path, qnet, optim, env_steps: int, cfg: DQNConfig, num_segm
                  "local": {"actor_state_dict": local["actor_state_dict"], "infos": local["infos"]}})
 
 
-class CoordinatorVecEnv(DecisionVecEnv):
+class IKStepVecEnv(DecisionVecEnv):
     """rsl-rl view of the coordinator over a frozen local policy: rows = arms, one action (the plan's step)."""
 
     def __init__(self, num_envs: int, num_segments: int = 4, local: str = "default", seed: int = 0, **cfg):
@@ -184,7 +184,7 @@ def train_ppo(num_segments: int = 4, num_envs: int = 128, iterations: int = 100,
               log_dir: str | None = "runs/coordinator_ppo", local: str = "default") -> dict:
     """Train the continuous coordinator (rsl-rl PPO) over the frozen local policy ``local``."""
     torch.manual_seed(seed)
-    env = CoordinatorVecEnv(num_envs, num_segments, local, seed)
+    env = IKStepVecEnv(num_envs, num_segments, local, seed)
     cfg = coordinator_ppo_config(seed=seed)
     meta = {"kind": "coordinator_ppo", "num_segments_trained": num_segments, "local_source": str(local),
             "actor_cfg": PPO_CFG["actor"], "obs_dim": 3 * num_segments + 4, "num_actions": 1,

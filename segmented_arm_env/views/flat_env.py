@@ -8,10 +8,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from . import maths, record
-from .config import EnvConfig, make_config
+from .. import maths
+from ..config import EnvConfig, make_config
+from ..engine import record
+from ..tasks import base as terms
 from .single import NumpyArm
-from .tasks import base as terms
 from .validation import as_action
 
 
@@ -19,7 +20,7 @@ class SegmentedArmReachEnv(gym.Env):
     """Reach a random goal with the whole arm. GoalEnv-style dict observation, for HER.
 
     ``observation``: joint angles (6N), every tip position (3N, world frame), then the obstacle slots and health
-    flags where the env has them (:meth:`segmented_arm_env.record.Shape.flat`); ``achieved_goal``: the end
+    flags where the env has them (:meth:`segmented_arm_env.engine.record.Shape.flat`); ``achieved_goal``: the end
     effector; ``desired_goal``: the global goal. Rewards are the task's reward terms on the goal, as in the
     multi-agent env.
     """
@@ -64,18 +65,18 @@ class SegmentedArmReachEnv(gym.Env):
             self._np_random, self._np_random_seed = saved
             self._arm.np_random = self._np_random
             raise
-        e = self._engine
+        e, hz = self._engine, self._engine.hazards
         d = float(e.target_distances()[0, -1])
         return self._obs(), {"is_success": d < self.cfg.goal_tolerance, "distance_to_goal": d,
-                             "physics_unstable": False, "collision": False, "min_clearance": float(e.min_clearance[0]),
-                             "failed_joints": e.failed_joints}
+                             "physics_unstable": False, "collision": False, "min_clearance": float(hz.min_clearance[0]),
+                             "failed_joints": hz.failed_joints}
 
     def step(self, action):
         a = as_action(action, self.action_space.shape, "action")
         out = self._engine.step(a.reshape(1, self.cfg.num_segments, 6))
         info = {"is_success": bool(out.success[0]), "distance_to_goal": float(out.distance[0]),
                 "physics_unstable": bool(out.unstable[0]), "collision": bool(out.collision[0]),
-                "min_clearance": float(out.min_clearance[0]), "failed_joints": self._engine.failed_joints}
+                "min_clearance": float(out.min_clearance[0]), "failed_joints": self._engine.hazards.failed_joints}
         if out.unstable[0]:
             warnings.warn("MuJoCo became unstable; the episode is truncated (info['physics_unstable'])",
                           RuntimeWarning, stacklevel=2)

@@ -1,5 +1,5 @@
-"""RL of the learned goal-setter from the window rewards of :class:`~agents.train.subgoals.SubgoalEnv`, warm-started
-from its imitation, and phase 2.
+"""RL of the learned goal-setter from the window rewards of :class:`~agents.train.goal_setter_dagger.GoalSetterEnv`,
+warm-started from its imitation, and phase 2.
 
 - :func:`reinforce`: TD3 with a behaviour-cloning term toward the teacher's labels (seed 003: demonstrations and a BC
   loss) for the continuous head; double DQN with a target network, replay, epsilon decay and a large-margin
@@ -22,9 +22,21 @@ from ..algorithms.dqn import Ring
 from ..algorithms.ppo import distribution_of
 from ..checkpoints import actor, load_checkpoint, local_part, read, resolve
 from ..curves import summary_writer
-from ..policies import subgoals as sg
+from ..policies import goal_setter as sg
 from . import local as local_recipe
-from .subgoals import MARGIN, MIX, Critic, Windows, _bins, _distance, _envs, _log, _margin_loss, _rates, finish
+from .goal_setter_dagger import (
+    MARGIN,
+    MIX,
+    Critic,
+    Windows,
+    _bins,
+    _distance,
+    _envs,
+    _log,
+    _margin_loss,
+    _rates,
+    finish,
+)
 
 
 @dataclass

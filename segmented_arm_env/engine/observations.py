@@ -8,6 +8,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .state import EngineState
+
 Array = Any
 
 
@@ -27,7 +29,7 @@ class ArmFields(NamedTuple):
     collided: Array | None  # (B,) bool: a collision so far in the episode; None while nothing is checked
 
 
-class Gathers:
+class Gathers(EngineState):
     """Observations, state and named fields of an :class:`~segmented_arm_env.engine.ArmEngine`."""
 
     def _take(self, table: str) -> Array:
@@ -52,7 +54,7 @@ class Gathers:
         rec[:, window] = self.since_decision * per_step
 
     def segment_observations(self) -> Array:
-        """(B, N, D) every segment's observation (layout: :class:`~segmented_arm_env.record.Record`)."""
+        """(B, N, D) every segment's observation (layout: :class:`~segmented_arm_env.engine.record.Record`)."""
         return self._gather("segment").reshape(self.b, self.n, -1)
 
     def coordinator_observations(self) -> Array:
@@ -82,7 +84,7 @@ class Gathers:
 
     def fields(self) -> ArmFields:
         """The record's fields of every arm by name (:class:`ArmFields`): what agents read instead of attributes."""
-        slots = self.cfg.obstacle_slots_exist
+        slots, hz = self.cfg.obstacle_slots_exist, self.hazards
         return ArmFields(self.q, self.tips, self.goal, self.subgoal_world, self.subgoal_local, self.tip_local,
-                         self.bases, self.decision, self.spheres if slots else None,
-                         self.sphere_present if slots else None, self.collided if self.checks else None)
+                         self.bases, self.decision, hz.spheres if slots else None,
+                         hz.sphere_present if slots else None, hz.collided if hz.checks else None)

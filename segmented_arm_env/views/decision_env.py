@@ -11,7 +11,7 @@ from collections.abc import Callable
 import torch
 from tensordict import TensorDict
 
-from .observations import ArmFields
+from ..engine.observations import ArmFields
 from .vec_env import ArmVecEnv
 
 Observe = Callable[[ArmFields], torch.Tensor]
@@ -26,7 +26,7 @@ class DecisionVecEnv(ArmVecEnv):
     ignored in the others; ``None``: no new sub-goals. The reward is the coordinator's: the window's global reward,
     paid when the window closes. Observation ``policy``: ``observe(fields)`` (default: the coordinator observation of
     the record). ``extras``: ``time_outs``, ``log``, ``outcome`` (the step's per-arm outcome,
-    :class:`~segmented_arm_env.stepping.StepResult`, before the resets), ``decided`` (the arms whose sub-goals were
+    :class:`~segmented_arm_env.engine.StepResult`, before the resets), ``decided`` (the arms whose sub-goals were
     applied), ``closed`` (their window closed: a decision is due or the episode ended), ``terminal``, ``collided``
     (whether each episode collided so far, before the resets; None while nothing is checked) and, where
     :attr:`final` is set (a callable like ``observe``), ``final_observation``: it, of every arm before the finished
@@ -58,7 +58,7 @@ class DecisionVecEnv(ArmVecEnv):
         decided = e.decision.clone()
         with torch.no_grad():  # (not inference_mode: the engine's state is written in place after resets)
             out = e.step(self.local(e.segment_observations()).to(e.dtype), actions)
-        collided = e.collided.clone() if e.checks else None
+        collided = e.hazards.collided.clone() if e.hazards.checks else None
         final = None if self.final is None else self.final(e.fields())
         done, time_outs, log = self._finish(out, self.auto_reset)
         extras = {"time_outs": time_outs, "log": log, "outcome": out, "decided": decided, "closed": e.decision | done,

@@ -1,5 +1,7 @@
-"""Obstacles and joint failures on the engine (any task, every view): placement at reset, collision checks and
-the segments' obstacle slots each step, failures activated and held.
+"""Obstacles and joint failures on the engine (any task, every view), written into its state (the engine's
+:attr:`~segmented_arm_env.engine.ArmEngine.hazards`, a :class:`~.hazard_state.HazardState`): placement at reset,
+collision checks and the segments' obstacle slots each step, failures activated and held. The functions take the
+engine (its record, frames and generator) and write its ``hazards`` only.
 
 Obstacles are spheres ``(x, y, z, r)``: first the fixed ones of ``ArmSpec.obstacles``, then ``num_obstacles``
 random ones per episode (or those given to ``reset``), in ``max_obstacles`` slots with presence flags. Links are
@@ -15,68 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from . import geometry, kernels, maths
+from .. import maths
+from ..robot import geometry, kernels
 
 Array = Any
 MARGIN = 0.05  # a placed obstacle keeps this far (surface to surface) from the start pose, the base and the goal
 CANDIDATES = 32  # placements tried per obstacle and placement (vectorised); the first valid one is kept
-
-
-def init(engine) -> None:
-    """The obstacle and failure state of ``engine`` (arrays of B rows; record views where the record has slots)."""
-    xp, b, cfg, arm = engine.xp, engine.b, engine.cfg, engine.cfg.arm
-    m, dof = cfg.max_obstacles, arm.dof
-    engine.fixed_obstacles = engine.asarray(np.asarray(arm.obstacles, dtype=float).reshape(-1, 4))
-    if engine.layout.shape.max_obstacles == 0:  # (no slots in the record: obstacles given at reset live here)
-        engine.spheres = xp.zeros((b, m, 4), dtype=engine.dtype, device=engine.device)
-        engine.sphere_present = xp.zeros((b, m), dtype=engine.dtype, device=engine.device)
-    if not engine.layout.shape.health:
-        engine.health = xp.ones((b, dof), dtype=engine.dtype, device=engine.device)
-    engine.frozen = xp.zeros((b, dof), dtype=engine.dtype, device=engine.device)
-    engine.fail_pending = xp.zeros((b, dof), dtype=xp.bool, device=engine.device)
-    engine.fail_at = xp.zeros((b,), dtype=xp.int64, device=engine.device)
-    engine.collided = xp.zeros((b,), dtype=xp.bool, device=engine.device)
-    # the spheres the checks see: absent ones have radius -inf, so every clearance to them is +inf
-    engine.geom_spheres = xp.zeros((b, m, 4), dtype=engine.dtype, device=engine.device)
-    engine.geom_spheres[..., 3] = -float("inf")
-    engine.slot_index = (xp.arange(b, device=engine.device)[:, None, None],
-                         xp.arange(engine.n, device=engine.device)[None, :, None])
-    engine.link_radius = float(arm.segment.radius)
-    engine.fused = None  # (which compiled kernel runs the checks: decided at the first one, see _choose_kernel)
-    engine.pairs = engine.pair_links = None
-    if cfg.self_collision:
-        pi, pj = (np.asarray(p, dtype=np.int64) for p in geometry.link_pairs(dof))
-        engine.pairs = (engine.asarray(pi, dtype=xp.int64), engine.asarray(pj, dtype=xp.int64))
-        incidence = np.zeros((len(pi), dof))  # which links a pair involves: colliding pairs -> colliding links
-        incidence[np.arange(len(pi)), pi] = incidence[np.arange(len(pj)), pj] = 1.0
-        engine.pair_links = engine.asarray(incidence)
-    engine.static_checks = bool(arm.floor or cfg.self_collision)
-    engine.obstacles_any = len(arm.obstacles) > 0  # (an obstacle in some arm: fixed ones, or the last resets')
-    engine.checks = engine.static_checks or engine.obstacles_any
-    engine.failures_pending = engine.any_failed = False
-    engine.failed_joints = ()
-    # (B, N + 1): every segment's collision this step, then the arm's; the two are views of it
-    engine.collision_row = xp.zeros((b, engine.n + 1), dtype=xp.bool, device=engine.device)
-    engine.segment_collision, engine.collision = engine.collision_row[:, :-1], engine.collision_row[:, -1]
-    engine.min_clearance = xp.full((b,), float("inf"), dtype=engine.dtype, device=engine.device)
-
-
-def views(engine, bind: bool = False) -> tuple[str, ...]:
-    """The names of the engine's obstacle and health fields that are views of the record (those it has slots for),
-    bound to the record with ``bind``."""
-    shape, view, rec = engine.layout.shape, engine.layout.view, engine.record
-    names = ()
-    if shape.max_obstacles:
-        names += ("spheres", "sphere_present", "seg_obstacles")
-        if bind:
-            engine.spheres = view(rec, "obstacles", shape.max_obstacles, 4)
-            engine.sphere_present = view(rec, "obstacle_present", shape.max_obstacles)
-            engine.seg_obstacles = view(rec, "seg_obstacles", engine.n, shape.obstacle_slots, 6)
-    if shape.health:
-        names += ("health",)
-        if bind:
-            engine.health = view(rec, "health", 6 * engine.n)
-    return names
 
 
 # ---------------------------------------------------------------------------------------------------------- reset
@@ -85,13 +31,14 @@ def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None 
     """New obstacles (fixed, then random or the ``spheres`` (k, M', 4) given) and failures (random or the ``failed``
     (k, 6N) mask given) for the arms ``ids``, whose start pose's link points are ``start_points`` (k, 6N + 1, 3)
     and, for random goals, those of the pose whose end effector is the goal ``goal_points`` (k, 6N + 1, 3)."""
+    hz = engine.hazards
     xp, cfg = engine.xp, engine.cfg
-    k, f, m = ids.shape[0], engine.fixed_obstacles.shape[0], cfg.max_obstacles
-    if m and (spheres is not None or cfg.num_obstacles or engine.obstacles_any):
+    k, f, m = ids.shape[0], hz.fixed_obstacles.shape[0], cfg.max_obstacles
+    if m and (spheres is not None or cfg.num_obstacles or hz.obstacles_any):
         new = xp.zeros((k, m, 4), dtype=engine.dtype, device=engine.device)
         present = xp.zeros((k, m), dtype=engine.dtype, device=engine.device)
         if f:
-            new[:, :f] = engine.fixed_obstacles
+            new[:, :f] = hz.fixed_obstacles
             present[:, :f] = 1.0
         if spheres is not None:
             given = spheres.shape[1]
@@ -102,15 +49,15 @@ def reset(engine, ids: Array, start_points: Array | None, spheres: Array | None 
             placed, ok = place(engine, start_points, engine.goal[ids], r, goal_points)
             new[:, f : f + r] = placed
             present[:, f : f + r] = ok * 1.0
-        engine.spheres[ids] = new
-        engine.sphere_present[ids] = present
+        hz.spheres[ids] = new
+        hz.sphere_present[ids] = present
         new[..., 3] = xp.where(present > 0, new[..., 3], -float("inf"))
-        engine.geom_spheres[ids] = new
-        engine.obstacles_any = bool((engine.sphere_present > 0).any())
-        engine.checks = engine.static_checks or engine.obstacles_any
+        hz.geom_spheres[ids] = new
+        hz.obstacles_any = bool((hz.sphere_present > 0).any())
+        hz.checks = hz.static_checks or hz.obstacles_any
         if engine.backend is not None:  # (MuJoCo: the episode's obstacles in the model's slots)
             engine.backend.set_obstacles(np.asarray(new[0, f:]), np.asarray(present[0, f:]))
-    engine.collided[ids] = False
+    hz.collided[ids] = False
     if cfg.joint_failures or failed is not None:
         _draw_failures(engine, ids, failed)
 
@@ -124,6 +71,7 @@ def place(engine, start_points: Array, goal: Array, count: int,
     of the goal's pose too: a collision-free pose at the goal then exists by construction. Of ``CANDIDATES`` draws
     the first valid is kept (a path with no valid draw, as when the goal lies along the start pose, takes a valid
     workspace draw); none valid leaves the obstacle out (its flag 0)."""
+    hz = engine.hazards
     xp, cfg = engine.xp, engine.cfg
     k, c = start_points.shape[0], CANDIDATES
     lo, hi = cfg.obstacle_radius
@@ -141,11 +89,11 @@ def place(engine, start_points: Array, goal: Array, count: int,
         radius = radius[..., :c]
     n_cand = centre.shape[2]
     cand = xp.concat([centre, radius[..., None]], axis=-1).reshape(k, count * n_cand, 4)
-    clear = geometry.link_obstacle_clearance(start_points, engine.link_radius, cand)  # (k, L, count * n_cand)
+    clear = geometry.link_obstacle_clearance(start_points, hz.link_radius, cand)  # (k, L, count * n_cand)
     ok = (xp.min(clear, axis=1) > MARGIN) & (maths.norm(cand[..., :3]) - cand[..., 3] > MARGIN)
     if goal_points is not None:
-        ok = ok & (xp.min(geometry.link_obstacle_clearance(goal_points, engine.link_radius, cand), axis=1) > MARGIN)
-    ok = ok & (maths.norm(cand[..., :3] - goal[:, None]) - cand[..., 3] > MARGIN + engine.link_radius)
+        ok = ok & (xp.min(geometry.link_obstacle_clearance(goal_points, hz.link_radius, cand), axis=1) > MARGIN)
+    ok = ok & (maths.norm(cand[..., :3] - goal[:, None]) - cand[..., 3] > MARGIN + hz.link_radius)
     if cfg.arm.floor:
         ok = ok & (cand[..., 2] - cand[..., 3] > MARGIN)
     ok = ok.reshape(k, count, n_cand)
@@ -156,6 +104,7 @@ def place(engine, start_points: Array, goal: Array, count: int,
 
 
 def _draw_failures(engine, ids: Array, failed: Array | None) -> None:
+    hz = engine.hazards
     xp, cfg, dof = engine.xp, engine.cfg, engine.cfg.arm.dof
     k = ids.shape[0]
     if failed is None:  # k random joints per arm: the k smallest of uniform draws
@@ -164,13 +113,13 @@ def _draw_failures(engine, ids: Array, failed: Array | None) -> None:
         failed = ranks < cfg.joint_failures
     at = (xp.zeros((k,), dtype=xp.int64, device=engine.device) if cfg.failure_step == 0 else
           xp.clip(xp.astype(engine.uniform((k,)) * cfg.failure_step, xp.int64) + 1, 1, cfg.failure_step))
-    engine.health[ids] = 1.0
-    engine.fail_pending[ids] = failed
-    engine.fail_at[ids] = at
-    engine.failures_pending = bool(xp.any(engine.fail_pending))
-    engine.any_failed = bool(xp.any(engine.health < 0.5))
+    hz.health[ids] = 1.0
+    hz.fail_pending[ids] = failed
+    hz.fail_at[ids] = at
+    hz.failures_pending = bool(xp.any(hz.fail_pending))
+    hz.any_failed = bool(xp.any(hz.health < 0.5))
     if engine.b == 1:
-        engine.failed_joints = ()
+        hz.failed_joints = ()
     _to_backend(engine)
     activate(engine, at=0)
 
@@ -178,50 +127,54 @@ def _draw_failures(engine, ids: Array, failed: Array | None) -> None:
 def activate(engine, at: int | None = None) -> None:
     """Fail the pending joints whose step has come (``at``: that step; default the step about to run): they keep
     the angle they have now (or go limp on MuJoCo)."""
+    hz = engine.hazards
     xp = engine.xp
     step = engine.steps + 1 if at is None else at
-    due = engine.fail_pending & (engine.fail_at == step)[:, None]
+    due = hz.fail_pending & (hz.fail_at == step)[:, None]
     if not bool(xp.any(due)):
         return
     q = engine.q.reshape(engine.b, -1)
-    engine.frozen = xp.where(due, q, engine.frozen)
-    engine.health[...] = engine.health * ~due
-    engine.fail_pending = engine.fail_pending & ~due
-    engine.failures_pending = bool(xp.any(engine.fail_pending))
-    engine.any_failed = True
-    failed = engine.health < 0.5
+    hz.frozen = xp.where(due, q, hz.frozen)
+    hz.health[...] = hz.health * ~due
+    hz.fail_pending = hz.fail_pending & ~due
+    hz.failures_pending = bool(xp.any(hz.fail_pending))
+    hz.any_failed = True
+    failed = hz.health < 0.5
     if engine.b == 1:
-        engine.failed_joints = tuple(int(j) for j in xp.nonzero(failed[0])[0].tolist())
+        hz.failed_joints = tuple(int(j) for j in xp.nonzero(failed[0])[0].tolist())
     _to_backend(engine)
 
 
 def clear_failures(engine, ids: Array) -> None:
     """No failure in the arms ``ids`` (a reset without failures)."""
-    if engine.any_failed or engine.failures_pending:
-        engine.health[ids] = 1.0
-        engine.fail_pending[ids] = False
-        engine.any_failed = bool(engine.xp.any(engine.health < 0.5))
-        engine.failures_pending = bool(engine.xp.any(engine.fail_pending))
-        engine.failed_joints = ()
+    hz = engine.hazards
+    if hz.any_failed or hz.failures_pending:
+        hz.health[ids] = 1.0
+        hz.fail_pending[ids] = False
+        hz.any_failed = bool(engine.xp.any(hz.health < 0.5))
+        hz.failures_pending = bool(engine.xp.any(hz.fail_pending))
+        hz.failed_joints = ()
         _to_backend(engine)
 
 
 def _to_backend(engine) -> None:
     """Tell the physics backend (MuJoCo: the single env's) which joints have failed: limp ones get no actuation,
     stuck ones are braked at the angle they failed at."""
+    hz = engine.hazards
     if engine.backend is None:
         return
-    failed = np.asarray(engine.health[0] < 0.5)
+    failed = np.asarray(hz.health[0] < 0.5)
     if engine.cfg.failure_mode == "limp":
         engine.backend.set_limp(failed)
     else:
-        engine.backend.set_stuck(failed, np.asarray(engine.frozen[0]))
+        engine.backend.set_stuck(failed, np.asarray(hz.frozen[0]))
 
 
 def hold_failed(engine, q_cmd: Array) -> Array:
     """Commands with every failed joint held at the angle it failed at."""
-    failed = engine.health < 0.5
-    return engine.xp.where(failed, engine.frozen, q_cmd.reshape(engine.b, -1)).reshape(q_cmd.shape)
+    hz = engine.hazards
+    failed = hz.health < 0.5
+    return engine.xp.where(failed, hz.frozen, q_cmd.reshape(engine.b, -1)).reshape(q_cmd.shape)
 
 
 # ---------------------------------------------------------------------------------------------------------- step
@@ -230,38 +183,39 @@ def check(engine, points: Array, count: bool = True, rows: Array | None = None) 
     those arms only, ``points`` (k, 6N + 1, 3)): this step's ``collision`` (B,) and per segment (B, N),
     ``min_clearance`` (B,) to the obstacles (inf: none), the episode's ``collided`` (unless not ``count``: the pose
     of a reset), and every segment's nearest obstacles in its obstacle slots of the record."""
-    fused = engine.fused
+    hz = engine.hazards
+    fused = hz.fused
     if fused is None:
         fused = _choose_kernel(engine)
     if fused == "arms" and rows is None:  # (the single env's hot path: one compiled call, the episode's flag too)
         k, n = points.shape[0], engine.n
         hit, clearance = np.empty((k, n + 1), dtype=bool), np.empty(k)
-        kernels.KERNELS.check_arms(points, engine.geom_spheres, engine.link_radius, n, engine.fused_floor,
-                                   engine.bases, engine.fused_slots, hit, clearance,
-                                   engine.seg_obstacles if engine.fused_slots else _NO_BLOCK, engine.collided, count)
-        engine.collision_row, engine.min_clearance = hit, clearance
-        engine.segment_collision, engine.collision = hit[:, :-1], hit[:, -1]
+        kernels.KERNELS.check_arms(points, hz.geom_spheres, hz.link_radius, n, hz.fused_floor,
+                                   engine.bases, hz.fused_slots, hit, clearance,
+                                   hz.seg_obstacles if hz.fused_slots else _NO_BLOCK, hz.collided, count)
+        hz.collision_row, hz.min_clearance = hit, clearance
+        hz.segment_collision, hz.collision = hit[:, :-1], hit[:, -1]
         return
     xp, n = engine.xp, engine.n
-    r = engine.link_radius
-    spheres = engine.geom_spheres if rows is None else engine.geom_spheres[rows]
+    r = hz.link_radius
+    spheres = hz.geom_spheres if rows is None else hz.geom_spheres[rows]
     b = points.shape[0]
-    if engine.fused:
+    if hz.fused:
         _store(engine, rows, count, *_fused_check(engine, points, spheres, rows))
         return
     clear = geometry.link_obstacle_clearance(points, r, spheres)  # (B, L, M): absent spheres are at +inf
     seg_clear = clear.reshape(b, n, 6, -1).min(2) if xp is np else xp.min(clear.reshape(b, n, 6, -1), axis=2)
     nearest = seg_clear.min(-1) if xp is np else xp.min(seg_clear, axis=-1)  # (B, N)
     segment_hit = nearest < 0.0
-    if engine.cfg.arm.floor or engine.pairs is not None:
+    if engine.cfg.arm.floor or hz.pairs is not None:
         hit = xp.min(clear, axis=-1) < 0.0  # (B, L)
         if engine.cfg.arm.floor:  # (the base link stands on the floor: not a collision)
             floor = geometry.link_floor_clearance(points, r) < 0.0
             floor[:, 0] = False
             hit = hit | floor
-        if engine.pairs is not None:
-            pairs = geometry.link_link_clearance(points, r, engine.pairs) < 0.0  # (B, P)
-            hit = hit | (xp.astype(pairs, engine.dtype) @ engine.pair_links > 0.0)
+        if hz.pairs is not None:
+            pairs = geometry.link_link_clearance(points, r, hz.pairs) < 0.0  # (B, P)
+            hit = hit | (xp.astype(pairs, engine.dtype) @ hz.pair_links > 0.0)
         segment_hit = xp.any(hit.reshape(b, n, 6), axis=-1)
     collision = xp.any(segment_hit, axis=-1)
     clearance = nearest.min(-1) if xp is np else xp.min(nearest, axis=-1)
@@ -272,28 +226,30 @@ def check(engine, points: Array, count: bool = True, rows: Array | None = None) 
 
 def _store(engine, rows: Array | None, count: bool, hit: Array, clearance: Array) -> None:
     """The check's results: ``hit`` (k, N + 1) every segment's collision then the arm's, ``clearance`` (k,)."""
+    hz = engine.hazards
     if rows is None:
-        engine.collision_row, engine.min_clearance = hit, clearance
+        hz.collision_row, hz.min_clearance = hit, clearance
     else:  # (a reset's rows, written into copies: the step's outcome keeps the values of the arms reset after it)
         xp = engine.xp
-        engine.collision_row = xp.asarray(engine.collision_row, copy=True)
-        engine.min_clearance = xp.asarray(engine.min_clearance, copy=True)
-        engine.collision_row[rows], engine.min_clearance[rows] = hit, clearance
-    engine.segment_collision, engine.collision = engine.collision_row[:, :-1], engine.collision_row[:, -1]
+        hz.collision_row = xp.asarray(hz.collision_row, copy=True)
+        hz.min_clearance = xp.asarray(hz.min_clearance, copy=True)
+        hz.collision_row[rows], hz.min_clearance[rows] = hit, clearance
+    hz.segment_collision, hz.collision = hz.collision_row[:, :-1], hz.collision_row[:, -1]
     if count:
-        engine.collided = engine.collided | engine.collision
+        hz.collided = hz.collided | hz.collision
 
 
 def _choose_kernel(engine) -> str:
-    """Which compiled kernel serves the checks of ``engine`` (:mod:`segmented_arm_env.kernels`), in
-    ``engine.fused``: ``"arms"`` (numpy), ``"planes"`` (torch on the CPU), or ``""`` (the array code: no numba,
+    """Which compiled kernel serves the checks of ``engine`` (:mod:`segmented_arm_env.robot.kernels`), in
+    ``engine.hazards.fused``: ``"arms"`` (numpy), ``"planes"`` (torch on the CPU), or ``""`` (the array code: no numba,
     another device or dtype, or self-collision, whose link pairs the kernels do not check); with the floor flag and
     how many obstacle slots each segment's check fills."""
-    engine.fused_floor = bool(engine.cfg.arm.floor)
+    hz = engine.hazards
+    hz.fused_floor = bool(engine.cfg.arm.floor)
     slots = engine.layout.shape.obstacle_slots if engine.subgoals else 0
-    engine.fused_slots = min(slots, engine.geom_spheres.shape[1])
+    hz.fused_slots = min(slots, hz.geom_spheres.shape[1])
     kind = ""
-    if engine.pairs is None and kernels.available():
+    if hz.pairs is None and kernels.available():
         if engine.xp is np:
             kind = "arms" if engine.dtype == np.float64 else ""
         else:
@@ -301,20 +257,21 @@ def _choose_kernel(engine) -> str:
 
             kind = ("planes" if getattr(engine.device, "type", str(engine.device)) == "cpu"
                     and engine.dtype in (torch.float32, torch.float64) else "")
-    engine.fused = kind
+    hz.fused = kind
     return kind
 
 
 def _fused_check(engine, points: Array, spheres: Array, rows: Array | None) -> tuple:
     """:func:`check`'s collisions, clearances and obstacle slots by one compiled kernel: returns the collision flags
     (k, N + 1) (the segments', then the arms') and the arms' clearances (k,); the slots are written to the record."""
-    k, n, m, count = points.shape[0], engine.n, spheres.shape[1], engine.fused_slots
-    kern, r, floor = kernels.compiled(), engine.link_radius, engine.fused_floor
+    hz = engine.hazards
+    k, n, m, count = points.shape[0], engine.n, spheres.shape[1], hz.fused_slots
+    kern, r, floor = kernels.compiled(), hz.link_radius, hz.fused_floor
     whole = rows is None
     bases = engine.bases if whole else engine.bases[rows]
-    if engine.fused == "arms":
+    if hz.fused == "arms":
         hit, clearance = np.empty((k, n + 1), dtype=bool), np.empty(k)
-        block = (engine.seg_obstacles if whole else np.zeros((k, n, count, 6))) if count else _NO_BLOCK
+        block = (hz.seg_obstacles if whole else np.zeros((k, n, count, 6))) if count else _NO_BLOCK
         kern.check_arms(points, spheres, r, n, floor, bases, count, hit, clearance, block, _NO_FLAGS, False)
     else:
         import torch
@@ -327,13 +284,13 @@ def _fused_check(engine, points: Array, spheres: Array, rows: Array | None) -> t
         scratch = torch.empty((n, m, k), dtype=dtype)
         hit, clearance = torch.empty((k, n + 1), dtype=torch.bool), torch.empty(k, dtype=dtype)
         planes = torch.empty((n, count, 6, k), dtype=dtype) if count else None
-        block = (engine.seg_obstacles if whole else torch.zeros((k, n, count, 6), dtype=dtype)) if count else None
+        block = (hz.seg_obstacles if whole else torch.zeros((k, n, count, 6), dtype=dtype)) if count else None
         none = _no_block(dtype)
         kern.check_planes(pts.numpy(), sph.numpy(), r, n, floor, frames.numpy(), count, scratch.numpy(), hit.numpy(),
                           clearance.numpy(), none if planes is None else planes.numpy(),
                           none if block is None else block.numpy())
     if count and not whole:
-        engine.seg_obstacles[rows, :, :count] = block
+        hz.seg_obstacles[rows, :, :count] = block
     return hit, clearance
 
 
@@ -349,9 +306,10 @@ _NO_FLAGS = np.zeros(1, dtype=bool)
 
 def _slots(engine, seg_clear: Array, spheres: Array, rows: Array | None) -> None:
     """Each segment's ``obstacle_slots`` nearest obstacles: [present, centre (its base frame), radius, clearance]."""
+    hz = engine.hazards
     xp = engine.xp
     k = min(engine.layout.shape.obstacle_slots, seg_clear.shape[-1])
-    arms, segs = engine.slot_index
+    arms, segs = hz.slot_index
     if rows is not None:
         arms = xp.arange(rows.shape[0], device=engine.device)[:, None, None]
     if xp is np:
@@ -371,6 +329,6 @@ def _slots(engine, seg_clear: Array, spheres: Array, rows: Array | None) -> None
     block = xp.concat([xp.astype(here[..., None], engine.dtype), centre, nearest[..., 3:], dist[..., None]], axis=-1)
     block = xp.where(here[..., None], block, 0.0)
     if rows is None:
-        engine.seg_obstacles[:, :, :k] = block
+        hz.seg_obstacles[:, :, :k] = block
     else:
-        engine.seg_obstacles[rows, :, :k] = block
+        hz.seg_obstacles[rows, :, :k] = block

@@ -5,13 +5,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import hazards, maths
-from .tasks import local as random_subgoals
+from .. import maths
+from ..tasks import local as random_subgoals
+from . import hazards
+from .state import EngineState
 
 Array = Any
 
 
-class Episodes:
+class Episodes(EngineState):
     """Sampling and resets of an :class:`~segmented_arm_env.engine.ArmEngine`."""
 
     def sample_q(self, k: int, dof: int) -> Array:
@@ -66,9 +68,9 @@ class Episodes:
             else:
                 self.subgoal_world[ids] = self.tips[ids]
         self._frame_subgoals(rows)
-        cfg = self.cfg
-        if (spheres is not None or cfg.num_obstacles or self.obstacles_any or cfg.joint_failures or failed is not None
-                or self.any_failed):  # (free space with no failures: nothing to do)
+        cfg, hz = self.cfg, self.hazards
+        if (spheres is not None or cfg.num_obstacles or hz.obstacles_any or cfg.joint_failures or failed is not None
+                or hz.any_failed):  # (free space with no failures: nothing to do)
             points = goal_points = None  # (the start pose's link points: to place obstacles clear of them, and to
             if spheres is None and cfg.num_obstacles:  # check it; those of the goal's pose, first: live views)
                 if goal_q is not None:
@@ -77,7 +79,7 @@ class Episodes:
             if failed is None and not cfg.joint_failures:
                 hazards.clear_failures(self, ids)
             hazards.reset(self, ids, points, spheres, failed, goal_points)
-            if self.checks:  # (the new episodes' clearances and obstacle slots)
+            if hz.checks:  # (the new episodes' clearances and obstacle slots)
                 if points is None:
                     points = self.chain_frames_fn(self.q[ids].reshape(k, 6 * n), joints=True)[2]
                 hazards.check(self, points, count=False, rows=rows)

@@ -1,11 +1,11 @@
 """Compiled (numba) kernels of the per-step obstacle check on the CPU: one pass instead of dozens of array calls.
 
-The step's collision check of :mod:`segmented_arm_env.hazards` (every link capsule against every obstacle sphere,
+The step's collision check of :mod:`segmented_arm_env.engine.hazards` (every link capsule against every obstacle sphere,
 per segment the nearest ones in its base frame) costs a single env about a dozen small numpy calls and the batched
 engine some sixteen passes over B x 6N x M link-obstacle pairs. These kernels do the same maths in one call: on one
 arm (numpy, arm-major arrays) and on a batch (torch CPU tensors seen as numpy arrays, component-major: the arm index
 innermost and contiguous, so the compiler vectorises over arms). They compute exactly the formulas of
-:func:`segmented_arm_env.geometry.link_obstacle_clearance` (closest point on the link's core ``t = clip((c - a).d /
+:func:`.geometry.link_obstacle_clearance` (closest point on the link's core ``t = clip((c - a).d /
 |d|^2, 0, 1)``, then ``|a + t d - c| - R - r``), IEEE arithmetic without ``fastmath``; the tests hold them equal to
 the array code and to MuJoCo's ``mj_geomDistance``.
 

@@ -1,17 +1,19 @@
 """The engine's sub-goal handling at a decision: the coordinator's action (continuous, or a discrete direction) or the
 IK oracle's plan, turned into held sub-goals (a mixin of :class:`~segmented_arm_env.engine.ArmEngine`; the random
-sub-goals of the local task are :mod:`.tasks.local`'s)."""
+sub-goals of the local task are :mod:`..tasks.local`'s)."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from . import maths, oracle
+from .. import maths
+from . import oracle
+from .state import EngineState
 
 Array = Any
 
 
-class Subgoals:
+class SubgoalDecisions(EngineState):
     """Sub-goals from the coordinator's actions or the oracle, in an :class:`~segmented_arm_env.engine.ArmEngine`."""
 
     def coordinator_subgoals(self, action: Array) -> Array:

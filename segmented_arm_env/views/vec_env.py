@@ -13,11 +13,11 @@ from array_api_compat import array_namespace
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from .config import EnvConfig, make_config
-from .engine import ArmEngine
-from .observations import ArmFields
-from .tasks import local as local_task
-from .torch_kinematics import TorchArmFK
+from ..config import EnvConfig, make_config
+from ..engine import ArmEngine
+from ..engine.observations import ArmFields
+from ..robot.torch_kinematics import TorchArmFK
+from ..tasks import local as local_task
 
 
 class TorchArm:
@@ -127,7 +127,7 @@ class ArmVecEnv(VecEnv):
         self.last_success, self.last_distance = out.success, out.distance  # the outcome before the resets
         time_outs = out.truncated & ~out.terminated
         log = {"/distance_to_goal": out.distance.mean()}
-        if self.engine.checks:
+        if self.engine.hazards.checks:
             log["/collision"] = out.collision.float().mean()
         if self.engine.log_terms:  # (the rewards this view pays: the segments', or the goal's)
             for name, value in self.engine.reward_log.items():
@@ -242,8 +242,8 @@ class LocalSegmentsVecEnv(SegmentRows, ArmVecEnv):
 class FlatArmVecEnv(ArmVecEnv):
     """rsl-rl ``VecEnv`` with one row per arm and 6N actions (the flat baseline on the same task).
 
-    Observation ``policy`` (and ``critic``): :data:`segmented_arm_env.record.FLAT_VEC` (joint angles (6N), tips (3N),
-    goal (3), goal - end effector (3)), then the obstacle slots and health flags where the env has them.
+    Observation ``policy`` (and ``critic``): :data:`segmented_arm_env.engine.record.FLAT_VEC` (joint angles (6N),
+    tips (3N), goal (3), goal - end effector (3)), then the obstacle slots and health flags where the env has them.
     """
 
     def __init__(self, num_envs: int, num_segments: int = 4, device="cpu", seed: int = 0, **cfg):

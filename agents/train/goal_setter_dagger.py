@@ -1,6 +1,6 @@
-"""Training the learned goal-setter (:mod:`agents.policies.subgoals`) over the frozen shared local policy.
+"""Training the learned goal-setter (:mod:`agents.policies.goal_setter`) over the frozen shared local policy.
 
-:class:`SubgoalEnv` runs B arms through the coordinator's batched view
+:class:`GoalSetterEnv` runs B arms through the coordinator's batched view
 (:class:`~segmented_arm_env.decision_env.DecisionVecEnv`) with base-frame sub-goals, as the hierarchical controller
 hands them out: at every step, the arms whose window closed (``subgoal_period`` steps, or every sub-goal reached)
 get new sub-goals, their tips moved by the goal-setter's displacements. One transition per arm and decision
@@ -12,9 +12,9 @@ a bonus on success, a penalty on collision), the features at the next decision.
   visits, and acts in a share of the arms that decays to zero.
 - :func:`evaluate`: the batched check of a goal-setter (one episode per arm).
 
-The RL recipes build on these envs: :mod:`.subgoal_rl` (TD3 + BC, double DQN + DQfD, phase 2),
-:mod:`.subgoal_ppo` (PPO) and :mod:`.subgoal_apg` (analytic policy gradients). :class:`Critic` and :class:`Windows`
-are shared by the first two.
+The RL recipes build on these envs: :mod:`.goal_setter_rl` (TD3 + BC, double DQN + DQfD, phase 2),
+:mod:`.goal_setter_ppo` (PPO) and :mod:`.goal_setter_apg` (analytic policy gradients). :class:`Critic` and
+:class:`Windows` are shared by the first two.
 """
 
 from __future__ import annotations
@@ -29,15 +29,15 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from segmented_arm_env import oracle
-from segmented_arm_env.decision_env import DecisionVecEnv
+from segmented_arm_env.engine import oracle
 from segmented_arm_env.tasks import task_class
+from segmented_arm_env.views.decision_env import DecisionVecEnv
 
 from ..algorithms.dqn import Ring
 from ..checkpoints import actor, local_part, read
 from ..curves import summary_writer
 from ..experts.avoid import TEACHER, TEACHER_STEP, ClearancePlanner
-from ..policies import subgoals as sg
+from ..policies import goal_setter as sg
 from ..policies.local import local_actions
 
 SUCCESS_BONUS = 10.0
@@ -51,7 +51,7 @@ MIX_NAMES = ("free", "obstacles", "obstacles", "failures")  # one env per entry 
 MIX = tuple(TASKS[k] for k in MIX_NAMES)
 
 
-class SubgoalEnv:
+class GoalSetterEnv:
     """B arms driven by a frozen local policy, their sub-goals set at each arm's decisions (see the module)."""
 
     def __init__(self, num_arms: int, num_segments: int, policy, seed: int = 0,
@@ -117,12 +117,12 @@ class SubgoalEnv:
 
 
 def _envs(policy, sizes: tuple[int, ...], num_arms: int, seed: int, mix: tuple[dict, ...],
-          teacher_influence: float | None = None, blind_teacher: bool = False) -> list[SubgoalEnv]:
-    return [SubgoalEnv(num_arms, n, policy, seed + 97 * i + 13 * j, teacher_influence, blind_teacher, **cfg)
+          teacher_influence: float | None = None, blind_teacher: bool = False) -> list[GoalSetterEnv]:
+    return [GoalSetterEnv(num_arms, n, policy, seed + 97 * i + 13 * j, teacher_influence, blind_teacher, **cfg)
             for i, n in enumerate(sizes) for j, cfg in enumerate(mix)]
 
 
-def _distance(envs: list[SubgoalEnv]) -> float:
+def _distance(envs: list[GoalSetterEnv]) -> float:
     """The mean end-effector distance to the goal over every arm of ``envs`` now."""
     fields = [e.view.fields() for e in envs]
     return float(np.mean([float((f.goal - f.tips[:, -1]).norm(dim=-1).mean()) for f in fields]))
@@ -134,7 +134,7 @@ def _log(writer, prefix: str, row: dict, step: int) -> None:
             writer.add_scalar(f"{prefix}/{k}", v, step)
 
 
-def _rates(envs: list[SubgoalEnv], mixes: int) -> dict:
+def _rates(envs: list[GoalSetterEnv], mixes: int) -> dict:
     """``success_{N}_{k}``: the success rate of the episodes each env (N segments, k-th task of the mix) finished
     since the last call."""
     return {f"success_{e.n}_{j % mixes}": e.rates()["success"] for j, e in enumerate(envs)}
@@ -160,7 +160,7 @@ class ImitationConfig:
     blind_teacher: bool = False  # the teacher ignores the obstacles (plain DLS steps; the student still sees them)
 
 
-def _act(net: nn.Module, env: SubgoalEnv, ids: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+def _act(net: nn.Module, env: GoalSetterEnv, ids: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     disp = torch.zeros(env.b, env.n, 3)
     if len(ids):
         with torch.no_grad():
@@ -178,7 +178,7 @@ def _margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float, weights: 
     """DQfD's large-margin loss: ``max_a [Q(a) + l(a_E, a)] - Q(a_E)`` per branch, averaged (each arm's sample
     weighted by ``weights`` (B,) when given), with the margin ``l(a_E, a) = margin (a != a_E) + slope |v_a - v_E| /
     MAX_STEP`` growing with how far bin ``a``'s displacement is from the expert's: the bins are ordered, and a
-    flat margin (``slope=0``) taught the teacher's bins about half as precisely (RESULTS, session 12). ``extra``
+    flat margin (``slope=0``) taught the teacher's bins about half as precisely (docs/history.md). ``extra``
     (like ``q``): more margin for some wrong bins (:func:`_closer_bins`)."""
     expert = expert.long()[..., None]
     gap = (sg.BIN_VALUES - sg.BIN_VALUES[expert]).abs() / sg.MAX_STEP
@@ -247,7 +247,7 @@ def imitate(local: str = "default", seed: int = 0, config: ImitationConfig | Non
     dqn, DQfD's large-margin loss on their nearest bins); ``local``: the frozen local policy (``"default"``: the
     shipped hierarchy's). ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many rounds;
     ``start``: go on from this goal-setter checkpoint (its head; a continuous one with ``head="dqn"``: a branching
-    network warm-started from it, :func:`~agents.policies.subgoals.branch_from`). Decision states near an
+    network warm-started from it, :func:`~agents.policies.goal_setter.branch_from`). Decision states near an
     obstacle weigh ``NEAR_WEIGHT`` times more in the loss (a small imitation error there is a collision).
     Returns the checkpoint path and per-round success rates; TensorBoard's x axis is arm-steps."""
     cfg = config or ImitationConfig()
@@ -342,7 +342,7 @@ def evaluate(net: nn.Module, num_segments: int, num_arms: int = 128, seed: int =
              policy=None, **cfg) -> dict:
     """Batched check of a goal-setter: every arm plays one episode; success and collision rates."""
     policy = policy if policy is not None else actor(local_part(local))[0]
-    env = SubgoalEnv(num_arms, num_segments, policy, seed, **cfg)
+    env = GoalSetterEnv(num_arms, num_segments, policy, seed, **cfg)
     finished = torch.zeros(num_arms, dtype=torch.bool)
     success = torch.zeros(num_arms, dtype=torch.bool)
     collided = torch.zeros(num_arms, dtype=torch.bool)

@@ -3,11 +3,10 @@
 The goal-setter's displacements are the mean of a Gaussian of fixed width ``sigma`` (in units of ``MAX_STEP``).
 Transitions are :mod:`.subgoals`' (one per arm and decision window: a semi-MDP; the window's reward: progress, a
 success bonus, a collision penalty; episodes in the sphere envs end on a collision). GAE runs over each arm's windows
-with a pooled critic (:class:`~.subgoals.Critic` without the action, one network for every N), then PPO's clipped
+with a pooled critic (:class:`~.goal_setter.Critic` without the action, one network for every N), then PPO's clipped
 surrogate with rsl-rl's adaptive learning rate on the KL to the rollout's policy, beside a penalty on the mean's
 distance from the starting (imitation) network's: RL refines the imitation where the rewards say so instead of
-replacing it. (Off-policy RL of the same network, TD3 + BC and double DQN, made it worse: benchmarks/RESULTS.md,
-sessions 11-12.)
+replacing it. (Off-policy RL of the same network, TD3 + BC and double DQN, made it worse: docs/history.md.)
 """
 
 from __future__ import annotations
@@ -23,8 +22,19 @@ from tqdm import tqdm
 
 from ..checkpoints import actor, local_part
 from ..curves import summary_writer
-from ..policies import subgoals as sg
-from .subgoals import MIX, Critic, SubgoalEnv, Windows, _distance, _envs, _log, _rates, continuous_start, finish
+from ..policies import goal_setter as sg
+from .goal_setter_dagger import (
+    MIX,
+    Critic,
+    GoalSetterEnv,
+    Windows,
+    _distance,
+    _envs,
+    _log,
+    _rates,
+    continuous_start,
+    finish,
+)
 
 
 @dataclass
@@ -47,7 +57,7 @@ class PPOConfig:
 
 
 @torch.no_grad()
-def rollout(env: SubgoalEnv, net: nn.Module, anchor: nn.Module, value: Critic, cfg: PPOConfig,
+def rollout(env: GoalSetterEnv, net: nn.Module, anchor: nn.Module, value: Critic, cfg: PPOConfig,
             gen: torch.Generator) -> dict[str, torch.Tensor]:
     """``cfg.steps`` env steps of ``env`` under the Gaussian goal-setter; every window that closed in them (its state,
     action, log-probability, value, the policy's and the anchor's means) with its GAE advantage and return. Windows

@@ -25,16 +25,17 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from segmented_arm_env import geometry, maths
-from segmented_arm_env.record import record_layout
+from segmented_arm_env import maths
+from segmented_arm_env.engine.record import record_layout
+from segmented_arm_env.robot import geometry
+from segmented_arm_env.robot.torch_kinematics import TorchArmFK
 from segmented_arm_env.tasks import base as terms
-from segmented_arm_env.torch_kinematics import TorchArmFK
 
 from ..checkpoints import actor, local_part
 from ..curves import summary_writer
-from ..policies import subgoals as sg
+from ..policies import goal_setter as sg
 from ..policies.local import local_actions
-from .subgoals import MIX, SubgoalEnv, _envs, _log, continuous_start, finish
+from .goal_setter_dagger import MIX, GoalSetterEnv, _envs, _log, continuous_start, finish
 
 _FAR = (100.0, 100.0, 100.0, 0.0)  # where absent spheres are put: no 0 / 0 in the clearance's gradients
 
@@ -45,13 +46,13 @@ class APGConfig:
     horizon: int = 80  # env steps per rollout (backpropagated through whole)
     num_arms: int = 48  # arms per env (one env per size and mix entry); fresh episodes every iteration
     sizes: tuple[int, ...] = (4, 8)
-    learning_rate: float = 3e-5  # (1e-4 learns faster, then falls back: benchmarks/RESULTS.md, session 19)
+    learning_rate: float = 3e-5  # (1e-4 learns faster, then falls back: docs/history.md)
     clearance_weight: float = 1.0  # the barrier's weight: sum over links and spheres of (1 - clearance / margin)^2
     clearance_margin: float = 0.2  # (m) where the barrier starts
     max_grad_norm: float = 1.0
 
 
-def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig, offsets: torch.Tensor | None = None,
+def rollout(env: GoalSetterEnv, net: nn.Module, horizon: int, cfg: APGConfig, offsets: torch.Tensor | None = None,
             record: bool = False) -> dict:
     """``horizon`` differentiable steps of the episodes ``env`` holds now (left unchanged), under the goal-setter
     ``net``: every arm's cost (B,) (the progress potential summed over its steps until success, plus the clearance
@@ -60,7 +61,8 @@ def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig, offse
     at each step (a trajectory optimisation's variables); ``record``: also every step's decisions, as (features,
     displacements, which arms decided) where any did."""
     e, f = env.view.engine, env.view.fields()
-    if e.static_checks:  # (the batched engine is kinematic: every step differentiable)
+    hz = e.hazards  # (the obstacle and failure state)
+    if hz.static_checks:  # (the batched engine is kinematic: every step differentiable)
         raise ValueError("rollout: the analytic rollout models spheres only (no floor, no self-collision)")
     b, n, c = env.b, env.n, e.cfg
     fk = TorchArmFK(c.arm, dtype=f.q.dtype)
@@ -72,9 +74,9 @@ def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig, offse
         seen, present = f.present.clone(), f.present > 0.5
         spheres = torch.where(present[..., None], f.obstacles, f.obstacles.new_tensor(_FAR))
     failed = pending = None
-    if e.any_failed or e.failures_pending:  # (stuck joints: held at the angle they failed at, as the engine holds them)
-        failed, frozen = e.health.reshape(b, -1) < 0.5, e.frozen.reshape(b, -1).clone()
-        pending, fail_at, steps = e.fail_pending.reshape(b, -1).clone(), e.fail_at.clone(), e.steps.clone()
+    if hz.any_failed or hz.failures_pending:  # (stuck joints: held at the angle they failed at, as the engine does)
+        failed, frozen = hz.health.reshape(b, -1) < 0.5, hz.frozen.reshape(b, -1).clone()
+        pending, fail_at, steps = hz.fail_pending.reshape(b, -1).clone(), hz.fail_at.clone(), e.steps.clone()
     bases, tips, tip_local, points = fk.differentiable(q)
     sub = tip_local.detach()  # (a reset holds the pose until the coordinator speaks)
     decide, since = torch.ones(b, dtype=torch.bool), torch.zeros(b, dtype=torch.long)
@@ -107,7 +109,7 @@ def rollout(env: SubgoalEnv, net: nn.Module, horizon: int, cfg: APGConfig, offse
         distance = (tips[:, -1] - goal).norm(dim=-1)
         progress = progress + alive * terms.progress_potential(distance, c.goal_tolerance)
         if spheres is not None:
-            gap = geometry.link_obstacle_clearance(points, e.link_radius, spheres, present)  # (B, L, M)
+            gap = geometry.link_obstacle_clearance(points, hz.link_radius, spheres, present)  # (B, L, M)
             barrier = barrier + alive * ((1.0 - gap / cfg.clearance_margin).clamp(min=0.0) ** 2).sum((1, 2))
             clean &= ~(gap.detach() < 0.0).any(-1).any(-1) | success
         with torch.no_grad():

@@ -8,8 +8,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .models import OBSTACLE_RGBA, build_mjspec
-from .spec import ArmSpec
+from ..robot.models import OBSTACLE_RGBA, build_mjspec
+from ..robot.spec import ArmSpec
 
 GOAL_RGBA = np.array([0.1, 0.8, 0.2, 0.9], dtype=np.float32)
 SUBGOAL_RGBA = np.array([0.9, 0.2, 0.2, 0.6], dtype=np.float32)
@@ -74,6 +74,19 @@ class ArmRenderer:
         self._renderer = None
         self._viewer = None
         self._no_display = False
+
+    def frame(self, points: np.ndarray, spheres: np.ndarray | None = None, path: np.ndarray | None = None) -> None:
+        """Aim the camera so that ``points`` (K, 3) and the ``spheres`` (M, 4) fill the frame, looking across
+        ``path`` (3,), e.g. from the end effector to the goal, so that what lies on it shows between its ends."""
+        lo, hi = points.min(0), points.max(0)
+        if spheres is not None and len(spheres):
+            lo = np.minimum(lo, (spheres[:, :3] - spheres[:, 3:]).min(0))
+            hi = np.maximum(hi, (spheres[:, :3] + spheres[:, 3:]).max(0))
+        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.3)
+        self.camera.lookat[:] = 0.5 * (lo + hi)
+        self.camera.distance = 1.1 * radius / np.sin(np.radians(self.model.vis.global_.fovy / 2))
+        if path is not None and np.hypot(path[0], path[1]) > 1e-6:
+            self.camera.azimuth = float(np.degrees(np.arctan2(path[1], path[0]))) + 90.0
 
     def _pose(self, q: np.ndarray) -> None:
         self.data.qpos[:] = np.asarray(q, dtype=float).reshape(-1)

@@ -8,12 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from . import hazards, maths
+from .. import maths
+from . import hazards
+from .state import EngineState
 
 Array = Any
 
 
-class Frames:
+class Frames(EngineState):
     """FK, frames, errors and distances of an :class:`~segmented_arm_env.engine.ArmEngine`."""
 
     def _kinematics(self, q: Array, ids: Array | None = None, goal_q: Array | None = None) -> None:
@@ -30,7 +32,7 @@ class Frames:
             self.tips[ids] = chain[:, 1:, :3, 3]
             self.tip_local[ids] = maths.to_local(self.bases[ids], self.tips[ids]) if local is None else local
             return
-        if self.checks:
+        if self.hazards.checks:
             chain, local, self.points = self.chain_frames_fn(q.reshape(self.b, 6 * self.n), joints=True)
         else:
             chain, local = self.chain_frames_fn(q.reshape(self.b, 6 * self.n))
@@ -50,7 +52,7 @@ class Frames:
         """Recompute everything derived from the angles and sub-goals after editing them in place."""
         self._kinematics(self.q)
         self._frame_subgoals()
-        if self.checks:
+        if self.hazards.checks:
             hazards.check(self, self.points, count=False)
 
     def _frame_subgoals(self, ids: Array | None = None) -> None:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .maths import Array, clip, device_of, namespace
+from ..maths import Array, clip, device_of, namespace
 
 _TINY = 1e-30  # floor of a squared length: a zero-length segment's parameter becomes 0 / tiny = 0 (float32-safe)
 

@@ -9,11 +9,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import geometry
-from .backends import MujocoBackend, PinocchioFK
-from .config import EnvConfig
-from .engine import ArmEngine
-from .kinematics import ArmKinematics
+from ..config import EnvConfig
+from ..engine import ArmEngine
+from ..engine.backends import MujocoBackend, PinocchioFK
+from ..robot import geometry
+from ..robot.kinematics import ArmKinematics
 from .validation import as_action, as_point
 
 
@@ -38,6 +38,7 @@ class NumpyArm:
         self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.frames_and_local, self.fk.segment_frames,
                                 self.uniform, backend, subgoals=subgoals)
         self.renderer = None
+        self._framed = True  # (whether the camera is aimed at this episode: at its first frame)
         self._probe: ArmKinematics | None = None  # IK for the reachability of a goal given to reset
 
     def uniform(self, shape) -> np.ndarray:
@@ -74,6 +75,7 @@ class NumpyArm:
                 self.np_random.bit_generator.state = state
                 raise
         self.engine.reset(goal=goal, q=q, spheres=opts.obstacles, failed=opts.failed)
+        self._framed = False  # (the camera is aimed at each episode's scene when it is first drawn)
 
     def _check_obstacles(self, spheres: np.ndarray, points: np.ndarray, goal: np.ndarray) -> None:
         r = self.cfg.arm.segment.radius
@@ -158,9 +160,15 @@ class NumpyArm:
             self.renderer = ArmRenderer(self.cfg.arm, self.cfg.render_width, self.cfg.render_height,
                                         self.cfg.render_mode)
         e = self.engine
-        obstacles = e.spheres[0][e.sphere_present[0] > 0] if e.cfg.max_obstacles else None
+        hz = e.hazards
+        obstacles = hz.spheres[0][hz.sphere_present[0] > 0] if e.cfg.max_obstacles else None
+        if not self._framed:
+            points = e.chain_frames_fn(e.q.reshape(1, -1), joints=True)[2].reshape(-1, 3)  # (the starting pose)
+            scene = np.concatenate([points, np.zeros((1, 3)), e.goal[:1]])
+            self.renderer.frame(scene, obstacles, e.goal[0] - points[-1])
+            self._framed = True
         return self.renderer.render(e.q[0], e.goal[0], e.subgoal_world[0] if e.subgoals else None, obstacles,
-                                    bool(e.collision[0]))
+                                    bool(hz.collision[0]))
 
     def close(self) -> None:
         if self.renderer is not None:

@@ -64,7 +64,7 @@ class PlanActions:
         return self.ik(env, self.steps[actions.cpu()])
 
 
-class DQNCoordinator:
+class IKStepDQN:
     """Greedy DQN coordinator from a checkpoint: ``act(tips (B, N, 3), goal (B, 3)) -> action index (B,)``.
 
     An N-agnostic checkpoint (trained with ``agnostic=True``) coordinates any N; the others only theirs.

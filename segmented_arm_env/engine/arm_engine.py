@@ -2,9 +2,9 @@
 
 The PettingZoo, Gymnasium and rsl-rl views all drive an :class:`ArmEngine`; it owns the episode state (joint
 angles, goals, sub-goals, counters) in one record (:mod:`.record`). Its jobs live in one module each, as mixins:
-FK and frames (:mod:`.frames`), resets (:mod:`.episodes`), sub-goals at decisions (:mod:`.subgoals`), the step and
-its bookkeeping (:mod:`.stepping`), observation gathers and named fields (:mod:`.observations`); the task
-(:mod:`.tasks`) supplies the reward terms, success, termination and goal sampling, a backend the physics.
+FK and frames (:mod:`.frames`), resets (:mod:`.episodes`), sub-goals at decisions (:mod:`.subgoal_decisions`), the
+step and its bookkeeping (:mod:`.stepping`), observation gathers and named fields (:mod:`.observations`); the task
+(:mod:`..tasks`) supplies the reward terms, success, termination and goal sampling, a backend the physics.
 """
 
 from __future__ import annotations
@@ -14,22 +14,34 @@ from typing import Any
 
 import numpy as np
 
-from . import hazards, maths
-from .config import EnvConfig
+from .. import maths
+from ..config import EnvConfig
+from ..robot.kinematics import ArmKinematics
+from ..tasks import base as terms
+from ..tasks import task_class
 from .episodes import Episodes
 from .frames import Frames
-from .kinematics import ArmKinematics
+from .hazard_state import HazardState
 from .observations import ArmFields, Gathers
 from .record import Shape, record_layout
 from .stepping import OneStep, Stepping, StepResult
-from .subgoals import Subgoals
-from .tasks import base as terms
-from .tasks import task_class
+from .subgoal_decisions import SubgoalDecisions
 
 Array = Any
 
 
-class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
+def _hazard(name: str) -> property:
+    """The engine's attribute ``name``: the field of :attr:`ArmEngine.hazards` of that name, read and written there."""
+    def get(self):
+        return getattr(self.hazards, name)
+
+    def put(self, value) -> None:
+        setattr(self.hazards, name, value)
+
+    return property(get, put, doc=f"``hazards.{name}`` (:class:`~segmented_arm_env.engine.hazard_state.HazardState`)")
+
+
+class ArmEngine(Frames, Episodes, SubgoalDecisions, Stepping, Gathers):
     """B arms of one :class:`EnvConfig`, stepped together.
 
     ``chain_frames(q)`` maps (K, 6N) joint angles to the chain (K, N + 1, 4, 4): the arm base (identity), then
@@ -40,7 +52,16 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
     ``backend`` (None: kinematic, the angles follow the commands) has ``reset(q)`` and ``step(q_cmd) -> (q,
     unstable)``. ``subgoals=False`` skips the sub-goal maths (the flat view). With ``log_terms`` set, every step
     leaves each scaled reward term in :attr:`reward_log` (name -> array).
+
+    Its attributes are declared in :class:`~segmented_arm_env.engine.state.EngineState`; the obstacle, failure and
+    collision state is one :class:`~segmented_arm_env.engine.hazard_state.HazardState`, :attr:`hazards`, of which the
+    fields scripts and tests read most (the episode's obstacles, this step's collisions and clearances, whether
+    anything is checked) are also attributes of the engine.
     """
+
+    spheres, sphere_present, geom_spheres = _hazard("spheres"), _hazard("sphere_present"), _hazard("geom_spheres")
+    collision, collision_row, min_clearance = _hazard("collision"), _hazard("collision_row"), _hazard("min_clearance")
+    collided, checks, fused, fail_at = _hazard("collided"), _hazard("checks"), _hazard("fused"), _hazard("fail_at")
 
     def __init__(self, config: EnvConfig, batch_size: int, xp, like: Array, chain_frames: Callable,
                  segment_frames: Callable, uniform: Callable, backend: Any = None,
@@ -93,6 +114,7 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         # q, tips, goal, sub-goals (both frames) and errors are views of one record (:class:`.record.Record`), updated
         # in place: the state is a slice of it and every observation one gather from it
         self.record = self.layout.empty(xp, b, self.dtype, self.device)
+        self.hazards = HazardState.create(self)  # obstacles, failures, collisions (bound to the record next)
         self._views()
         self.subgoal_age = zeros(b, n, dtype=xp.int64)
         # random sub-goals: how many were reached / timed out, per segment (cumulative, for evaluation)
@@ -114,7 +136,6 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         # whether step_one serves this engine: one arm on numpy, coordinator sub-goals, no segment reward terms
         self.one_step_ok = xp is np and b == 1 and self.coordinated and not self.segment_terms
         self._chain = None
-        hazards.init(self)
         self.refresh()
 
     def _views(self) -> None:
@@ -128,7 +149,7 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         self._both_local = rec[:, sl["tip_local"].start : sl["subgoal_local"].stop].reshape(self.b, 2, n, 3)
         self._errors = rec[:, self.layout.distances].reshape(self.b, n + 1, 3) if self.subgoals \
             else self.goal_error[:, None]
-        hazards.views(self, bind=True)
+        self.hazards.bind(self)
         if self.xp is np:  # scratch for the world -> base frame transform (rows: (B, 2, N, 1, 3) views)
             rel = np.empty((self.b, 2, n, 3))
             world = np.empty((self.b, 6 * n))  # (and its (B, 2, N, 3) view: no reshape per step)
@@ -140,7 +161,7 @@ class ArmEngine(Frames, Episodes, Subgoals, Stepping, Gathers):
         return self.xp.asarray(x, dtype=dtype or self.dtype, device=self.device)
 
     def __getstate__(self):  # the views are rebuilt on load, so they keep sharing the record's memory
-        return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names, *hazards.views(self))}
+        return {k: v for k, v in self.__dict__.items() if k not in ("xp", *self._view_names)}
 
     _view_names = ("q", "tips", "goal", "subgoal_world", "subgoal_local", "tip_local", "error", "goal_error",
                    "_errors", "_both_local", "frames", "bases", "_chain", "_chain_tips", "_base_rt",
