@@ -69,7 +69,7 @@ lint: $(BIN)/segarm
 	$(BIN)/ruff check .
 
 bench: $(BIN)/segarm
-	$(BIN)/python benchmarks/env_step.py
+	$(BIN)/python benchmarks/run.py env_step
 
 clean:
 	rm -rf $(VENV) .venv-unpinned $(CLIENTS:%=.venv-%) demo.gif

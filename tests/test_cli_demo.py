@@ -6,6 +6,7 @@ import json
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from PIL import Image, ImageSequence
 
 import agents
 import segmented_arm_env as sae
@@ -13,7 +14,7 @@ from agents.checkpoints import SHIPPED
 from agents.cli import main
 from agents.evaluation import evaluate, reach, summary
 from agents.evaluation.protocols import reach_controller
-from agents.evaluation.rollout import recording_env
+from agents.evaluation.rollout import HOLD, recording_env
 from agents.experts.ik import solve_ik
 from agents.policies.fields import SEGMENT_FIELDS
 from agents.policies.hierarchical import scripted as ScriptedController
@@ -48,7 +49,12 @@ def test_demo_writes_gif(tmp_path, capsys, controller):
     result = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
     assert result["episodes"] == 2 and result["num_segments"] == 4
     assert result["success_rate"] >= 0.5, result  # both reach both goals (in 23 and 17.5 steps on average) measured
-    assert gif.stat().st_size > 1000
+    # every episode is in the GIF: its first frame, one a step, and its last held for HOLD frames (25 fps)
+    frames = round(result["episodes"] * (result["mean_steps"] + 1 + HOLD))
+    assert f"wrote {gif} ({frames} frames, 2 episodes)" in out
+    with Image.open(gif) as image:  # (identical frames in a row are stored once, for their summed time)
+        shown = sum(image.info["duration"] for _ in ImageSequence.Iterator(image))
+    assert shown == pytest.approx(frames * 40, abs=frames)
 
 
 @pytest.mark.parametrize(("checkpoint", "backend", "suffix"), [("default", "kinematic", ".gif"),

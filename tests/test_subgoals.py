@@ -327,7 +327,8 @@ def test_goal_setter_search_benchmark_smoke(tmp_path, method):
                          cwd=ROOT, capture_output=True, text=True, check=True, timeout=300,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     row = json.loads(out.stdout.splitlines()[-1])
-    # iteration 0 plays the shipped start (0.69 / 0.88 of 16 arms measured) before two regression steps (loss 0.04)
+    # iteration 0 plays the shipped start (0.69-1.0 of 16 arms over 6 episode seeds) before two regression steps (loss
+    # 0.04-0.08 measured)
     assert row["iteration"] == 0 and row["greedy_2_1"] >= 0.5 and 0.0 < row["loss"] < 0.5, row
     if method == "best-of-k":  # copy 0 is the greedy episode: the best copy succeeds wherever it does (0.81 measured)
         assert row["best_2_1"] >= row["greedy_2_1"]
