@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 import torch
 
@@ -18,12 +17,10 @@ import segmented_arm_env as sae
 from agents.algorithms.ppo import distribution_of
 from agents.checkpoints import SHIPPED, load_checkpoint, read
 from agents.cli import main
-from agents.experts import avoid, fabrik, ik
 from agents.policies import goal_setter as sg
 from agents.train import goal_setter_apg, goal_setter_ppo, goal_setter_rl
 from agents.train import goal_setter_dagger as train
 from segmented_arm_env.engine import oracle
-from segmented_arm_env.robot import kinematics
 from segmented_arm_env.views.multiagent import COORDINATOR
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,23 +152,6 @@ def test_features_agree_between_the_engine_and_the_observations():
     assert float(want[..., -sg.SLOT * sg.OBSTACLE_SLOTS:].abs().sum()) > 0  # (it sees the obstacle)
 
 
-def _forbid(monkeypatch):
-    """Every IK solver, Jacobian and planner of the package (and Pinocchio's Jacobians) raises when called."""
-    def boom(*_, **__):
-        raise AssertionError("an IK solver, Jacobian or planner ran inside act()")
-
-    for owner, names in ((kinematics.ArmKinematics, ("solve_ik", "jacobian", "reach_distance")),
-                         (kinematics, ("dls_step",)), (ik, ("solve_ik",)),
-                         (ik.IKPlanner, ("__call__", "plan", "plan_angles")),
-                         (avoid.ClearancePlanner, ("plan_angles",)),
-                         (ik.SegmentIKExpert, ("solve", "act")), (ik.DLSSegmentController, ("act_one",)),
-                         (oracle, ("plan", "subgoals")), (fabrik, ("fabrik",)),
-                         (pin, ("computeJointJacobians", "computeFrameJacobian", "getFrameJacobian",
-                                "getJointJacobian", "computeJointJacobian"))):
-        for name in names:
-            monkeypatch.setattr(owner, name, boom)
-
-
 SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "goal_setter_dqn_dagger.pt")
 SHIPPED_APG16 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg16.pt")
 SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg8.pt")
@@ -182,7 +162,7 @@ SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg8.
                                             (SHIPPED_DQN, 6, {"num_obstacles": 1}),
                                             (SHIPPED_APG16, 5, {"num_obstacles": 1}),
                                             (SHIPPED_APG8, 16, {"num_obstacles": 1})])
-def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
+def test_shipped_hierarchy_acts_with_no_ik(forbid_planners, source, n, cfg):
     """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
     gradients) set every sub-goal with their networks alone."""
     controller = agents.load(source, kind="hierarchical", num_segments=n)
@@ -191,7 +171,7 @@ def test_shipped_hierarchy_acts_with_no_ik(monkeypatch, source, n, cfg):
     env = sae.parallel_env(num_segments=n, **cfg)
     obs, _ = env.reset(seed=11)
     controller.reset()
-    _forbid(monkeypatch)
+    forbid_planners()
     plans = 0
     for _ in range(30):
         actions = controller.act(obs)
