@@ -19,7 +19,7 @@ from agents.cli.options import add_options, flag, option
 from agents.cli.recipes import BY_NAME, RECIPES, GoalSetter, IKStepDQN, IKStepFinetune, Local, config
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = {"local", "goal-setter", "ik-step-dqn", "ik-step-finetune", "flat", "mappo", "ippo"}
+NAMES = {"local", "goal-setter", "goal-setter-dqn", "ik-step-dqn", "ik-step-finetune", "flat", "mappo", "ippo"}
 ALIASES = {"subgoals": GoalSetter, "coordinator": IKStepDQN, "hierarchical": IKStepFinetune}
 
 
@@ -113,7 +113,9 @@ def test_the_options_are_the_recipes_own(capsys):
         "--demonstrations", "--finetune-segments", "--seed", "--log-dir", "--resume", "--device", "--threads",
         "--env", "--ppo", "--hold-subgoals", "--replay-hard", "--hold-top", "--demo-loss", "--demo-decay",
         "--distribution", "--ship"}
-    assert set().union(*(_options(r) for r in RECIPES)) == before
+    new = {"--her", "--eps-start", "--eval-arms"}  # (goal-setter-dqn's own: the DQN goal-setter from reward alone)
+    assert set().union(*(_options(r) for r in RECIPES)) == before | new
+    assert new <= _help(capsys, "train", "goal-setter-dqn") and not new & goal_setter
 
 
 @pytest.mark.parametrize("recipe", RECIPES, ids=lambda r: r.what)

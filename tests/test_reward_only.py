@@ -3,9 +3,15 @@ expert and oracle of the package patched to raise, and what they write records n
 
 import json
 
+import numpy as np
+import torch
+
 from agents.checkpoints import load_checkpoint
 from agents.cli import main
+from agents.policies.goal_setter import FEATURES
+from agents.train.goal_setter_dqn import transitions
 from agents.train.local import TEACHING
+from segmented_arm_env import ArmKinematics, ArmSpec
 
 
 def test_local_ppo_alone_runs_with_no_planner_or_expert(tmp_path, forbid_planners, capsys):
@@ -32,3 +38,46 @@ def test_the_patch_catches_a_taught_recipe(tmp_path, forbid_planners):
         assert "expert ran" in str(exc)
     else:
         raise AssertionError("DAgger of the IK expert ran with the expert patched out")
+
+
+def test_dqn_goal_setter_recipe_runs_with_no_planner_or_expert(tmp_path, forbid_planners, capsys):
+    """The paper's DQN goal-setter from reward alone (segarm train goal-setter-dqn): its first steps, replay and
+    updates, its checkpoint (teacher none, over the reward-only local policy) and its held-out check."""
+    forbid_planners()
+    assert main(["train", "goal-setter-dqn", "--sizes", "2", "--num-envs", "8", "--env-steps", "60", "--her", "2",
+                 "--eval-arms", "4", "--threads", "1", "--log-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{\n"):])
+    data = load_checkpoint(result["checkpoint"], "hierarchical")
+    assert data["head"] == "dqn" and data["info"]["teacher"] == "none"
+    assert data["info"]["local_source"] == "local-ppo-beta"
+    assert "demonstration_loss" not in data["local"]["infos"] and not data["local"]["infos"].get("demonstrations")
+    rows = data["info"]["history"]
+    assert rows[-1]["env_steps"] == 60 and rows[-1]["arm_steps"] == 480
+    assert result["eval"]["num_segments"] == 2
+
+
+def test_decision_transitions_and_hindsight_goals():
+    """One episode of three windows (4, 6 and 3 steps; the last reaches the goal): as played, a window costs
+    -(1 - gamma^k) and only the last ends the episode; every hindsight copy aims at the end effector of the same or a
+    later window, and a window that reached its own end effector ends its copy."""
+    gamma, n = 0.99, 2
+    gen = torch.Generator().manual_seed(0)
+    kin = ArmKinematics(ArmSpec(num_segments=n))
+
+    def raw(q):
+        frames = kin.tip_frames(q.reshape(-1).numpy())
+        bases = np.concatenate([np.eye(4)[None], frames[:-1]])[:, :3]
+        return {"q": q.float(), "tips": torch.as_tensor(frames[:, :3, 3]).float(),
+                "bases": torch.as_tensor(bases).float(), "goal": torch.as_tensor(frames[-1, :3, 3]).float()}
+
+    qs = [torch.full((n, 6), 0.1 * i) for i in range(4)]
+    windows = [{"s": raw(qs[i]), "s2": raw(qs[i + 1]), "a": torch.zeros(n, 3, dtype=torch.long), "k": k,
+                "reached": i == 2, "collided": False, "q": -0.1} for i, k in enumerate((4.0, 6.0, 3.0))]
+    s, a, r, s2, d, disc = transitions(windows, 2, 0.05, gamma, gen)
+    assert s.shape == (9, n, FEATURES) and s2.shape == s.shape and a.shape == (9, n, 3)
+    np.testing.assert_allclose(r[:3].numpy(), [-(1 - gamma**4), -(1 - gamma**6), -(1 - gamma**3)], rtol=1e-5)
+    assert d[:3].tolist() == [0.0, 0.0, 1.0]
+    assert torch.allclose(disc[:3], torch.tensor([gamma**4, gamma**6, gamma**3]))
+    assert d[5] == 1.0 and d[8] == 1.0  # (the last window's copies can only aim at its own end: reached)
+    assert float(r.max()) <= 0.0 and float(r.min()) >= -1.0

@@ -130,6 +130,31 @@ class GoalSetter(Recipe):
 
 
 @dataclass
+class GoalSetterDQN(Recipe):
+    """The paper's DQN goal-setter from reward alone (no planner, IK, expert or demonstration in any phase).
+
+    A branching dueling double DQN on decisions (one transition per decision window, discount gamma^k, returns in
+    [-1, 0]) with hindsight goals, over the frozen reward-only local policy (agents/train/goal_setter_dqn.py);
+    --start goes on from one it wrote (a curriculum over --sizes)."""
+
+    what: ClassVar[str] = "goal-setter-dqn"
+    num_segments: int = option(2, "the arm size of the held-out evaluation (training: --sizes)", type=POSITIVE)
+    log_dir: str | None = option("runs/goal_setter_dqn", "TensorBoard logs, checkpoints and the learning curve")
+    ship: bool = option(False, "copy the final checkpoint into the package as the 'default' hierarchy (any N)")
+    start: str | None = option(None, "go on from this reward-only DQN goal-setter (its own teacher must be none)")
+    sizes: list[int] = option([2], "the arm sizes it trains on at once", type=POSITIVE)
+    mix: list[Literal["free", "obstacles", "failures"]] = option(
+        ["free"], "one env per entry and size: free space, one sphere in the way, four stuck joints")
+    num_envs: int = option(128, "arms per env simulated at once", type=POSITIVE)
+    env_steps: int = option(8000, "batched env steps of every env", type=POSITIVE)
+    local: str = option("local-ppo-beta", "the frozen local policy (default: the reward-only one)")
+    her: int = option(4, "hindsight goals per transition (HER's future strategy; 0: none)", type=NON_NEGATIVE)
+    eps_start: float = option(0.3, "per-branch epsilon at the start (linear decay over the first half)")
+    eval_arms: int = option(64, "arms per size of the held-out check at each logged row (0: none)",
+                            type=NON_NEGATIVE)
+
+
+@dataclass
 class IKStepDQN(Recipe):
     """The DQN that picks an IK step size, over the frozen local policy (the previous hierarchy).
 
@@ -239,7 +264,8 @@ class IPPO(MAPPO):
                                        "runs/ippo_n{N})")
 
 
-RECIPES: tuple[type[Recipe], ...] = (Local, GoalSetter, IKStepDQN, IKStepFinetune, Flat, MAPPO, IPPO)
+RECIPES: tuple[type[Recipe], ...] = (Local, GoalSetter, GoalSetterDQN, IKStepDQN, IKStepFinetune, Flat, MAPPO,
+                                      IPPO)
 BY_NAME: dict[str, type[Recipe]] = {name: r for r in RECIPES for name in (r.what, *r.aliases)}
 
 

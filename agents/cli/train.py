@@ -239,5 +239,22 @@ def marl(args: recipes.MAPPO) -> int:
                   ship_as="marl" if args.ship else None)
 
 
-RUN = {"local": local, "goal-setter": goal_setter, "ik-step-dqn": ik_step_dqn, "ik-step-finetune": ik_step_finetune,
-       "flat": flat, "mappo": marl, "ippo": marl}  # (each recipe of agents.cli.recipes: the function that trains it)
+def goal_setter_dqn(args: recipes.GoalSetterDQN) -> int:
+    """The DQN goal-setter from reward alone (:mod:`agents.train.goal_setter_dqn`)."""
+    from ..train import goal_setter_dqn as recipe
+
+    cfg = recipe.RewardDQNConfig(env_steps=args.env_steps, num_arms=args.num_envs, sizes=tuple(args.sizes),
+                                 her=args.her, eps_start=args.eps_start, eval_arms=args.eval_arms)
+    mix = tuple(goal_setter_recipes.TASKS[k] for k in args.mix)
+    result = recipe.train(args.local, args.seed, cfg, args.log_dir, mix=mix, start=args.start)
+    result = {k: v for k, v in result.items() if k != "net"}
+    return finish(args, result, result["checkpoint"], "hierarchical", args.log_dir,
+                  [*(f"goal_setter_dqn/success_{n}" for n in args.sizes), "goal_setter_dqn/q_mean",
+                   "goal_setter_dqn/return_mean"],
+                  f"reward-only DQN goal-setter, sizes {args.sizes}, seed {args.seed}",
+                  ship_as="hierarchical" if args.ship else None)
+
+
+RUN = {"local": local, "goal-setter": goal_setter, "goal-setter-dqn": goal_setter_dqn, "ik-step-dqn": ik_step_dqn,
+       "ik-step-finetune": ik_step_finetune, "flat": flat, "mappo": marl,
+       "ippo": marl}  # (each recipe of agents.cli.recipes: the function that trains it)

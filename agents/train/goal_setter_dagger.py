@@ -92,11 +92,12 @@ class GoalSetterEnv:
         disp = torch.as_tensor(out, dtype=f.tip_local.dtype) - f.tip_local[ids]
         return disp.clamp(-sg.MAX_STEP, sg.MAX_STEP)
 
-    def step(self, disp: torch.Tensor, final: bool = False):
+    def step(self, disp: torch.Tensor, final=False):
         """One env step; ``disp`` (B, N, 3): the displacements of the arms deciding now (the others' are ignored).
         Returns the step's outcome and the (B,) done flags (the done arms are reset); with ``final``, the features
-        of every arm before the resets are left in :attr:`final` (where a finished episode's last window ended)."""
-        self.view.final = sg.field_features if final else None
+        of every arm before the resets (or what the callable ``final(fields)`` makes of them) are left in
+        :attr:`final` (where a finished episode's last window ended)."""
+        self.view.final = (final if callable(final) else sg.field_features) if final else None
         _, _, done, extras = self.view.step(self.view.fields().tip_local + disp)
         out = extras["outcome"]
         if final:
