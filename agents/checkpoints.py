@@ -160,11 +160,12 @@ def actor(data: dict, source: str | Path = "checkpoint", device: str = "cpu"):
 def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> str:
     """What a checkpoint file holds: ``"hierarchical"`` (a coordinator), ``"flat"`` (flat PPO), ``"flat_dqn"``,
     ``"coordinator_ppo"``, ``"marl"`` (MAPPO / IPPO) or ``"local"`` (also for an unreadable file: its loader then
-    raises the clear error); ``"default"``: ``default``."""
+    raises the clear error); ``"default"``: ``default``; a shipped model's name: what its file holds."""
     if str(checkpoint) == "default":
         return default
+    record = None if Path(checkpoint).is_file() else registry.find(str(checkpoint))
     try:
-        data = read(checkpoint)
+        data = read(checkpoint if record is None else registry.path(record))
     except ValueError as exc:
         if "refused" in str(exc):  # (never guessed past: its loader would refuse it too)
             raise

@@ -69,3 +69,10 @@ def test_segarm_models_prints_the_manifest(capsys):
     assert main(["models"]) == 0
     out = capsys.readouterr().out
     assert all(f"`{r['name']}`" in out for r in RECORDS) and "teacher" in out
+
+
+@pytest.mark.parametrize("name", [r["name"] for r in RECORDS if r["kind"] != "flat"])
+def test_segarm_evaluate_takes_every_name(name, capsys):
+    """``segarm evaluate NAME`` (a shipped model by its registry name) runs as with its file."""
+    assert main(["evaluate", name, "--task", "reach", "--num-segments", "2", "--episodes", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 1

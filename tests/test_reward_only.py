@@ -8,8 +8,9 @@ import torch
 
 from agents.checkpoints import load_checkpoint
 from agents.cli import main
+from agents.policies import goal_setter as sg
 from agents.policies.goal_setter import FEATURES
-from agents.train.goal_setter_dqn import transitions
+from agents.train.goal_setter_dqn import transitions, value_check
 from agents.train.local import TEACHING
 from segmented_arm_env import ArmKinematics, ArmSpec
 
@@ -81,3 +82,21 @@ def test_decision_transitions_and_hindsight_goals():
     assert torch.allclose(disc[:3], torch.tensor([gamma**4, gamma**6, gamma**3]))
     assert d[5] == 1.0 and d[8] == 1.0  # (the last window's copies can only aim at its own end: reached)
     assert float(r.max()) <= 0.0 and float(r.min()) >= -1.0
+
+
+def test_shipped_reward_only_dqn_values_track_its_returns():
+    """The shipped reward-only DQN's mean Q(s, a) at its greedy decisions agrees with the discounted return that
+    followed within 20% (measured at N = 4: -0.196 against -0.210, correlation 0.74)."""
+    data = load_checkpoint("reward-only-dqn", "hierarchical")
+    assert data["info"]["teacher"] == "none" and data["local"]["infos"].get("demonstrations", 0) == 0
+    check = value_check(sg.load_net(data, "reward-only-dqn"), 4, num_arms=64)
+    assert check["decisions"] > 300 and check["correlation"] > 0.5, check
+    assert abs(check["q_mean"] - check["return_mean"]) <= 0.2 * abs(check["return_mean"]), check
+
+
+def test_shipped_reward_only_dqn_reaches_goals(capsys):
+    """Measured at 96.5 / 93.5% of 200 episodes (N = 2 / 4, seed 1000): 20 held-out episodes at N = 4 stay above 75%."""
+    assert main(["evaluate", "reward-only-dqn", "--task", "reach", "--num-segments", "4", "--episodes", "20", "--seed",
+                 "4242", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["coordinator"] == "learned" and result["success_rate"] >= 0.75, result

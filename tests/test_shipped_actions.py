@@ -57,6 +57,8 @@ CASES = {
                                       {"num_segments": 8, "num_obstacles": 1}),  # (the default + RL on 2, 4, 8)
     "dqn_hierarchical_n4": ({"checkpoint": str(SHIPPED / "goal_setter_dqn_dagger.pt"), "kind": "hierarchical",
                              "num_segments": 4}, {"num_segments": 4}),
+    "reward_only_dqn_n4": ({"checkpoint": "reward-only-dqn", "kind": "hierarchical", "num_segments": 4},
+                           {"num_segments": 4}),  # (the DQN goal-setter from reward alone)
     "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
     "scripted_n4_world": ("scripted", {"num_segments": 4}),
     "scripted_n4_base": ("scripted", {"num_segments": 4, "subgoal_frame": "base"}),

@@ -155,19 +155,21 @@ def test_features_agree_between_the_engine_and_the_observations():
 SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "goal_setter_dqn_dagger.pt")
 SHIPPED_APG16 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg16.pt")
 SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg8.pt")
+SHIPPED_REWARD_DQN = str(Path(agents.__file__).parent / "shipped" / "reward_only_dqn.pt")
 
 
 @pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
                                             ("default", 4, {"joint_failures": 2}),
                                             (SHIPPED_DQN, 6, {"num_obstacles": 1}),
                                             (SHIPPED_APG16, 5, {"num_obstacles": 1}),
-                                            (SHIPPED_APG8, 16, {"num_obstacles": 1})])
+                                            (SHIPPED_APG8, 16, {"num_obstacles": 1}),
+                                            (SHIPPED_REWARD_DQN, 5, {})])
 def test_shipped_hierarchy_acts_with_no_ik(forbid_planners, source, n, cfg):
     """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
     gradients) set every sub-goal with their networks alone."""
     controller = agents.load(source, kind="hierarchical", num_segments=n)
     assert isinstance(controller.coordinator, sg.LearnedGoalSetter)
-    assert isinstance(controller.coordinator.net, sg.BranchQNet) == (source == SHIPPED_DQN)
+    assert isinstance(controller.coordinator.net, sg.BranchQNet) == (source in (SHIPPED_DQN, SHIPPED_REWARD_DQN))
     env = sae.parallel_env(num_segments=n, **cfg)
     obs, _ = env.reset(seed=11)
     controller.reset()

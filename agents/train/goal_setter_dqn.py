@@ -52,7 +52,7 @@ class RewardDQNConfig:
     warmup: int = 2_000  # transitions per env before updates start
     updates: int = 1  # gradient steps per env step
     hidden: int = 128
-    log_every: int = 100  # env steps between logged rows
+    log_every: int = 500  # env steps between logged rows
     eval_arms: int = 64  # arms per size of the held-out check at each logged row (0: none)
 
 
@@ -241,4 +241,36 @@ def train(local: str = "local-ppo-beta", seed: int = 0, config: RewardDQNConfig 
     return finish(net, "dqn", local, info, log_dir, "goal_setter_dqn.pt", writer, began)
 
 
-__all__ = ["RewardDQNConfig", "train", "transitions"]
+@torch.no_grad()
+def value_check(net: nn.Module, num_segments: int, num_arms: int = 64, seed: int = 20_000,
+                local: str = "local-ppo-beta", gamma: float = 0.99, **cfg) -> dict:
+    """The greedy goal-setter's values against its returns: every arm plays one episode; at each decision Q(s, a)
+    (the mean over the branches of the chosen bins) and the discounted return that followed (-(1 - gamma^T) to a
+    success T steps later, -1 for a collision, a time-out's cut-off return left out). Returns both means, their
+    correlation and how many decisions had a whole return."""
+    env = GoalSetterEnv(num_arms, num_segments, actor(local_part(local))[0], seed, **cfg)
+    finished = torch.zeros(num_arms, dtype=torch.bool)
+    decided: list[list[tuple[float, int]]] = [[] for _ in range(num_arms)]  # (Q, the step it was taken at)
+    pairs, t = [], 0
+    while not bool(finished.all()):
+        ids = torch.nonzero(env.deciding & ~finished)[:, 0]
+        disp = torch.zeros(env.b, env.n, 3)
+        if len(ids):
+            q = net(env.features(ids))
+            a = q.argmax(-1)
+            disp[ids] = sg.BIN_VALUES[a]
+            for arm, value in zip(ids.tolist(), q.gather(-1, a[..., None])[..., 0].mean((1, 2)).tolist(), strict=True):
+                decided[arm].append((value, t))
+        out, done = env.step(disp)
+        t += 1
+        for arm in torch.nonzero(done & ~finished)[:, 0].tolist():
+            collided = out.collision is not None and bool(out.collision[arm])
+            if collided or bool(out.success[arm]):
+                pairs += [(v, -1.0 if collided else -(1.0 - gamma ** (t - at))) for v, at in decided[arm]]
+        finished |= done
+    q, g = torch.tensor(pairs).T if pairs else (torch.zeros(0), torch.zeros(0))
+    corr = float(torch.corrcoef(torch.stack([q, g]))[0, 1]) if len(pairs) > 2 else float("nan")
+    return {"q_mean": float(q.mean()), "return_mean": float(g.mean()), "correlation": corr, "decisions": len(pairs)}
+
+
+__all__ = ["RewardDQNConfig", "train", "transitions", "value_check"]
