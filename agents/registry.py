@@ -24,15 +24,15 @@ def records() -> list[dict]:
 
 
 def find(name: str, kind: str | None = None, num_segments: int | None = None) -> dict | None:
-    """The record called ``name`` (``"default"``: the default of ``kind``, a per-N one first for ``num_segments``),
-    or ``None``; a name of another kind than ``kind`` is a ``ValueError``."""
+    """The record called ``name`` or aliased so (``"default"``: the default of ``kind``, a per-N one first for
+    ``num_segments``), or ``None``; a name of another kind than ``kind`` is a ``ValueError``."""
     want = KINDS.get(kind, kind)
     all_ = records()
     if name == "default":
         found = [r for r in all_ if r["default"] and r["kind"] == want]
         per_n = [r for r in found if r.get("num_segments") == num_segments]
         return (per_n or [r for r in found if "num_segments" not in r] or [None])[0]
-    record = next((r for r in all_ if r["name"] == name), None)
+    record = next((r for r in all_ if name == r["name"] or name in r.get("aliases", ())), None)
     if record is not None and want is not None and record["kind"] != want and want != "local":
         raise ValueError(f"checkpoint {name!r}: a shipped {record['kind']} model, not {want}")
     return record
@@ -63,7 +63,8 @@ def table() -> str:
     """The manifest as a markdown table: name, kind, teacher, arm-steps, file."""
     rows = ["| name | kind | teacher (goal-setter; local policy) | arm-steps | file |", "|---|---|---|---|---|"]
     for r in records():
-        name = f"`{r['name']}`" + (" (default)" if r["default"] else "")
+        also = [*(["default"] if r["default"] else []), *r.get("aliases", ())]
+        name = f"`{r['name']}`" + (f" ({', '.join(also)})" if also else "")
         teacher = r["teacher"] + (f"; {r['local_teacher']}" if "local_teacher" in r else "")
         rows.append(f"| {name} | {r['kind']} | {teacher} | {r['arm_steps']:,} | {r['file']} |")
     return "\n".join(rows)

@@ -169,3 +169,13 @@ def test_docs_stay_inside_the_repository(doc):
     for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):  # relative markdown links must exist
         if not re.match(r"[a-z]+://", target):
             assert (doc.parent / target).exists(), f"{doc.name}: broken link {target}"
+
+
+def test_readme_lists_every_shipped_model_and_its_teacher():
+    """The README's model table has a row for every record of agents/shipped/models.json, and says what taught it."""
+    from agents import registry
+
+    rows = {r[0].split("`")[1]: r for r in _table_rows(_section(README, "## Shipped models"))[2:]}
+    for record in registry.records():
+        assert record["name"] in rows, record["name"]
+        assert rows[record["name"]][1] == record["kind"] and rows[record["name"]][2], record["name"]

@@ -76,3 +76,10 @@ def test_segarm_evaluate_takes_every_name(name, capsys):
     """``segarm evaluate NAME`` (a shipped model by its registry name) runs as with its file."""
     assert main(["evaluate", name, "--task", "reach", "--num-segments", "2", "--episodes", "1", "--json"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 1
+
+
+def test_reward_only_is_the_best_teacher_free_hierarchy():
+    """``"reward-only"`` names the best hierarchy with no teacher anywhere (today the DQN one)."""
+    record = registry.find("reward-only", "hierarchical")
+    assert record["teacher"] == "none" and record["local_teacher"] == "none" and record["name"] == "reward-only-dqn"
+    assert resolve("reward-only", "hierarchical") == SHIPPED / record["file"]
