@@ -176,6 +176,6 @@ def test_readme_lists_every_shipped_model_and_its_teacher():
     from agents import registry
 
     rows = {r[0].split("`")[1]: r for r in _table_rows(_section(README, "## Shipped models"))[2:]}
-    for record in registry.records():
-        assert record["name"] in rows, record["name"]
-        assert rows[record["name"]][1] == record["kind"] and rows[record["name"]][2], record["name"]
+    for model in registry.records():
+        assert model["name"] in rows, model["name"]
+        assert rows[model["name"]][1] == model["kind"] and rows[model["name"]][2], model["name"]
