@@ -28,6 +28,10 @@ RSL_RL_KINDS = ("local", "flat", "coordinator_ppo", "marl")  # rsl-rl's checkpoi
 PLAIN = (str, int, float, bool, type(None), torch.Tensor)
 
 
+class RefusedCheckpoint(ValueError):
+    """A checkpoint that would import or call more than tensors and plain containers when unpickled."""
+
+
 def read(path: str | Path) -> dict:
     """The data of checkpoint ``path``, unpickled without running code: a file that would import or call anything
     beyond tensors and plain containers is refused with a ``ValueError`` naming it, and so is a damaged one."""
@@ -40,8 +44,8 @@ def read(path: str | Path) -> dict:
         what = next((line.strip() for line in str(exc).splitlines() if "GLOBAL" in line), None)
         if what is None:  # (not torch's refusal: a damaged file)
             raise ValueError(f"checkpoint {path}: cannot be read (UnpicklingError: {exc})") from exc
-        raise ValueError(f"checkpoint {path}: refused, it holds more than tensors and plain data, which could run code "
-                         f"when loaded ({what})") from exc
+        raise RefusedCheckpoint(f"checkpoint {path}: refused, it holds more than tensors and plain data, which could "
+                                f"run code when loaded ({what})") from exc
     except Exception as exc:  # torch raises many types for damaged files
         raise ValueError(f"checkpoint {path}: cannot be read ({type(exc).__name__}: {exc})") from exc
 
@@ -72,9 +76,9 @@ def write(path: str | Path, data: dict) -> Path:
     return path
 
 
-def resolve(checkpoint: str | Path, kind: str = "local", num_segments: int = 4) -> Path:
+def resolve(checkpoint: str | Path, kind: str | None = "local", num_segments: int = 4) -> Path:
     """A shipped model's file (a name of :mod:`agents.registry`, or ``"default"``: the default of ``kind``, a per-N
-    one first for ``num_segments``); otherwise the path itself."""
+    one first for ``num_segments``; ``kind=None``: a name of any kind); otherwise the path itself."""
     name = str(checkpoint)
     if name == "default" and (isinstance(num_segments, bool) or not isinstance(num_segments, int)
                               or num_segments < 1):
@@ -163,12 +167,11 @@ def checkpoint_kind(checkpoint: str | Path, default: str = "hierarchical") -> st
     raises the clear error); ``"default"``: ``default``; a shipped model's name: what its file holds."""
     if str(checkpoint) == "default":
         return default
-    record = None if Path(checkpoint).is_file() else registry.find(str(checkpoint))
     try:
-        data = read(checkpoint if record is None else registry.path(record))
-    except ValueError as exc:
-        if "refused" in str(exc):  # (never guessed past: its loader would refuse it too)
-            raise
+        data = read(resolve(checkpoint, None))
+    except RefusedCheckpoint:  # (never guessed past: its loader would refuse it too)
+        raise
+    except ValueError:
         return "local"
     if not isinstance(data, dict):
         return "local"

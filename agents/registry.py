@@ -33,6 +33,7 @@ def find(name: str, kind: str | None = None, num_segments: int | None = None) ->
         per_n = [r for r in found if r.get("num_segments") == num_segments]
         return (per_n or [r for r in found if "num_segments" not in r] or [None])[0]
     record = next((r for r in all_ if name == r["name"] or name in r.get("aliases", ())), None)
+    # (kind "local" takes a hierarchy too: the local policy it embeds)
     if record is not None and want is not None and record["kind"] != want and want != "local":
         raise ValueError(f"checkpoint {name!r}: a shipped {record['kind']} model, not {want}")
     return record
@@ -49,13 +50,13 @@ def sha256(file: Path) -> str:
 def register(record: dict) -> None:
     """Add ``record`` to the manifest (replacing one of its name); ``record["default"]`` takes the default of its
     kind (and N) from the others."""
-    all_ = [r for r in records() if r["name"] != record["name"]]
+    data = json.loads(manifest().read_text())
+    others = [r for r in data["models"] if r["name"] != record["name"]]
     if record["default"]:
-        for r in all_:
+        for r in others:
             if r["kind"] == record["kind"] and r.get("num_segments") == record.get("num_segments"):
                 r["default"] = False
-    data = json.loads(manifest().read_text())
-    data["models"] = [*all_, record]
+    data["models"] = [*others, record]
     manifest().write_text(json.dumps(data, indent=1) + "\n")
 
 
@@ -66,7 +67,8 @@ def table() -> str:
         also = [*(["default"] if r["default"] else []), *r.get("aliases", ())]
         name = f"`{r['name']}`" + (f" ({', '.join(also)})" if also else "")
         teacher = r["teacher"] + (f"; {r['local_teacher']}" if "local_teacher" in r else "")
-        rows.append(f"| {name} | {r['kind']} | {teacher} | {r['arm_steps']:,} | {r['file']} |")
+        steps = "-" if r["arm_steps"] is None else f"{r['arm_steps']:,}"  # (unknown for a model shipped by --ship)
+        rows.append(f"| {name} | {r['kind']} | {teacher} | {steps} | {r['file']} |")
     return "\n".join(rows)
 
 

@@ -55,7 +55,7 @@ def test_every_loader_function_refuses_code(evil, kind):
     for load in (checkpoints.read, checkpoints.checkpoint_kind, checkpoints.local_part,
                  lambda p: checkpoints.load_checkpoint(p, kind),
                  lambda p: checkpoints.policy_from_checkpoint(p, kind=kind)):
-        with pytest.raises(ValueError, match=f"checkpoint {evil}: refused"):
+        with pytest.raises(checkpoints.RefusedCheckpoint, match=f"checkpoint {evil}: refused"):
             load(evil)
 
 

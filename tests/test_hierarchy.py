@@ -336,6 +336,7 @@ def test_ship_a_per_n_coordinator_keeps_the_n_agnostic_default(tmp_path, monkeyp
     assert records["shipped-hierarchical"]["default"] and not records["goal-setter-dagger"]["default"]
     for name in ("shipped-hierarchical", "shipped-hierarchical-n2"):
         assert records[name]["sha256"] == registry.sha256(shipped / records[name]["file"])
+        assert f"| `{name}` (default) | hierarchical |" in registry.table()  # (segarm models lists them)
 
 
 def test_coordinator_fields_name_the_env_observation():

@@ -139,12 +139,13 @@ def goal_setter(args: recipes.GoalSetter) -> int:
     rounds = 30 if args.iterations is None else args.iterations
     if rounds:
         cfg = goal_setter_recipes.ImitationConfig(rounds=rounds, num_arms=arms, sizes=sizes,
-                                              teacher_rounds=args.teacher_rounds, learning_rate=args.learning_rate,
-                                              final_learning_rate=args.final_learning_rate, updates=args.updates,
-                                              near_weight=args.near_weight, clearance_weight=args.clearance_weight,
-                                              clearance_within=args.clearance_within,
-                                              teacher_influence=args.teacher_influence,
-                                              blind_teacher=args.blind_teacher)
+                                                  teacher_rounds=args.teacher_rounds, learning_rate=args.learning_rate,
+                                                  final_learning_rate=args.final_learning_rate, updates=args.updates,
+                                                  near_weight=args.near_weight,
+                                                  clearance_weight=args.clearance_weight,
+                                                  clearance_within=args.clearance_within,
+                                                  teacher_influence=args.teacher_influence,
+                                                  blind_teacher=args.blind_teacher)
         imitation = goal_setter_recipes.imitate(args.local, args.seed, cfg, log_dir, head=head, mix=mix,
                                                 start=checkpoint, save_every=args.save_every)
         result["imitation"] = {k: imitation[k] for k in ("checkpoint", "wall_time_s")}
@@ -180,11 +181,11 @@ def ik_step_dqn(args: recipes.IKStepDQN) -> int:
     if args.algo == "ppo":  # the continuous variant
         log_dir = args.log_dir or f"runs/coordinator_ppo_n{args.num_segments}"
         result = ik_step_recipes.train_ppo(args.num_segments, args.num_envs or 128, args.iterations or 700,
-                                               args.seed, log_dir, args.local)
+                                           args.seed, log_dir, args.local)
         return finish(args, result, result["checkpoint"], "coordinator_ppo")
     log_dir = args.log_dir or f"runs/coordinator_n{args.num_segments}"
     result = ik_step_recipes.train(args.num_segments, args.local, args.seed, _dqn_config(args), log_dir=log_dir,
-                                       resume=args.resume, agnostic=args.agnostic, subgoal_frame=args.subgoal_frame)
+                                   resume=args.resume, agnostic=args.agnostic, subgoal_frame=args.subgoal_frame)
     return finish(args, result, result["checkpoint"], "hierarchical", log_dir,
                   ["coordinator/episode_success", "coordinator/loss", "coordinator/epsilon"],
                   f"IK-step DQN, {args.num_segments} segments, seed {args.seed}",
@@ -246,8 +247,8 @@ def goal_setter_dqn(args: recipes.GoalSetterDQN) -> int:
     cfg = recipe.RewardDQNConfig(env_steps=args.env_steps, num_arms=args.num_envs, sizes=tuple(args.sizes),
                                  her=args.her, eps_start=args.eps_start, eval_arms=args.eval_arms)
     mix = tuple(goal_setter_recipes.TASKS[k] for k in args.mix)
-    result = recipe.train(args.local, args.seed, cfg, args.log_dir, mix=mix, start=args.start)
-    result = {k: v for k, v in result.items() if k != "net"}
+    trained = recipe.train(args.local, args.seed, cfg, args.log_dir, mix=mix, start=args.start)
+    result = {k: trained[k] for k in ("checkpoint", "wall_time_s")}
     return finish(args, result, result["checkpoint"], "hierarchical", args.log_dir,
                   [*(f"goal_setter_dqn/success_{n}" for n in args.sizes), "goal_setter_dqn/q_mean",
                    "goal_setter_dqn/return_mean"],

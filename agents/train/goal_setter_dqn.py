@@ -101,17 +101,13 @@ def transitions(windows: list[dict], her: int, tolerance: float, gamma: float, g
     reached, collided = _cat(windows, "reached").bool(), _cat(windows, "collided").bool()
     achieved = s2_raw["tips"][:, -1]
     disc = gamma ** steps
-    goals, rows = [None], [torch.arange(k)]
+    goals = [None]
     for _ in range(her):
         later = torch.arange(k) + (torch.rand(k, generator=gen) * (k - torch.arange(k))).long()
         goals.append(achieved[later])
-        rows.append(torch.arange(k))
     out = []
     for goal in goals:
-        if goal is None:
-            success = reached
-        else:
-            success = (achieved - goal).norm(dim=-1) < tolerance
+        success = reached if goal is None else (achieved - goal).norm(dim=-1) < tolerance
         d = success | collided
         r = torch.where(collided, -torch.ones(k), -(1 - disc))
         s, s2 = _features(s_raw, goal), _features(s2_raw, goal)
