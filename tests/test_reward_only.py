@@ -82,6 +82,17 @@ def test_decision_transitions_and_hindsight_goals():
     assert torch.allclose(disc[:3], torch.tensor([gamma**4, gamma**6, gamma**3]))
     assert d[5] == 1.0 and d[8] == 1.0  # (the last window's copies can only aim at its own end: reached)
     assert float(r.max()) <= 0.0 and float(r.min()) >= -1.0
+    # n-step rows (n = 2) span two windows, up to the first that ends the episode; n = 1 is the one-step rows
+    one = transitions(windows, 2, 0.05, gamma, torch.Generator().manual_seed(0), n_step=1)
+    assert all(torch.equal(x, y) for x, y in zip(one, (s, a, r, s2, d, disc), strict=True))
+    s, a, r, s2, d, disc = transitions(windows, 0, 0.05, gamma, gen, n_step=2)
+    np.testing.assert_allclose(r.numpy(), [-(1 - gamma**10), -(1 - gamma**9), -(1 - gamma**3)], rtol=1e-5)
+    assert d.tolist() == [0.0, 1.0, 1.0] and torch.allclose(disc, torch.tensor([gamma**10, gamma**9, gamma**3]))
+    assert torch.equal(s2[0], transitions(windows, 0, 0.05, gamma, gen)[3][1])  # (row 0 bootstraps at window 2)
+    windows[1]["collided"] = True  # a collision in the span ends the row at the worst return
+    _, _, r, _, d, disc = transitions(windows, 0, 0.05, gamma, gen, n_step=3)
+    assert r.tolist()[:2] == [-1.0, -1.0] and d.tolist()[:2] == [1.0, 1.0]
+    assert torch.allclose(disc[0], torch.tensor(gamma**10))
 
 
 def test_shipped_reward_only_dqn_values_track_its_returns():
@@ -103,3 +114,52 @@ def test_shipped_reward_only_dqn_reaches_goals(capsys):
                  "4242", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["coordinator"] == "learned" and result["success_rate"] >= 0.75, result
+
+
+def test_continuous_goal_setter_recipe_runs_from_a_random_start_with_no_planner_or_expert(tmp_path, forbid_planners,
+                                                                                         capsys):
+    """The continuous goal-setter from reward alone (segarm train goal-setter-apg): analytic policy gradients from a
+    random start, no imitation warm start; its checkpoint records teacher none over the reward-only local policy,
+    and a second stage goes on from it (a curriculum) while a taught start is refused."""
+    forbid_planners()
+    args = ["train", "goal-setter-apg", "--sizes", "2", "--num-envs", "4", "--iterations", "2", "--horizon", "6",
+            "--num-segments", "2", "--threads", "1"]
+    assert main([*args, "--log-dir", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{\n"):])
+    data = load_checkpoint(result["checkpoint"], "hierarchical")
+    assert data["head"] == "continuous" and data["info"]["teacher"] == "none"
+    assert "start" not in data["info"] and data["info"]["local_source"] == "local-ppo-beta"
+    assert not data["local"]["infos"].get("demonstrations") and "demonstration_loss" not in data["local"]["infos"]
+    assert [row["arm_steps"] for row in data["info"]["history"]] == [24, 48]
+    assert main([*args, "--start", result["checkpoint"], "--log-dir", str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    again = load_checkpoint(json.loads(out[out.index("{\n"):])["checkpoint"], "hierarchical")
+    assert again["info"]["teacher"] == "none" and again["info"]["history"][-1]["arm_steps"] == 96
+    assert main([*args, "--start", "goal-setter-dagger", "--log-dir", str(tmp_path / "c")]) != 0
+    assert "--start: goal-setter-dagger is not a reward-only goal-setter" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
+def test_shipped_reward_only_apg_reaches_goals(capsys):
+    """The continuous goal-setter from reward alone (``reward-only``), measured at 92.0% of 200 episodes at N = 8
+    (seed 1000) and 75% of these 20 (30 iterations from its random start: 1-3%): they stay at 50% or more; no teacher
+    on record, for it or its local policy."""
+    data = load_checkpoint("reward-only", "hierarchical")
+    assert data["head"] == "continuous" and data["info"]["teacher"] == "none" and "start" not in data["info"]
+    assert data["local"]["infos"].get("demonstrations", 0) == 0 and "demonstration_loss" not in data["local"]["infos"]
+    assert main(["evaluate", "reward-only", "--task", "reach", "--num-segments", "8", "--episodes", "20", "--seed",
+                 "4242", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["coordinator"] == "learned" and result["success_rate"] >= 0.5, result
+
+
+def test_shipped_reward_only_apg_spheres_keeps_clear_of_a_sphere(capsys):
+    """The continuous goal-setter trained past one observed sphere from reward alone: measured at 86.0% of 200
+    episodes at N = 8 (seed 5000) and 85% of these 20, against 31-36% for the free-space runs it started from."""
+    data = load_checkpoint("reward-only-apg-spheres", "hierarchical")
+    assert data["info"]["teacher"] == "none" and data["info"]["start"] == "runs/apg_s0/subgoals_apg.pt"
+    assert main(["evaluate", "reward-only-apg-spheres", "--task", "obstacles", "--num-segments", "8", "--episodes",
+                 "20", "--seed", "4242", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["observes_obstacles"] and result["success_rate"] >= 0.6, result

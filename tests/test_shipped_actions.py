@@ -59,6 +59,8 @@ CASES = {
                              "num_segments": 4}, {"num_segments": 4}),
     "reward_only_dqn_n4": ({"checkpoint": "reward-only-dqn", "kind": "hierarchical", "num_segments": 4},
                            {"num_segments": 4}),  # (the DQN goal-setter from reward alone)
+    "reward_only_apg_n8": ({"checkpoint": "reward-only-apg", "kind": "hierarchical", "num_segments": 8},
+                           {"num_segments": 8}),  # (the continuous goal-setter from reward alone)
     "flat_n4": ({"kind": "flat", "num_segments": 4}, {"num_segments": 4}),
     "scripted_n4_world": ("scripted", {"num_segments": 4}),
     "scripted_n4_base": ("scripted", {"num_segments": 4, "subgoal_frame": "base"}),

@@ -152,6 +152,34 @@ class GoalSetterDQN(Recipe):
     eps_start: float = option(0.3, "per-branch epsilon at the start (linear decay over the first half)")
     eval_arms: int = option(64, "arms per size of the held-out check at each logged row (0: none)",
                             type=NON_NEGATIVE)
+    n_step: int = option(1, "decision windows per transition: n-step returns (1: one-step TD targets)",
+                         type=POSITIVE, metavar="N")
+
+
+@dataclass
+class GoalSetterAPG(Recipe):
+    """The continuous goal-setter from reward alone (no planner, IK, expert or demonstration in any phase).
+
+    Analytic policy gradients from a random start: the return of each rollout through the differentiable kinematic
+    arm and the frozen reward-only local policy, ascended in the goal-setter's parameters
+    (agents/train/goal_setter_apg.py); --start goes on from one it wrote (a curriculum over --sizes)."""
+
+    what: ClassVar[str] = "goal-setter-apg"
+    num_segments: int = option(4, "the arm size of the held-out evaluation (training: --sizes)", type=POSITIVE)
+    log_dir: str | None = option("runs/goal_setter_apg", "TensorBoard logs, checkpoints and the learning curve")
+    ship: bool = option(False, "copy the final checkpoint into the package as the 'default' hierarchy (any N)")
+    start: str | None = option(None, "go on from this reward-only continuous goal-setter (its own teacher must be "
+                                     "none; default: a random start)")
+    sizes: list[int] = option([2, 4, 8], "the arm sizes it trains on at once", type=POSITIVE)
+    mix: list[Literal["free", "obstacles", "failures"]] = option(
+        ["free"], "one env per entry and size: free space, one sphere in the way, four stuck joints")
+    num_envs: int = option(48, "arms per env; fresh episodes every iteration", type=POSITIVE)
+    iterations: int = option(900, "gradient steps, each on one rollout of every env", type=POSITIVE)
+    horizon: int = option(80, "env steps per differentiable rollout (200: whole episodes)", type=POSITIVE,
+                          metavar="T")
+    learning_rate: float = option(1e-3, "Adam's learning rate")
+    barrier_weight: float = option(1.0, "the weight of the clearance barrier (spheres) in its cost", metavar="W")
+    local: str = option("local-ppo-beta", "the frozen local policy (default: the reward-only one)")
 
 
 @dataclass
@@ -264,8 +292,40 @@ class IPPO(MAPPO):
                                        "runs/ippo_n{N})")
 
 
-RECIPES: tuple[type[Recipe], ...] = (Local, GoalSetter, GoalSetterDQN, IKStepDQN, IKStepFinetune, Flat, MAPPO,
-                                      IPPO)
+@dataclass
+class TD3(Recipe):
+    """Flat TD3: one deterministic actor over all 6N joints, trained for one N; fixed or adaptive exploration.
+
+    Twin critics (the smaller target), target policy smoothing and delayed actor updates, on the flat baselines' env
+    and reward (agents/algorithms/td3.py); --exploration adaptive adds the humanoid study's random actions to the
+    Gaussian noise. The checkpoint is a flat one: segarm evaluate plays it."""
+
+    what: ClassVar[str] = "td3"
+    log_dir: str | None = option(None, "TensorBoard logs, checkpoints and the learning curve (default "
+                                       "runs/{recipe}_{exploration}_n{N})")
+    ship: bool = option(False, "copy the final checkpoint into the package as the 'default' flat policy")
+    num_envs: int = option(64, "arms simulated at once", type=POSITIVE)
+    env_steps: int = option(3000, "batched env steps (x --num-envs arm-steps)", type=POSITIVE)
+    exploration: Literal["fixed", "adaptive"] = option(
+        "fixed", "fixed: Gaussian action noise only; adaptive: also, per arm and step, a uniformly random action "
+                 "with probability eps = 1/max(1, Q(s, pi(s))) (the humanoid study's rule, on the progress reward's "
+                 "Q as it is: a predicted gain, as the study's)")
+    save_every: int | None = option(None, "also write a checkpoint every K env steps", type=POSITIVE, metavar="K")
+
+
+@dataclass
+class DDPG(TD3):
+    """Flat DDPG: TD3's recipe with one critic, no target smoothing and the actor updated at every step.
+
+    The humanoid study's algorithm (agents/algorithms/td3.py); --exploration adaptive adds its random actions,
+    eps = 1/max(1, Q(s, pi(s))) per arm, to the Gaussian noise. The checkpoint is a flat one: segarm evaluate plays
+    it."""
+
+    what: ClassVar[str] = "ddpg"
+
+
+RECIPES: tuple[type[Recipe], ...] = (Local, GoalSetter, GoalSetterDQN, GoalSetterAPG, IKStepDQN, IKStepFinetune,
+                                      Flat, MAPPO, IPPO, DDPG, TD3)
 BY_NAME: dict[str, type[Recipe]] = {name: r for r in RECIPES for name in (r.what, *r.aliases)}
 
 

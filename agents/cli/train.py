@@ -12,7 +12,7 @@ from segmented_arm_env.config import EnvConfig
 
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import TRAIN_CFG
-from ..checkpoints import ship
+from ..checkpoints import load_checkpoint, ship
 from ..curves import export
 from ..evaluation.batched import evaluate_batched
 from ..policies.goal_setter import with_local
@@ -245,7 +245,8 @@ def goal_setter_dqn(args: recipes.GoalSetterDQN) -> int:
     from ..train import goal_setter_dqn as recipe
 
     cfg = recipe.RewardDQNConfig(env_steps=args.env_steps, num_arms=args.num_envs, sizes=tuple(args.sizes),
-                                 her=args.her, eps_start=args.eps_start, eval_arms=args.eval_arms)
+                                 her=args.her, eps_start=args.eps_start, eval_arms=args.eval_arms,
+                                 n_step=args.n_step)
     mix = tuple(goal_setter_recipes.TASKS[k] for k in args.mix)
     trained = recipe.train(args.local, args.seed, cfg, args.log_dir, mix=mix, start=args.start)
     result = {k: trained[k] for k in ("checkpoint", "wall_time_s")}
@@ -256,6 +257,39 @@ def goal_setter_dqn(args: recipes.GoalSetterDQN) -> int:
                   ship_as="hierarchical" if args.ship else None)
 
 
-RUN = {"local": local, "goal-setter": goal_setter, "goal-setter-dqn": goal_setter_dqn, "ik-step-dqn": ik_step_dqn,
+def goal_setter_apg_recipe(args: recipes.GoalSetterAPG) -> int:
+    """The continuous goal-setter from reward alone (:mod:`agents.train.goal_setter_apg`, from a random start)."""
+    if args.start is not None and load_checkpoint(args.start, "hierarchical").get("info", {}).get("teacher") != "none":
+        raise ValueError(f"--start: {args.start} is not a reward-only goal-setter (its teacher is not none)")
+    cfg = goal_setter_apg.APGConfig(iterations=args.iterations, horizon=args.horizon, num_arms=args.num_envs,
+                                    sizes=tuple(args.sizes), learning_rate=args.learning_rate,
+                                    clearance_weight=args.barrier_weight)
+    mix = tuple(goal_setter_recipes.TASKS[k] for k in args.mix)
+    trained = goal_setter_apg.train(args.start, args.local, args.seed, cfg, args.log_dir, mix=mix)
+    result = {k: trained[k] for k in ("checkpoint", "wall_time_s")}
+    tags = [f"subgoals/success_{n}_{j}" for n in args.sizes for j in range(len(mix))]
+    return finish(args, result, result["checkpoint"], "hierarchical", args.log_dir, [*tags, "subgoals/loss"],
+                  f"reward-only continuous goal-setter (APG), sizes {args.sizes}, seed {args.seed}",
+                  ship_as="hierarchical" if args.ship else None)
+
+
+def flat_td3(args: recipes.TD3) -> int:
+    """Flat DDPG or TD3 (the recipe's name) with fixed or adaptive exploration (:mod:`agents.train.td3`)."""
+    from ..train import td3 as recipe
+
+    log_dir = args.log_dir or f"runs/{args.what}_{args.exploration}_n{args.num_segments}"
+    trained = recipe.train(args.num_segments, args.what, args.exploration, args.seed, args.env_steps, args.num_envs,
+                           log_dir, save_every=args.save_every)
+    result = {"checkpoint": trained["checkpoint"], "wall_time_s": trained["wall_time_s"],
+              "last": trained["history"][-1]}
+    tags = [f"{args.what}/{k}" for k in ("success_rate", "mean_return", "epsilon", "q", "critic_loss")]
+    return finish(args, result, result["checkpoint"], "flat", log_dir, tags,
+                  f"flat {args.what.upper()} ({args.exploration} exploration), {args.num_segments} segments, "
+                  f"seed {args.seed}", ship_as="flat" if args.ship else None)
+
+
+RUN = {"local": local, "goal-setter": goal_setter, "goal-setter-dqn": goal_setter_dqn,
+       "goal-setter-apg": goal_setter_apg_recipe, "ik-step-dqn": ik_step_dqn,
        "ik-step-finetune": ik_step_finetune, "flat": flat, "mappo": marl,
-       "ippo": marl}  # (each recipe of agents.cli.recipes: the function that trains it)
+       "ippo": marl, "ddpg": flat_td3,
+       "td3": flat_td3}  # (each recipe of agents.cli.recipes: the function that trains it)

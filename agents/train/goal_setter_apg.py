@@ -50,6 +50,7 @@ class APGConfig:
     clearance_weight: float = 1.0  # the barrier's weight: sum over links and spheres of (1 - clearance / margin)^2
     clearance_margin: float = 0.2  # (m) where the barrier starts
     max_grad_norm: float = 1.0
+    hidden: int = 128  # the goal-setter's width, with no start
 
 
 def rollout(env: GoalSetterEnv, net: nn.Module, horizon: int, cfg: APGConfig, offsets: torch.Tensor | None = None,
@@ -121,18 +122,24 @@ def rollout(env: GoalSetterEnv, net: nn.Module, horizon: int, cfg: APGConfig, of
             "decisions": decisions}
 
 
-def train(start: str | Path, local: str = "default", seed: int = 0, config: APGConfig | None = None,
+def train(start: str | Path | None, local: str = "default", seed: int = 0, config: APGConfig | None = None,
           log_dir: str | None = "runs/subgoals_apg", progress: bool = True, mix: tuple[dict, ...] = MIX,
           save_every: int | None = None) -> dict:
     """Analytic policy gradients of the continuous goal-setter of checkpoint ``start`` over the frozen local policy
-    ``local`` (see the module); ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many iterations.
-    Returns the checkpoint path, the per-iteration history and the wall time."""
+    ``local`` (see the module). ``start=None``: a fresh network, learning from rewards alone (it records teacher none,
+    as it does from a start that had none). ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many
+    iterations. Returns the checkpoint path, the per-iteration history and the wall time."""
     cfg = config or APGConfig()
     if cfg.iterations < 1 or cfg.horizon < 1 or not cfg.clearance_margin > 0.0 or not cfg.clearance_weight >= 0.0:
         raise ValueError(f"iterations, horizon, clearance_margin, clearance_weight: expected >= 1, >= 1, > 0, >= 0, "
                          f"got {cfg.iterations}, {cfg.horizon}, {cfg.clearance_margin}, {cfg.clearance_weight}")
     torch.manual_seed(seed)
-    data, net = continuous_start(start, "APG")
+    if start is None:  # (a random start: the goal-setter learns from rewards alone)
+        data, net = {"info": {"teacher": "none"}}, sg.GoalSetterNet(cfg.hidden).train()
+    else:
+        data, net = continuous_start(start, "APG")
+    taught = data["info"].get("teacher")  # ("none": a random start, or one that learned from rewards alone)
+    origin = start or "a random start"
     policy = actor(local_part(local))[0].requires_grad_(False)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     envs = _envs(policy, cfg.sizes, cfg.num_arms, seed, mix)
@@ -160,8 +167,9 @@ def train(start: str | Path, local: str = "default", seed: int = 0, config: APGC
         iterations.set_postfix({k[8:]: f"{v:.2f}" for k, v in row.items() if k.startswith("success")})
 
         def info(done: int = arm_steps) -> dict:
-            return {"trained_by": f"RL (analytic policy gradients through the kinematic arm) from {start}",
-                    "local_source": str(local), "start": str(start), "sizes": list(cfg.sizes),
+            return {"trained_by": f"RL (analytic policy gradients through the kinematic arm) from {origin}",
+                    **({"teacher": "none"} if taught == "none" else {}),
+                    "local_source": str(local), **({"start": str(start)} if start else {}), "sizes": list(cfg.sizes),
                     "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed, "history": history,
                     "wall_time_s": time.time() - began, "arm_steps": done}
 

@@ -10,6 +10,7 @@ steps, discounted by gamma^k):
 - hindsight goals (HER's ``future`` strategy, ``her`` per transition): at an episode's end its windows are stored
   again with the global goal replaced by the end effector a later window of the episode reached (features
   recomputed), a success where the window itself reached it;
+- n-step returns over decisions (``n_step`` windows per transition, cut at the episode's end; default 1);
 - Polyak-averaged target network, Huber loss per branch, gradient clip 10, epsilon-greedy per branch.
 
 Training logs the mean Q(s, a) of the decisions of finished episodes beside their discounted Monte-Carlo return
@@ -54,6 +55,7 @@ class RewardDQNConfig:
     hidden: int = 128
     log_every: int = 500  # env steps between logged rows
     eval_arms: int = 64  # arms per size of the held-out check at each logged row (0: none)
+    n_step: int = 1  # decision windows per transition (n-step returns; 1: one-step TD)
 
 
 def _snapshot(f, ids: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -92,25 +94,32 @@ def _cat(windows: list[dict], key: str) -> dict[str, torch.Tensor] | torch.Tenso
     return torch.stack([torch.as_tensor(w[key]) for w in windows])
 
 
-def transitions(windows: list[dict], her: int, tolerance: float, gamma: float, gen: torch.Generator) -> tuple:
+def transitions(windows: list[dict], her: int, tolerance: float, gamma: float, gen: torch.Generator,
+                n_step: int = 1) -> tuple:
     """An episode's windows (in order) as (s, a, r, s2, d, discount) rows: as played, and ``her`` copies of each
-    with the goal replaced by the end effector of the same or a later window (its reward and end recomputed)."""
+    with the goal replaced by the end effector of the same or a later window (its reward and end recomputed).
+    ``n_step``: each row spans up to that many windows (to the first that ends its episode): its reward is theirs
+    discounted, ``-(1 - gamma^K)`` over their K steps (-1 if the last collided), its discount ``gamma^K``."""
     k = len(windows)
     s_raw, s2_raw = _cat(windows, "s"), _cat(windows, "s2")
     a, steps = _cat(windows, "a"), _cat(windows, "k").float()
     reached, collided = _cat(windows, "reached").bool(), _cat(windows, "collided").bool()
     achieved = s2_raw["tips"][:, -1]
-    disc = gamma ** steps
+    idx = torch.arange(k)
+    span = (idx[None] >= idx[:, None]) & (idx[None] < idx[:, None] + n_step)  # [i, m]: window m within row i's reach
     goals = [None]
     for _ in range(her):
-        later = torch.arange(k) + (torch.rand(k, generator=gen) * (k - torch.arange(k))).long()
+        later = idx + (torch.rand(k, generator=gen) * (k - idx)).long()
         goals.append(achieved[later])
     out = []
     for goal in goals:
-        success = reached if goal is None else (achieved - goal).norm(dim=-1) < tolerance
-        d = success | collided
-        r = torch.where(collided, -torch.ones(k), -(1 - disc))
-        s, s2 = _features(s_raw, goal), _features(s2_raw, goal)
+        hit = reached[None].expand(k, k) if goal is None else (achieved[None] - goal[:, None]).norm(dim=-1) < tolerance
+        ends = (hit | collided[None]) & span
+        last = torch.where(ends.any(1), ends.float().argmax(1), (idx + n_step - 1).clamp(max=k - 1))
+        disc = torch.where(span & (idx[None] <= last[:, None]), gamma ** steps[None], torch.ones(())).prod(1)
+        d = ends[idx, last]
+        r = torch.where(collided[last] & d, -torch.ones(k), -(1 - disc))
+        s, s2 = _features(s_raw, goal), _features({key: v[last] for key, v in s2_raw.items()}, goal)
         out.append((s, a, r, s2, d.float(), disc))
     return tuple(torch.cat(parts) for parts in zip(*out, strict=True))
 
@@ -193,7 +202,7 @@ def train(local: str = "local-ppo-beta", seed: int = 0, config: RewardDQNConfig 
             for arm in torch.nonzero(done)[:, 0].tolist():
                 windows = st["episodes"].end(arm)
                 if windows:
-                    replay.add(*transitions(windows, cfg.her, env.cfg.goal_tolerance, cfg.gamma, gen))
+                    replay.add(*transitions(windows, cfg.her, env.cfg.goal_tolerance, cfg.gamma, gen, cfg.n_step))
                     values += _returns(windows, cfg.gamma)
         if min(r.len for r in replays) >= cfg.warmup:
             for _ in range(cfg.updates):
