@@ -174,7 +174,7 @@ class GoalSetterAPG(Recipe):
     mix: list[Literal["free", "obstacles", "failures"]] = option(
         ["free"], "one env per entry and size: free space, one sphere in the way, four stuck joints")
     num_envs: int = option(48, "arms per env; fresh episodes every iteration", type=POSITIVE)
-    iterations: int = option(900, "gradient steps, each on one rollout of every env", type=POSITIVE)
+    iterations: int = option(600, "gradient steps, each on one rollout of every env", type=POSITIVE)
     horizon: int = option(80, "env steps per differentiable rollout (200: whole episodes)", type=POSITIVE,
                           metavar="T")
     learning_rate: float = option(1e-3, "Adam's learning rate")
