@@ -80,7 +80,7 @@ def test_segarm_evaluate_takes_every_name(name, capsys):
 
 def test_reward_only_is_the_best_teacher_free_hierarchy():
     """``"reward-only"`` names the best hierarchy with no teacher anywhere (today the continuous one, learned by
-    analytic policy gradients: 97.5 / 99.0 / 92.0 / 22.5% at N = 2 / 4 / 8 / 16 against the DQN's 99.5 / 98.0 /
+    analytic policy gradients: 98.0 / 100.0 / 99.5 / 79.5% at N = 2 / 4 / 8 / 16 against the DQN's 99.5 / 98.0 /
     75.0 / 16.5%); the seed's DQN keeps its own name."""
     record = registry.find("reward-only", "hierarchical")
     assert record["teacher"] == "none" and record["local_teacher"] == "none" and record["name"] == "reward-only-apg"

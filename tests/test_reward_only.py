@@ -142,13 +142,14 @@ def test_continuous_goal_setter_recipe_runs_from_a_random_start_with_no_planner_
 
 
 def test_shipped_reward_only_apg_reaches_goals(capsys):
-    """The continuous goal-setter from reward alone (``reward-only``), measured at 92.0% of 200 episodes at N = 8
-    (seed 1000) and 75% of these 20 (30 iterations from its random start: 1-3%): they stay at 50% or more; no teacher
-    on record, for it or its local policy."""
+    """The continuous goal-setter from reward alone (``reward-only``), measured at 79.5% of 200 episodes at N = 16
+    (seed 1000) and 80% of these 20 (its first stage: 22.5%; 30 iterations from its random start: 1-3% at N = 2 to
+    8): they stay at 50% or more; no teacher on record, for it, the stage it went on from, or its local policy."""
     data = load_checkpoint("reward-only", "hierarchical")
-    assert data["head"] == "continuous" and data["info"]["teacher"] == "none" and "start" not in data["info"]
+    assert data["head"] == "continuous" and data["info"]["teacher"] == "none"
+    assert data["info"]["start"] == "runs/apg_s1/subgoals_apg.pt" and data["info"]["sizes"] == [4, 8, 16]
     assert data["local"]["infos"].get("demonstrations", 0) == 0 and "demonstration_loss" not in data["local"]["infos"]
-    assert main(["evaluate", "reward-only", "--task", "reach", "--num-segments", "8", "--episodes", "20", "--seed",
+    assert main(["evaluate", "reward-only", "--task", "reach", "--num-segments", "16", "--episodes", "20", "--seed",
                  "4242", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["coordinator"] == "learned" and result["success_rate"] >= 0.5, result
