@@ -137,7 +137,7 @@ def test_continuous_goal_setter_recipe_runs_from_a_random_start_with_no_planner_
     again = load_checkpoint(json.loads(out[out.index("{\n"):])["checkpoint"], "hierarchical")
     assert again["info"]["teacher"] == "none" and again["info"]["history"][-1]["arm_steps"] == 96
     assert main([*args, "--start", "goal-setter-dagger", "--log-dir", str(tmp_path / "c")]) != 0
-    assert "--start: goal-setter-dagger is not a reward-only goal-setter" in capsys.readouterr().err
+    assert "start: goal-setter-dagger is not a reward-only goal-setter" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
 
 

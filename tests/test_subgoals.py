@@ -156,6 +156,8 @@ SHIPPED_DQN = str(Path(agents.__file__).parent / "shipped" / "goal_setter_dqn_da
 SHIPPED_APG16 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg16.pt")
 SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg8.pt")
 SHIPPED_REWARD_DQN = str(Path(agents.__file__).parent / "shipped" / "reward_only_dqn.pt")
+SHIPPED_REWARD_APG = str(Path(agents.__file__).parent / "shipped" / "reward_only_apg.pt")
+SHIPPED_REWARD_SPHERES = str(Path(agents.__file__).parent / "shipped" / "reward_only_apg_spheres.pt")
 
 
 @pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
@@ -163,7 +165,8 @@ SHIPPED_REWARD_DQN = str(Path(agents.__file__).parent / "shipped" / "reward_only
                                             (SHIPPED_DQN, 6, {"num_obstacles": 1}),
                                             (SHIPPED_APG16, 5, {"num_obstacles": 1}),
                                             (SHIPPED_APG8, 16, {"num_obstacles": 1}),
-                                            (SHIPPED_REWARD_DQN, 5, {})])
+                                            (SHIPPED_REWARD_DQN, 5, {}), (SHIPPED_REWARD_APG, 12, {}),
+                                            (SHIPPED_REWARD_SPHERES, 6, {"num_obstacles": 1})])
 def test_shipped_hierarchy_acts_with_no_ik(forbid_planners, source, n, cfg):
     """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
     gradients) set every sub-goal with their networks alone."""

@@ -12,7 +12,7 @@ from segmented_arm_env.config import EnvConfig
 
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import TRAIN_CFG
-from ..checkpoints import load_checkpoint, ship
+from ..checkpoints import ship
 from ..curves import export
 from ..evaluation.batched import evaluate_batched
 from ..policies.goal_setter import with_local
@@ -259,13 +259,11 @@ def goal_setter_dqn(args: recipes.GoalSetterDQN) -> int:
 
 def goal_setter_apg_recipe(args: recipes.GoalSetterAPG) -> int:
     """The continuous goal-setter from reward alone (:mod:`agents.train.goal_setter_apg`, from a random start)."""
-    if args.start is not None and load_checkpoint(args.start, "hierarchical").get("info", {}).get("teacher") != "none":
-        raise ValueError(f"--start: {args.start} is not a reward-only goal-setter (its teacher is not none)")
     cfg = goal_setter_apg.APGConfig(iterations=args.iterations, horizon=args.horizon, num_arms=args.num_envs,
                                     sizes=tuple(args.sizes), learning_rate=args.learning_rate,
                                     clearance_weight=args.barrier_weight)
     mix = tuple(goal_setter_recipes.TASKS[k] for k in args.mix)
-    trained = goal_setter_apg.train(args.start, args.local, args.seed, cfg, args.log_dir, mix=mix)
+    trained = goal_setter_apg.train(args.start, args.local, args.seed, cfg, args.log_dir, mix=mix, reward_only=True)
     result = {k: trained[k] for k in ("checkpoint", "wall_time_s")}
     tags = [f"subgoals/success_{n}_{j}" for n in args.sizes for j in range(len(mix))]
     return finish(args, result, result["checkpoint"], "hierarchical", args.log_dir, [*tags, "subgoals/loss"],

@@ -124,11 +124,12 @@ def rollout(env: GoalSetterEnv, net: nn.Module, horizon: int, cfg: APGConfig, of
 
 def train(start: str | Path | None, local: str = "default", seed: int = 0, config: APGConfig | None = None,
           log_dir: str | None = "runs/subgoals_apg", progress: bool = True, mix: tuple[dict, ...] = MIX,
-          save_every: int | None = None) -> dict:
+          save_every: int | None = None, reward_only: bool = False) -> dict:
     """Analytic policy gradients of the continuous goal-setter of checkpoint ``start`` over the frozen local policy
-    ``local`` (see the module). ``start=None``: a fresh network, learning from rewards alone (it records teacher none,
-    as it does from a start that had none). ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many
-    iterations. Returns the checkpoint path, the per-iteration history and the wall time."""
+    ``local`` (see the module). ``start=None``: a fresh network, learning from rewards alone (it records teacher
+    none, as it does from a start that had none; ``reward_only``: a start with a teacher is a ``ValueError``).
+    ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many iterations. Returns the checkpoint
+    path, the per-iteration history and the wall time."""
     cfg = config or APGConfig()
     if cfg.iterations < 1 or cfg.horizon < 1 or not cfg.clearance_margin > 0.0 or not cfg.clearance_weight >= 0.0:
         raise ValueError(f"iterations, horizon, clearance_margin, clearance_weight: expected >= 1, >= 1, > 0, >= 0, "
@@ -139,6 +140,8 @@ def train(start: str | Path | None, local: str = "default", seed: int = 0, confi
     else:
         data, net = continuous_start(start, "APG")
     taught = data["info"].get("teacher")  # ("none": a random start, or one that learned from rewards alone)
+    if reward_only and taught != "none":
+        raise ValueError(f"start: {start} is not a reward-only goal-setter (its teacher is {taught or 'not none'})")
     origin = start or "a random start"
     policy = actor(local_part(local))[0].requires_grad_(False)
     optim = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)

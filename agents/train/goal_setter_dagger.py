@@ -34,7 +34,7 @@ from segmented_arm_env.tasks import task_class
 from segmented_arm_env.views.decision_env import DecisionVecEnv
 
 from ..algorithms.dqn import Ring
-from ..checkpoints import actor, local_part, read
+from ..checkpoints import actor, local_part, read, resolve
 from ..curves import summary_writer
 from ..experts.avoid import TEACHER, TEACHER_STEP, ClearancePlanner
 from ..policies import goal_setter as sg
@@ -368,9 +368,9 @@ def evaluate(net: nn.Module, num_segments: int, num_arms: int = 128, seed: int =
 
 
 def continuous_start(start: str | Path, algo: str) -> tuple[dict, nn.Module]:
-    """The checkpoint data of goal-setter ``start`` and its network in train mode; a ``ValueError`` unless its head is
-    the continuous one (what ``algo`` trains)."""
-    data = read(start)
+    """The checkpoint data of goal-setter ``start`` (a file or a shipped model's name) and its network in train mode;
+    a ``ValueError`` unless its head is the continuous one (what ``algo`` trains)."""
+    data = read(resolve(start, "hierarchical"))
     if data.get("head") != "continuous":
         raise ValueError(f"start: {start} holds a {data.get('head')!r} goal-setter; {algo} trains the continuous head")
     return data, sg.load_net(data, start).train()
