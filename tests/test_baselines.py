@@ -77,6 +77,19 @@ def test_flat_controller_plays_a_parallel_env(tmp_path, algo, capsys):
     assert result["controller"] == f"flat-{algo}" and result["episodes"] == 2 and result["max_cycles"] == 400
 
 
+def test_flat_dagger_learns_from_the_planner(tmp_path):
+    small = {"num_envs": 32, "rounds": 8, "steps": 40, "updates": 25, "batch_size": 1024, "progress": False}
+    result = flat.train_dagger(2, seed=0, log_dir=str(tmp_path), save_every=4, **small)
+    data = load_checkpoint(result["checkpoint"], "flat")
+    assert data["infos"]["kind"] == "flat" and "ClearancePlanner" in data["infos"]["teacher"]
+    assert result["arm_steps"] == data["infos"]["arm_steps"] == 8 * 40 * 32
+    assert sorted(p.name for p in tmp_path.glob("model_*.pt")) == ["model_4.pt", "model_8.pt"]
+    frozen = flat.train_dagger(2, seed=0, log_dir=str(tmp_path / "frozen"), learning_rate=0.0, **small)
+    ev, untrained = (evaluate_batched(r["checkpoint"], num_arms=64, seed=1) for r in (result, frozen))
+    # it learns: 0.44-0.58 of the untrained student's final error measured over train seeds 0-2
+    assert ev["controller"] == "flat-dagger" and ev["mean_final_error"] < 0.75 * untrained["mean_final_error"]
+
+
 def test_flat_dqn_action_table_and_smoke(tmp_path):
     table = action_table(2)
     assert table.shape == (25, 12) and torch.all(table[0] == 0)
@@ -133,17 +146,27 @@ def test_continuous_coordinator_smoke(tmp_path):
 def test_paper_experiment_smoke(tmp_path, equal_wall):
     rows = paper.run(segments=(2,), seeds=(0,), arm_steps=8000, out=tmp_path, count_pretraining=False,
                      eval_arms=8, progress=False, equal_wall=equal_wall)
-    walls = {m + paper.WALL for m in paper.METHODS if m != "hierarchical"} if equal_wall else set()
+    walls = {m + paper.WALL for m in paper.METHODS if m not in ("hierarchical", "line")} if equal_wall else set()
     assert {r["method"] for r in rows} == set(paper.METHODS) | walls
-    assert all(r["arm_steps"] == 8000 for r in rows if r["method"] not in walls)
-    # at equal arm-steps the hierarchy (over the shipped local policy) reaches, the others not yet: 8, 8 and 7 of 8
-    # against 0 of 8 each measured on seeds 0-2 (at equal wall-clock time, at most 1 of 8)
+    assert all(r["arm_steps"] == (0 if r["method"].startswith("line") else 8000) for r in rows
+               if r["method"] not in walls)
+    # at equal arm-steps the DAgger hierarchy (over the shipped local policy) and line (nothing to learn) reach, the
+    # learners from reward and the flat student not yet: 8, 8, 7 of 8 and 8 of 8 against 0 of 8 each measured on
+    # seeds 0-2 (at equal wall-clock time, at most 1 of 8)
     success = {r["method"]: r["success_rate"] for r in rows}
-    assert success["hierarchical"] >= 0.5 > max(success[m] for m in paper.METHODS if m != "hierarchical"), success
+    untrained = [m for m in paper.METHODS if m not in ("hierarchical", "line")]
+    assert min(success["hierarchical"], success["line"]) >= 0.5 > max(success[m] for m in untrained), success
+    teachers = {r["method"]: r["teacher"] for r in rows if r["method"] in paper.METHODS}
+    assert {m for m, t in teachers.items() if t.startswith("none")} == set(paper.METHODS) - {"hierarchical",
+                                                                                              "flat-dagger"}
+    assert "ClearancePlanner" in teachers["hierarchical"] and "ClearancePlanner" in teachers["flat-dagger"]
+    phase1 = {r["method"]: r["phase1_arm_steps"] for r in rows}
+    assert phase1["reward-only-dqn"] == phase1["reward-only-apg"] == phase1["line"] == 2626 * 32 * 128  # PPO alone
+    assert phase1["flat-ppo"] == phase1["mappo"] == phase1["flat-dagger"] == 0
     for name in ("paper.csv", "paper_curves.csv", "paper_reward.csv", "fig5_success.png", "fig6_reward.png",
                  "table1.md"):
         assert (tmp_path / name).stat().st_size > 0
-    assert "| 12 | hierarchical | 1 |" in (tmp_path / "table1.md").read_text()
+    assert "| 12 | reward-only-apg | none | 1 | 8,000 | 10,756,096 |" in (tmp_path / "table1.md").read_text()
     assert paper.pretraining_arm_steps() == 30 * 48 * 256  # the shipped policy: 30 DAgger rounds of 48 steps
     curve = list(csv.DictReader((tmp_path / "paper_curves.csv").open()))
     assert {c["method"] for c in curve} == set(paper.METHODS) | walls  # held-out success at several checkpoints
@@ -155,13 +178,14 @@ def test_paper_experiment_smoke(tmp_path, equal_wall):
     before = {(r["method"], r["dof"], r["seed"]): r for r in rows}
     after = {(r["method"], r["dof"], r["seed"]): r for r in merged}
     assert len(after) == len(merged) == 27 + len(rows) - 3  # (hierarchical, mappo, ippo at 12 DOF, seed 0 replaced)
+    assert after[("mappo", 48, 2)]["teacher"] == "none"  # (rows recorded before the teacher column get it)
     assert after[("mappo", 12, 0)]["arm_steps"] == 1_000_000
     assert after[("flat-dqn", 12, 0)] == before[("flat-dqn", 12, 0)]
     assert {c["arm_steps"] for c in csv.DictReader((tmp_path / "merged" / "paper_curves.csv").open())
             if c["method"] == "mappo" and c["dof"] == "12" and c["seed"] == "0"} >= {"16384", "999424"}
     assert [r["dof"] for r in merged] == sorted(r["dof"] for r in merged)
     assert (tmp_path / "merged" / "fig5_success.png").stat().st_size > 0
-    assert "| 48 | mappo | 3 | 1,000,000 |" in (tmp_path / "merged" / "table1.md").read_text()
+    assert "| 48 | mappo | none | 3 | 1,000,000 | 0 |" in (tmp_path / "merged" / "table1.md").read_text()
     with pytest.raises(ValueError, match="merge: .* no paper.csv"):
         paper.merge([tmp_path / "merged" / "nothing"], tmp_path / "m2")
 

@@ -19,8 +19,8 @@ from agents.cli.options import add_options, flag, option
 from agents.cli.recipes import BY_NAME, RECIPES, GoalSetter, IKStepDQN, IKStepFinetune, Local, config
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = {"local", "goal-setter", "goal-setter-dqn", "goal-setter-apg", "ik-step-dqn", "ik-step-finetune", "flat",
-         "mappo", "ippo", "ddpg", "td3"}
+NAMES = {"local", "goal-setter", "goal-setter-dqn", "goal-setter-apg", "ik-step-dqn", "ik-step-finetune",
+         "local-finetune", "flat", "mappo", "ippo", "ddpg", "td3"}
 ALIASES = {"subgoals": GoalSetter, "coordinator": IKStepDQN, "hierarchical": IKStepFinetune}
 
 
@@ -115,7 +115,8 @@ def test_the_options_are_the_recipes_own(capsys):
         "--env", "--ppo", "--hold-subgoals", "--replay-hard", "--hold-top", "--demo-loss", "--demo-decay",
         "--distribution", "--ship"}
     new = {"--her", "--eps-start", "--eval-arms", "--n-step"}  # (goal-setter-dqn's own: the DQN from reward alone)
-    assert set().union(*(_options(r) for r in RECIPES)) == before | new | {"--exploration"}
+    assert set().union(*(_options(r) for r in RECIPES)) == before | new | {"--exploration", "--critic-warmup"}
+    assert "--critic-warmup" in _help(capsys, "train", "local-finetune")  # (phase 2b from reward: its own)
     assert new <= _help(capsys, "train", "goal-setter-dqn") and not new & goal_setter
     assert "--exploration" in _help(capsys, "train", "td3") and "--exploration" in _help(capsys, "train", "ddpg")
 

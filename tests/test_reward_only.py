@@ -8,6 +8,8 @@ import torch
 
 from agents.checkpoints import load_checkpoint
 from agents.cli import main
+from agents.curves import read_rows
+from agents.experiments import paper
 from agents.policies import goal_setter as sg
 from agents.policies.goal_setter import FEATURES
 from agents.train.goal_setter_dqn import transitions, value_check
@@ -55,7 +57,40 @@ def test_dqn_goal_setter_recipe_runs_with_no_planner_or_expert(tmp_path, forbid_
     assert "demonstration_loss" not in data["local"]["infos"] and not data["local"]["infos"].get("demonstrations")
     rows = data["info"]["history"]
     assert rows[-1]["env_steps"] == 60 and rows[-1]["arm_steps"] == 480
+    assert 0.0 < rows[-1]["distance_to_goal"] < 3.0  # (all arms' distances at the logged step: Fig. 6)
     assert result["eval"]["num_segments"] == 2
+
+
+def test_phase_2b_recipe_runs_with_no_planner_or_expert(tmp_path, forbid_planners, capsys):
+    """Phase 2b from reward alone (segarm train local-finetune): the reward-only hierarchy's local policy trained on
+    by PPO under its frozen goal-setter; the result pairs that goal-setter with the new local policy, no teacher."""
+    forbid_planners()
+    assert main(["train", "local-finetune", "--num-segments", "2", "--num-envs", "4", "--iterations", "2",
+                 "--critic-warmup", "1", "--threads", "1", "--log-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{\n"):])
+    data = load_checkpoint(result["hierarchical_checkpoint"], "hierarchical")
+    shipped = load_checkpoint("reward-only", "hierarchical")
+    assert data["info"]["teacher"] == "none" and data["info"]["phase2b"]["iterations"] == 2
+    assert all(torch.equal(data["state_dict"][k], v) for k, v in shipped["state_dict"].items())  # (frozen)
+    infos = data["local"]["infos"]
+    assert not set(TEACHING) & set(infos) and infos["iterations_done"] == 2626 + 1 + 2  # (local-ppo-beta's, + 1 + 2)
+    assert not all(torch.equal(data["local"]["actor_state_dict"][k], v)
+                   for k, v in shipped["local"]["actor_state_dict"].items())
+    assert result["eval"]["num_segments"] == 2 and result["eval"]["episodes"] == 256
+
+
+def test_table_one_reward_only_rows_run_with_no_planner_or_expert(tmp_path, forbid_planners):
+    """Table I's reward-only hierarchies (segarm experiment paper): trained and evaluated with every planner, IK
+    solver, expert and oracle patched out, each with checkpoints along its budget (Fig. 5) and teacher none."""
+    forbid_planners()
+    rows = paper.run(segments=(2,), seeds=(0,), arm_steps=8000, out=tmp_path, count_pretraining=False, eval_arms=4,
+                     progress=False, methods=("reward-only-dqn", "reward-only-apg"))
+    assert [(r["method"], r["teacher"], r["arm_steps"]) for r in rows] == [
+        ("reward-only-dqn", "none", 8000), ("reward-only-apg", "none", 8000)]
+    curve = read_rows(tmp_path / "paper_curves.csv")
+    assert all(len([c for c in curve if c["method"] == m]) >= 2 for m in ("reward-only-dqn", "reward-only-apg"))
+    assert {r["method"] for r in read_rows(tmp_path / "paper_reward.csv")} == {"reward-only-dqn", "reward-only-apg"}
 
 
 def test_decision_transitions_and_hindsight_goals():

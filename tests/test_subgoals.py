@@ -158,6 +158,7 @@ SHIPPED_APG8 = str(Path(agents.__file__).parent / "shipped" / "goal_setter_apg8.
 SHIPPED_REWARD_DQN = str(Path(agents.__file__).parent / "shipped" / "reward_only_dqn.pt")
 SHIPPED_REWARD_APG = str(Path(agents.__file__).parent / "shipped" / "reward_only_apg.pt")
 SHIPPED_REWARD_SPHERES = str(Path(agents.__file__).parent / "shipped" / "reward_only_apg_spheres.pt")
+SHIPPED_DAGGER_SPHERES = str(Path(agents.__file__).parent / "shipped" / "goal_setter_dagger_spheres.pt")
 
 
 @pytest.mark.parametrize("source, n, cfg", [("default", 4, {}), ("default", 5, {"num_obstacles": 1}),
@@ -166,7 +167,8 @@ SHIPPED_REWARD_SPHERES = str(Path(agents.__file__).parent / "shipped" / "reward_
                                             (SHIPPED_APG16, 5, {"num_obstacles": 1}),
                                             (SHIPPED_APG8, 16, {"num_obstacles": 1}),
                                             (SHIPPED_REWARD_DQN, 5, {}), (SHIPPED_REWARD_APG, 12, {}),
-                                            (SHIPPED_REWARD_SPHERES, 6, {"num_obstacles": 1})])
+                                            (SHIPPED_REWARD_SPHERES, 6, {"num_obstacles": 1}),
+                                            (SHIPPED_DAGGER_SPHERES, 7, {"num_obstacles": 3})])
 def test_shipped_hierarchy_acts_with_no_ik(forbid_planners, source, n, cfg):
     """The shipped goal-setters (the default continuous one, the paper's DQN, the two RL taught by analytic
     gradients) set every sub-goal with their networks alone."""
@@ -338,7 +340,7 @@ def test_outcome_of_an_episode_ended_by_a_collision_survives_the_reset():
 
 
 @pytest.mark.parametrize("n, task", [(2, {}), (4, train.TASKS["obstacles"]), (3, train.TASKS["failures"]),
-                                     (4, {"joint_failures": 3, "failure_step": 12})])
+                                     (4, {"joint_failures": 3, "failure_step": 12}), (3, train.TASKS["obstacles3"])])
 def test_apg_rollout_replays_the_engine(n, task):
     """The analytic-gradient rollout is the engine's step with autograd: the same joint angles, step by step, in
     every arm until its episode ends (the engine then resets it), stuck joints (at reset or mid-episode) included;
@@ -370,18 +372,31 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
     assert "analytic policy gradients" in data["info"]["trained_by"] and len(out["history"]) == 2
     row = out["history"][-1]
     assert row["arm_steps"] == tiny["imitation"]["history"][-1]["arm_steps"] + 2 * 12 * 16 and row["grad_norm"] > 0
+    assert 0.0 < row["distance_to_goal"] < 3.0  # (the rollouts' last distances, Fig. 6's moving reward)
     assert {"success_2_0", "success_2_1", "collision_2_1", "success_2_3"} <= set(row)  # (the default mix: 4 envs)
     x = train.GoalSetterEnv(2, 2, None, 0).features()
     with torch.no_grad():
         assert 0.0 < float((out["net"](x) - first(x)).abs().max()) < 0.5
     assert len(list(tmp_path.glob("subgoals_at_*.pt"))) == 2
     assert main(["train", "subgoals", "--algo", "apg", "--iterations", "0", "--start", start, "--env-steps", "20",
-                 "--num-envs", "2", "--sizes", "2", "--mix", "free", "obstacles", "--log-dir", str(tmp_path / "cli"),
+                 "--num-envs", "2", "--sizes", "2", "--mix", "free", "obstacles2", "--log-dir", str(tmp_path / "cli"),
                  "--threads", "1", "--barrier-weight", "2.5", "--horizon", "10"]) == 0
     info = load_checkpoint(tmp_path / "cli" / "subgoals_apg.pt", "hierarchical")["info"]
     assert "analytic" in info["trained_by"] and info["config"]["clearance_weight"] == 2.5
+    assert [m.get("num_obstacles", 0) for m in info["mix"]] == [0, 2]  # (obstacles2: two spheres on the path)
     assert info["config"]["horizon"] == 10 and info["config"]["iterations"] == 2  # (--env-steps 20 / --horizon 10)
     with pytest.raises(ValueError, match="continuous"):
         goal_setter_apg.train(tiny["dqn"]["checkpoint"], config=cfg, log_dir=None, progress=False)
     with pytest.raises(ValueError, match="horizon"):
         goal_setter_apg.train(start, config=goal_setter_apg.APGConfig(horizon=0), log_dir=None, progress=False)
+
+
+def test_shipped_dagger_spheres_keeps_clear_of_two_spheres(capsys):
+    """The default's recipe on one to three spheres: past two observed spheres at N = 8 it reached 95.0% of 200
+    episodes (seed 5000) and 19 of these 20, where the default (one sphere in training) reached 25.5% and 5 of 20."""
+    data = load_checkpoint("goal-setter-dagger-spheres", "hierarchical")
+    assert [m.get("num_obstacles", 0) for m in data["info"]["mix"]] == [0, 1, 2, 3, 0]
+    assert main(["evaluate", "goal-setter-dagger-spheres", "--task", "obstacles", "--num-obstacles", "2",
+                 "--num-segments", "8", "--episodes", "20", "--seed", "4242", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["observes_obstacles"] and result["num_obstacles"] == 2 and result["success_rate"] >= 0.75, result

@@ -10,7 +10,8 @@ from .options import NON_NEGATIVE, POSITIVE
 from .recipes import add_train_parser
 
 # agents.experiments.paper.METHODS, named here so that --help imports no torch (a test holds the two equal)
-PAPER_METHODS = ("hierarchical", "flat-ppo", "flat-dqn", "mappo", "ippo")
+PAPER_METHODS = ("reward-only-dqn", "reward-only-apg", "hierarchical", "flat-dagger", "line", "flat-ppo", "flat-dqn",
+                 "mappo", "ippo")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -85,11 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--arm-steps", type=POSITIVE, default=1_000_000,
                    help="paper: training budget per run (arm-steps; phase 2 for the hierarchy)")
     x.add_argument("--methods", nargs="+", choices=PAPER_METHODS, default=list(PAPER_METHODS),
-                   help="paper: the methods to run (the hierarchy, the flat baselines, the multi-agent ones)")
+                   help="paper: the methods to run (the hierarchies, reward-only and taught, line, flat DAgger, the "
+                        "flat baselines, the multi-agent ones)")
     x.add_argument("--equal-wall", action="store_true",
                    help="paper: also run each other method for the hierarchy's wall-clock time (rows method@wall)")
     x.add_argument("--phase2-only", action="store_true",
-                   help="paper: do not add the local policy's pre-training cost to the flat methods' budget")
+                   help="paper: do not add the local policies' pre-training cost to the budget of the methods without "
+                        "one")
     x.add_argument("--merge", nargs="+", metavar="DIR", default=None,
                    help="paper: train nothing; combine these earlier output folders into --out's tables and figures "
                         "(a later folder's runs replace an earlier one's of the same method, DOF and seed)")

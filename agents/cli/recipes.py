@@ -14,6 +14,10 @@ from typing import ClassVar, Literal
 
 from .options import NON_NEGATIVE, POSITIVE, add_options, flag, option, setting
 
+Mix = Literal["free", "obstacles", "obstacles2", "obstacles3", "failures"]  # agents.train.goal_setter_dagger.TASKS
+MIX_HELP = ("one env per entry and size: free space, one sphere in the way (obstacles2 / obstacles3: two / three), "
+            "four stuck joints")
+
 
 @dataclass
 class Recipe:
@@ -98,9 +102,9 @@ class GoalSetter(Recipe):
     save_every: int | None = option(None, "also write subgoals_at_{arm-steps}.pt every K DAgger rounds (every K env "
                                           "steps of RL)", type=POSITIVE, metavar="K")
     sizes: list[int] = option([4, 8], "the arm sizes it trains on at once", type=POSITIVE)
-    mix: list[Literal["free", "obstacles", "failures"]] = option(
+    mix: list[Mix] = option(
         ["free", "obstacles", "obstacles", "failures"],
-        "one env per entry and size: free space, one sphere in the way, four stuck joints")
+        MIX_HELP)
     num_envs: int = option(64, "arms per env simulated at once", type=POSITIVE)
     iterations: int = option(30, "DAgger rounds (0: none; then --start is where RL starts)", type=NON_NEGATIVE)
     env_steps: int = option(0, "RL after the imitation: batched env steps (default 0: none)", type=NON_NEGATIVE)
@@ -143,8 +147,8 @@ class GoalSetterDQN(Recipe):
     ship: bool = option(False, "copy the final checkpoint into the package as the 'default' hierarchy (any N)")
     start: str | None = option(None, "go on from this reward-only DQN goal-setter (its own teacher must be none)")
     sizes: list[int] = option([2], "the arm sizes it trains on at once", type=POSITIVE)
-    mix: list[Literal["free", "obstacles", "failures"]] = option(
-        ["free"], "one env per entry and size: free space, one sphere in the way, four stuck joints")
+    mix: list[Mix] = option(
+        ["free"], MIX_HELP)
     num_envs: int = option(128, "arms per env simulated at once", type=POSITIVE)
     env_steps: int = option(8000, "batched env steps of every env", type=POSITIVE)
     local: str = option("local-ppo-beta", "the frozen local policy (default: the reward-only one)")
@@ -171,8 +175,8 @@ class GoalSetterAPG(Recipe):
     start: str | None = option(None, "go on from this reward-only continuous goal-setter (its own teacher must be "
                                      "none; default: a random start)")
     sizes: list[int] = option([2, 4, 8], "the arm sizes it trains on at once", type=POSITIVE)
-    mix: list[Literal["free", "obstacles", "failures"]] = option(
-        ["free"], "one env per entry and size: free space, one sphere in the way, four stuck joints")
+    mix: list[Mix] = option(
+        ["free"], MIX_HELP)
     num_envs: int = option(48, "arms per env; fresh episodes every iteration", type=POSITIVE)
     iterations: int = option(600, "gradient steps, each on one rollout of every env", type=POSITIVE)
     horizon: int = option(80, "env steps per differentiable rollout (200: whole episodes)", type=POSITIVE,
@@ -180,6 +184,26 @@ class GoalSetterAPG(Recipe):
     learning_rate: float = option(1e-3, "Adam's learning rate")
     barrier_weight: float = option(1.0, "the weight of the clearance barrier (spheres) in its cost", metavar="W")
     local: str = option("local-ppo-beta", "the frozen local policy (default: the reward-only one)")
+
+
+@dataclass
+class LocalFinetune(Recipe):
+    """Phase 2b from reward alone: the local policy of a learned goal-setter's hierarchy trained on by PPO under that
+    goal-setter's sub-goals (frozen), on the reach task; no demonstrations, no expert.
+
+    The result pairs the goal-setter with the new local policy (agents/train/finetune.py:
+    finetune_under_goal_setter); the held-out check is on --num-segments."""
+
+    what: ClassVar[str] = "local-finetune"
+    num_segments: int = option(8, "the training arm's segments (and the held-out evaluation's)", type=POSITIVE)
+    log_dir: str | None = option("runs/local_finetune", "TensorBoard logs, checkpoints and the learning curve")
+    ship: bool = option(False, "copy the resulting hierarchy into the package as the 'default' hierarchy (any N)")
+    start: str = option("reward-only", "the goal-setter whose hierarchy's local policy trains on (a file or a "
+                                       "shipped name)")
+    num_envs: int = option(128, "arms simulated at once", type=POSITIVE)
+    iterations: int = option(100, "PPO iterations, each 32 steps of --num-envs arms", type=POSITIVE)
+    critic_warmup: int = option(20, "PPO iterations with the actor frozen first (the critic learns these sub-goals)",
+                                type=NON_NEGATIVE)
 
 
 @dataclass
@@ -325,7 +349,7 @@ class DDPG(TD3):
 
 
 RECIPES: tuple[type[Recipe], ...] = (Local, GoalSetter, GoalSetterDQN, GoalSetterAPG, IKStepDQN, IKStepFinetune,
-                                      Flat, MAPPO, IPPO, DDPG, TD3)
+                                      LocalFinetune, Flat, MAPPO, IPPO, DDPG, TD3)
 BY_NAME: dict[str, type[Recipe]] = {name: r for r in RECIPES for name in (r.what, *r.aliases)}
 
 

@@ -22,7 +22,7 @@ from ..train import goal_setter_dagger as goal_setter_recipes
 from ..train import ik_step_dqn as ik_step_recipes
 from ..train import local as local_recipe
 from ..train import marl as marl_recipes
-from ..train.finetune import finetune_local
+from ..train.finetune import finetune_local, finetune_under_goal_setter
 from . import recipes
 
 
@@ -271,6 +271,17 @@ def goal_setter_apg_recipe(args: recipes.GoalSetterAPG) -> int:
                   ship_as="hierarchical" if args.ship else None)
 
 
+def local_finetune(args: recipes.LocalFinetune) -> int:
+    """Phase 2b from reward alone: the local policy under a learned goal-setter (:func:`finetune_under_goal_setter`)."""
+    trained = finetune_under_goal_setter(args.start, args.iterations, args.num_envs, args.num_segments, args.seed,
+                                         args.log_dir, critic_warmup=args.critic_warmup)
+    result = {k: trained[k] for k in ("checkpoint", "hierarchical_checkpoint", "wall_time_s")}
+    tags = ["/episode_success", "/subgoal_distance", "Train/mean_reward"]
+    return finish(args, result, result["hierarchical_checkpoint"], "hierarchical", f"{args.log_dir}/local", tags,
+                  f"phase 2b under {args.start}, {args.num_segments} segments, seed {args.seed}",
+                  ship_as="hierarchical" if args.ship else None)
+
+
 def flat_td3(args: recipes.TD3) -> int:
     """Flat DDPG or TD3 (the recipe's name) with fixed or adaptive exploration (:mod:`agents.train.td3`)."""
     from ..train import td3 as recipe
@@ -288,6 +299,6 @@ def flat_td3(args: recipes.TD3) -> int:
 
 RUN = {"local": local, "goal-setter": goal_setter, "goal-setter-dqn": goal_setter_dqn,
        "goal-setter-apg": goal_setter_apg_recipe, "ik-step-dqn": ik_step_dqn,
-       "ik-step-finetune": ik_step_finetune, "flat": flat, "mappo": marl,
+       "ik-step-finetune": ik_step_finetune, "local-finetune": local_finetune, "flat": flat, "mappo": marl,
        "ippo": marl, "ddpg": flat_td3,
        "td3": flat_td3}  # (each recipe of agents.cli.recipes: the function that trains it)

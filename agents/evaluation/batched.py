@@ -169,11 +169,11 @@ def _flat(checkpoint, kind: str, num_arms: int, seed: int, num_segments: int | N
         act = lambda obs: policy(obs).clamp(-1.0, 1.0)  # noqa: E731
     else:
         greedy, data = greedy_actor(checkpoint, device)
-        n, trained_cfg = int(data["num_segments"]), data["env_cfg"]
+        n, trained_cfg, meta = int(data["num_segments"]), data["env_cfg"], {}
         act = lambda obs: greedy(obs["policy"])  # noqa: E731
     _check_trained(n, num_segments)
     env = FlatArmVecEnv(num_arms, num_segments=n, device=device, seed=seed, **{**trained_cfg, **env_cfg})
-    controller = {"flat": "flat-ppo", "flat_dqn": "flat-dqn"}[kind]
+    controller = meta.get("algo", "flat-ppo") if kind == "flat" else "flat-dqn"  # (flat checkpoints: PPO, TD3, ...)
     return {"task": "reach", "num_segments": n, "seed": seed, "controller": controller, **flat_episodes(env, act)}
 
 

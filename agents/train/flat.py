@@ -14,6 +14,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import torch
+from tqdm import tqdm
 
 from segmented_arm_env.views.vec_env import FlatArmVecEnv
 
@@ -21,6 +22,7 @@ from ..algorithms import dqn
 from ..algorithms.dqn import DQNConfig
 from ..algorithms.ppo import SegarmRunner, ppo_config
 from ..checkpoints import load_checkpoint, write
+from ..curves import summary_writer
 from ..policies.flat import action_table
 
 FLAT_ENV = {"max_cycles": 400, "reward_mode": "progress"}
@@ -112,3 +114,75 @@ def train_dqn(num_segments: int = 4, seed: int = 0, config: DQNConfig | None = N
 
     return dqn.learn(task, qnet, optim, cfg, gen, 0, log_dir, "flat_dqn", None if log_dir is None else checkpoint,
                      save_every, progress, "flat DQN")
+
+
+def train_dagger(num_segments: int = 4, seed: int = 0, num_envs: int = 64, rounds: int = 30, steps: int = 60,
+                 replan: int = 1, updates: int = 25, batch_size: int = 2048, buffer: int = 200_000,
+                 learning_rate: float = 1e-3, log_dir: str | None = "runs/flat_dagger", save_every: int | None = None,
+                 progress: bool = True, device: str = "cpu", **env_cfg) -> dict:
+    """Flat DAgger of the hierarchy's teacher: one policy over all 6N joints (flat PPO's actor, no RL) regresses
+    the joint motion toward the plan of the goal-setter's teacher (:class:`~agents.experts.avoid.ClearancePlanner`
+    with :data:`~agents.experts.avoid.TEACHER`, a step of ``TEACHER_STEP`` rad, re-planned every ``replan`` steps
+    and at every fresh episode; it sees the env's spheres), at the rate limit.
+
+    Round 0 is driven by the teacher, later ones by the student (greedy); every visited state is labelled and
+    kept (the last ``buffer``), and the actor's mean takes ``updates`` steps on batches of them after each round
+    (:func:`~agents.algorithms.dagger.clone_loss`; by default as many samples per round as the goal-setter's
+    DAgger). It separates the hierarchy's gain from its teacher's (Table I's ``flat-dagger`` row). Checkpoints are
+    flat PPO's (``model_{round}.pt``, every ``save_every`` rounds and the last), so ``segarm evaluate`` plays them."""
+    from ..algorithms.dagger import clone_loss, weights
+    from ..experts.avoid import TEACHER, TEACHER_STEP, ClearancePlanner
+
+    runner, env = make_runner(num_envs, num_segments, seed, log_dir, device, **env_cfg)  # (rsl-rl's actor, no PPO)
+    actor, b = runner.alg.actor, env.num_envs
+    planner = ClearancePlanner(env.cfg.arm, max_step=TEACHER_STEP, **TEACHER)
+    plan = env.fields().q.reshape(b, -1).double().cpu().numpy().copy()
+    stale, age = torch.ones(b, dtype=torch.bool), 0
+    optim = torch.optim.Adam(actor.mlp.parameters(), lr=learning_rate)
+    gen = torch.Generator().manual_seed(seed)
+    xs, ys, t0, writer = [], [], time.time(), summary_writer(log_dir)
+
+    def label() -> torch.Tensor:
+        f = env.fields()
+        q, goal = f.q.reshape(b, -1).double().cpu().numpy(), f.goal.double().cpu().numpy()
+        sees = env.cfg.obstacle_slots_exist
+        s, p = (f.obstacles.double().cpu().numpy(), f.present.cpu().numpy() > 0.5) if sees else (None, None)
+        for i in torch.nonzero(stale)[:, 0].tolist():
+            plan[i] = planner.plan_angles(q[i], goal[i], spheres=s[i][p[i]] if sees else None)
+        stale.zero_()
+        label = torch.as_tensor((plan - q) / env.cfg.max_joint_step, dtype=torch.float32).clamp(-1.0, 1.0)
+        return label.to(env.device)
+
+    obs = env.get_observations()
+    for r in tqdm(range(rounds), disable=not progress, desc="flat DAgger rounds"):
+        for _ in range(steps):
+            stale |= age % replan == 0
+            y = label()
+            xs.append(obs["policy"].clone())
+            ys.append(y)
+            with torch.no_grad():
+                action = y if r == 0 else actor(obs).clamp(-1.0, 1.0)
+            obs, _, done, _ = env.step(action)
+            stale |= done.cpu().bool()
+            age += 1
+        actor.train()
+        actor.update_normalization({"policy": torch.cat(xs[-steps:])})  # (this round's states)
+        x, y = torch.cat(xs)[-buffer:], torch.cat(ys)[-buffer:]
+        xs, ys, w = [x], [y], weights(y)
+        for _ in range(updates):
+            idx = torch.randint(x.shape[0], (batch_size,), generator=gen)
+            loss = clone_loss(actor, x[idx], y[idx], w[idx])
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+        actor.eval()
+        runner.current_learning_iteration = runner.iterations_done = r + 1
+        if writer is not None:  # (on arm-steps, as the goal-setter's logs)
+            writer.add_scalar("flat_dagger/loss", loss.item(), (r + 1) * steps * b)
+            writer.add_scalar("flat_dagger/distance_to_goal", float(env.last_distance.mean()), (r + 1) * steps * b)
+        if log_dir is not None and (r + 1 == rounds or (save_every and (r + 1) % save_every == 0)):
+            runner.save(str(Path(log_dir) / f"model_{r + 1}.pt"),
+                        {"algo": "flat-dagger", "teacher": "ClearancePlanner (obstacle-aware DLS IK)",
+                         "arm_steps": (r + 1) * steps * b, "rounds": rounds, "replan": replan})
+    path = str(Path(log_dir) / f"model_{rounds}.pt") if log_dir is not None else None
+    return {"checkpoint": path, "wall_time_s": time.time() - t0, "arm_steps": rounds * steps * b}

@@ -57,10 +57,10 @@ def rollout(env: GoalSetterEnv, net: nn.Module, horizon: int, cfg: APGConfig, of
             record: bool = False) -> dict:
     """``horizon`` differentiable steps of the episodes ``env`` holds now (left unchanged), under the goal-setter
     ``net``: every arm's cost (B,) (the progress potential summed over its steps until success, plus the clearance
-    barrier, both over ``horizon``), whether it reached the goal clean and whether it collided, and its joint angles
-    after each step (horizon, B, 6N). ``offsets`` (horizon, B, N, 3): added to the goal-setter's pre-``tanh`` outputs
-    at each step (a trajectory optimisation's variables); ``record``: also every step's decisions, as (features,
-    displacements, which arms decided) where any did."""
+    barrier, both over ``horizon``), whether it reached the goal clean and whether it collided, its joint angles
+    after each step (horizon, B, 6N) and its end effector's last distance to the goal (B,). ``offsets`` (horizon, B,
+    N, 3): added to the goal-setter's pre-``tanh`` outputs at each step (a trajectory optimisation's variables);
+    ``record``: also every step's decisions, as (features, displacements, which arms decided) where any did."""
     e, f = env.view.engine, env.view.fields()
     hz = e.hazards  # (the obstacle and failure state)
     if hz.static_checks:  # (the batched engine is kinematic: every step differentiable)
@@ -119,7 +119,7 @@ def rollout(env: GoalSetterEnv, net: nn.Module, horizon: int, cfg: APGConfig, of
             decide = (since >= c.subgoal_period) | ((sub - tip_local).norm(dim=-1) < c.goal_tolerance).all(-1)
     cost = (progress + cfg.clearance_weight * barrier) / horizon
     return {"cost": cost, "success": success, "collided": ~clean, "angles": torch.stack(angles),
-            "decisions": decisions}
+            "decisions": decisions, "distance": distance.detach()}
 
 
 def train(start: str | Path | None, local: str = "default", seed: int = 0, config: APGConfig | None = None,
@@ -128,8 +128,8 @@ def train(start: str | Path | None, local: str = "default", seed: int = 0, confi
     """Analytic policy gradients of the continuous goal-setter of checkpoint ``start`` over the frozen local policy
     ``local`` (see the module). ``start=None``: a fresh network, learning from rewards alone (it records teacher
     none, as it does from a start that had none; ``reward_only``: a start with a teacher is a ``ValueError``).
-    ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many iterations. Returns the checkpoint
-    path, the per-iteration history and the wall time."""
+    ``save_every``: also write ``subgoals_at_{arm-steps}.pt`` every this many iterations and at the end. Returns the
+    checkpoint path, the per-iteration history and the wall time."""
     cfg = config or APGConfig()
     if cfg.iterations < 1 or cfg.horizon < 1 or not cfg.clearance_margin > 0.0 or not cfg.clearance_weight >= 0.0:
         raise ValueError(f"iterations, horizon, clearance_margin, clearance_weight: expected >= 1, >= 1, > 0, >= 0, "
@@ -161,6 +161,7 @@ def train(start: str | Path | None, local: str = "default", seed: int = 0, confi
             env.view.reset()
         arm_steps = before + (it + 1) * cfg.horizon * sum(env.b for env in envs)
         row = {"iteration": it, "arm_steps": arm_steps, "loss": float(loss.detach()) / len(envs), "grad_norm": grad,
+               "distance_to_goal": float(torch.cat([r["distance"] for r in results]).mean()),
                **{f"success_{env.n}_{j % len(mix)}": float(r["success"].float().mean())
                   for j, (env, r) in enumerate(zip(envs, results, strict=True))},
                **{f"collision_{env.n}_{j % len(mix)}": float(r["collided"].float().mean())
@@ -176,7 +177,7 @@ def train(start: str | Path | None, local: str = "default", seed: int = 0, confi
                     "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed, "history": history,
                     "wall_time_s": time.time() - began, "arm_steps": done}
 
-        if log_dir is not None and save_every and (it + 1) % save_every == 0:
+        if log_dir is not None and save_every and ((it + 1) % save_every == 0 or it + 1 == cfg.iterations):
             sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net.eval(), "continuous", local_part(local), info())
             net.train()
     return finish(net, "continuous", local, info(), log_dir, "subgoals_apg.pt", writer, began)

@@ -45,8 +45,10 @@ COLLISION_PENALTY = 1.0  # per step in contact (the window reward sums it)
 NEAR, NEAR_WEIGHT = 0.3, 4.0  # (m) an arm this close to an obstacle: its decision weighs this much more (DAgger)
 MARGIN = 0.8  # DQfD's large margin (the DQN head's imitation and demonstration loss)
 MARGIN_SLOPE = 2.0  # its growth with the distance between a bin and the expert's (per MAX_STEP)
-# the settings the goal-setter trains on: free space, one sphere in the way, four stuck joints (unobserved)
+# the settings the goal-setter trains on: free space, one sphere in the way (obstacles2 / obstacles3: two / three
+# spheres), four stuck joints (unobserved)
 TASKS = {"free": {}, **{name: dict(task_class(name).defaults) for name in ("obstacles", "failures")}}
+TASKS |= {f"obstacles{k}": {**TASKS["obstacles"], "num_obstacles": k} for k in (2, 3)}
 MIX_NAMES = ("free", "obstacles", "obstacles", "failures")  # one env per entry and arm size (obstacles weigh twice)
 MIX = tuple(TASKS[k] for k in MIX_NAMES)
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -137,10 +138,11 @@ def _returns(windows: list[dict], gamma: float) -> list[tuple[float, float]]:
 
 def train(local: str = "local-ppo-beta", seed: int = 0, config: RewardDQNConfig | None = None,
           log_dir: str | None = "runs/goal_setter_dqn", progress: bool = True, mix: tuple[dict, ...] = ({},),
-          start: str | None = None) -> dict:
+          start: str | None = None, save_every: int | None = None) -> dict:
     """Learn the branching DQN goal-setter from reward over the frozen local policy ``local`` (default: the
     reward-only one) on arms of ``config.sizes`` and the tasks of ``mix``; ``start``: go on from a goal-setter this
-    recipe wrote (a curriculum over N), which must itself have had no teacher. Returns the checkpoint, the history
+    recipe wrote (a curriculum over N), which must itself have had no teacher; ``save_every``: also write
+    ``subgoals_at_{arm-steps}.pt`` every this many env steps and at the end. Returns the checkpoint, the history
     (its rows: env and arm steps, loss, epsilon, mean Q vs the Monte-Carlo return, held-out success per size) and
     the wall time."""
     cfg = config or RewardDQNConfig()
@@ -190,6 +192,7 @@ def train(local: str = "local-ppo-beta", seed: int = 0, config: RewardDQNConfig 
                 st["a"][ids], st["open"][ids], st["k"][ids] = a, True, 0.0
                 st["q"][ids] = q.gather(-1, a[..., None])[..., 0].mean((1, 2))
             out, done = env.step(disp, final=_snapshot)  # (env.final: every arm's raw fields before the resets)
+            st["distance"] = out.distance
             st["k"] += st["open"].float()
             closing = torch.nonzero((env.deciding | done) & st["open"])[:, 0]
             collided = out.collision if out.collision is not None else torch.zeros(env.b, dtype=torch.bool)
@@ -229,7 +232,8 @@ def train(local: str = "local-ppo-beta", seed: int = 0, config: RewardDQNConfig 
             g_mean = sum(v[1] for v in values) / max(len(values), 1)
             row = {"env_steps": t + 1, "arm_steps": arm_steps, "updates": updates, "epsilon": eps,
                    "loss": float(loss.detach()) if torch.is_tensor(loss) else float(loss),
-                   "q_mean": q_mean, "return_mean": g_mean, "decisions": len(values)}
+                   "q_mean": q_mean, "return_mean": g_mean, "decisions": len(values),
+                   "distance_to_goal": float(torch.cat([st["distance"] for st in state]).float().mean())}
             if cfg.eval_arms:
                 net.eval()
                 row |= {f"success_{n}": evaluate(net, n, cfg.eval_arms, 10_000 + seed, policy=policy)["success_rate"]
@@ -239,11 +243,17 @@ def train(local: str = "local-ppo-beta", seed: int = 0, config: RewardDQNConfig 
             history.append(row)
             _log(writer, "goal_setter_dqn", row, arm_steps)
             steps.set_postfix({k: f"{v:.2f}" for k, v in row.items() if k.startswith(("success", "q_", "return"))})
-    info = {"trained_by": "RL alone (branching dueling double DQN on decisions, HER; no teacher)", "teacher": "none",
-            "local_source": str(local), "sizes": list(cfg.sizes), "mix": [dict(m) for m in mix],
-            "config": asdict(cfg), "seed": seed, "history": history, "wall_time_s": time.time() - began,
-            "arm_steps": before + cfg.env_steps * sum(e.b for e in envs), **({"start": str(start)} if start else {})}
-    return finish(net, "dqn", local, info, log_dir, "goal_setter_dqn.pt", writer, began)
+
+        def info(done: int = arm_steps) -> dict:
+            return {"trained_by": "RL alone (branching dueling double DQN on decisions, HER; no teacher)",
+                    "teacher": "none", "local_source": str(local), "sizes": list(cfg.sizes),
+                    "mix": [dict(m) for m in mix], "config": asdict(cfg), "seed": seed, "history": history,
+                    "wall_time_s": time.time() - began, "arm_steps": done, **({"start": str(start)} if start else {})}
+
+        if log_dir is not None and save_every and ((t + 1) % save_every == 0 or t + 1 == cfg.env_steps):
+            sg.save(Path(log_dir) / f"subgoals_at_{arm_steps}.pt", net.eval(), "dqn", local_part(local), info())
+            net.train()
+    return finish(net, "dqn", local, info(), log_dir, "goal_setter_dqn.pt", writer, began)
 
 
 @torch.no_grad()
