@@ -29,7 +29,7 @@ end first.
 from __future__ import annotations
 
 import time
-from functools import partial
+from functools import cache, partial
 from pathlib import Path
 
 import numpy as np
@@ -170,9 +170,16 @@ def _provenance(method: str, local: str) -> dict:
     phase1 = phase1_local(method, local)
     if phase1 is None:
         return {"teacher": TEACHER[method], "phase1_arm_steps": 0}
-    taught = set(TEACHING) & set(load_checkpoint(phase1)["infos"])  # (DAgger or a demonstration loss of the IK expert)
-    teacher = TEACHER[method] if not taught else f"{TEACHER[method]}; local policy: IK expert"
-    return {"teacher": teacher, "phase1_arm_steps": pretraining_arm_steps(phase1)}
+    taught, steps = _phase1(phase1)
+    return {"teacher": f"{TEACHER[method]}; local policy: IK expert" if taught else TEACHER[method],
+            "phase1_arm_steps": steps}
+
+
+@cache
+def _phase1(local: str) -> tuple[bool, int]:
+    """Whether the IK expert taught the local policy ``local`` (DAgger or a demonstration loss), and its arm-steps
+    (read once per file: every row over it asks)."""
+    return bool(set(TEACHING) & set(load_checkpoint(local)["infos"])), pretraining_arm_steps(local)
 
 
 def moving_reward(row: dict) -> list[dict]:
@@ -238,7 +245,7 @@ def merge(sources: list[str | Path], out: str | Path) -> list[dict]:
         return key[1], METHODS.index(key[0].split(WALL)[0]), WALL in key[0], key[2]
 
     rows, curves, rewards = ([r for key in sorted(t, key=order) for r in t[key]] for t in tables.values())
-    rows = [{**r, **_provenance(r["method"].split(WALL)[0], "default"), **{k: r[k] for k in PROVENANCE if k in r}}
+    rows = [r if set(PROVENANCE) <= set(r) else {**r, **_provenance(r["method"].split(WALL)[0], "default")}
             for r in rows]  # (rows written before the teacher column: the method's, over the shipped local policy)
     out.mkdir(parents=True, exist_ok=True)
     write(rows, curves, rewards, out)
