@@ -22,6 +22,7 @@ BENCHMARKS = {
     "hazard_step": "step cost with 4 obstacles or 4 stuck joints vs free space (single env and batched views)",
     "reset_cost": "step time of the rsl-rl views when some arms reset every step",
     "geometry_compile": "probe: the batched link-obstacle clearances eager vs torch.compile",
+    "pixel_step": "the pixels observation: the Gymnasium step with three camera images vs the state step and renders",
 }
 
 

@@ -163,6 +163,11 @@ class EnvConfig:
     render_mode: str | None = option(None, "backend", one_of(None, "rgb_array", "human"))
     render_width: int = option(480, "backend", integer(1))
     render_height: int = option(480, "backend", integer(1))
+    # "pixels": the Gymnasium env's and coordinator_0's observations add three cameras' images (views/pixels.py)
+    # and their "observation" is the joint angles alone
+    observation_mode: str = option("state", "backend", one_of("state", "pixels"))
+    pixel_size: int = option(128, "backend", integer(8))  # each camera's image: pixel_size x pixel_size
+    pixel_depth: bool = option(False, "backend", FLAG)  # "pixels" also: each camera's depth image ("depth")
 
     def __post_init__(self) -> None:
         arm = self.arm if self.arm is not None else ArmSpec(num_segments=self.num_segments, **self.arm_kwargs)

@@ -115,7 +115,10 @@ def test_the_options_are_the_recipes_own(capsys):
         "--env", "--ppo", "--hold-subgoals", "--replay-hard", "--hold-top", "--demo-loss", "--demo-decay",
         "--distribution", "--ship"}
     new = {"--her", "--eps-start", "--eval-arms", "--n-step"}  # (goal-setter-dqn's own: the DQN from reward alone)
-    assert set().union(*(_options(r) for r in RECIPES)) == before | new | {"--exploration", "--critic-warmup"}
+    goal_td3 = {"--reward", "--her-goals", "--curiosity", "--episode-length"}  # (td3 / ddpg: HER, demos, curiosity)
+    assert set().union(*(_options(r) for r in RECIPES)) == before | new | goal_td3 | {"--exploration",
+                                                                                    "--critic-warmup"}
+    assert goal_td3 | {"--her", "--demonstrations", "--updates"} <= _help(capsys, "train", "td3")
     assert "--critic-warmup" in _help(capsys, "train", "local-finetune")  # (phase 2b from reward: its own)
     assert new <= _help(capsys, "train", "goal-setter-dqn") and not new & goal_setter
     assert "--exploration" in _help(capsys, "train", "td3") and "--exploration" in _help(capsys, "train", "ddpg")

@@ -51,7 +51,7 @@ def test_one_default_per_kind():
 @pytest.mark.parametrize("name", [r["name"] for r in RECORDS])
 def test_every_name_loads(name):
     record = registry.find(name)
-    controller = agents.load(name, kind=record["kind"], num_segments=4)
+    controller = agents.load(name, kind=record["kind"], num_segments=record.get("num_segments", 4))  # (flat: its N)
     assert hasattr(controller, "act") and hasattr(controller, "reset")
 
 

@@ -392,10 +392,13 @@ def test_apg_trains_the_continuous_goal_setter(tiny, tmp_path):
 
 
 def test_shipped_dagger_spheres_keeps_clear_of_two_spheres(capsys):
-    """The default's recipe on one to three spheres: past two observed spheres at N = 8 it reached 95.0% of 200
-    episodes (seed 5000) and 19 of these 20, where the default (one sphere in training) reached 25.5% and 5 of 20."""
+    """The default: goal-setter-dagger's recipe on one to three spheres (and 16 segments). Past two observed spheres at
+    N = 8 it reached 92.5% of 200 episodes (seed 5000) and 19 of these 20, where goal-setter-dagger (one sphere in
+    training) reached 25.5% and 5 of 20."""
     data = load_checkpoint("goal-setter-dagger-spheres", "hierarchical")
     assert [m.get("num_obstacles", 0) for m in data["info"]["mix"]] == [0, 1, 2, 3, 0]
+    assert data["info"]["sizes"] == [1, 2, 4, 8, 16]
+    assert load_checkpoint("default", "hierarchical")["info"] == data["info"]  # (the default hierarchy)
     assert main(["evaluate", "goal-setter-dagger-spheres", "--task", "obstacles", "--num-obstacles", "2",
                  "--num-segments", "8", "--episodes", "20", "--seed", "4242", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -79,6 +79,15 @@ class TD3Config:
     target_noise: float = 0.2  # TD3: target policy smoothing (0: none)
     noise_clip: float = 0.5
     log_every: int = 100  # env steps between history rows
+    # the goal-conditioned learner on the binary reward (agents/algorithms/her.py; off by default):
+    episode_length: int = 50  # env steps per episode, every arm's at once (the Fetch study's 50)
+    her: int = 0  # hindsight goals per transition (future strategy): a goal is relabelled w.p. her / (her + 1)
+    demonstrations: int = 0  # episodes of the teacher in the demonstration buffer (0: none)
+    demo_batch: int = 128  # demonstration rows beside batch_size replay rows in every gradient step
+    bc_weight: float = 1.0  # the behaviour-cloning loss's weight beside the scale-free Q term
+    q_filter: bool = True  # clone a demonstrated action only where the critic rates it above the actor's
+    curiosity: float = 0.0  # eta of the forward model's bonus eta / 2 * ||s2_hat - s2||^2 (0: none)
+    action_l2: float = 0.0  # the actor's penalty on mean(pi(s)^2) (HER's reference code: 1)
 
     def __post_init__(self) -> None:
         if self.exploration not in ("fixed", "adaptive"):
@@ -87,6 +96,12 @@ class TD3Config:
             raise ValueError(f"fixed_epsilon: expected a probability in [0, 1], got {self.fixed_epsilon}")
         if self.policy_delay < 1 or self.log_every < 1:
             raise ValueError(f"policy_delay, log_every: expected >= 1, got {self.policy_delay}, {self.log_every}")
+        for name in ("episode_length", "demo_batch"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
+        for name in ("her", "demonstrations", "bc_weight", "curiosity", "action_l2"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
 
     @classmethod
     def from_dict(cls, data: dict) -> TD3Config:
@@ -159,14 +174,22 @@ class Agent:
         self.actor_optim = torch.optim.Adam(self.actor.parameters(), lr=cfg.learning_rate)
         self.critic_optim = torch.optim.Adam(self.critics.parameters(), lr=cfg.learning_rate)
         self.updates = 0
+        self.stats: dict[str, float] = {}  # the last actor step's behaviour-cloning loss and Q-filter pass rate
 
     def value(self, s: torch.Tensor, a: torch.Tensor, critics: nn.ModuleList | None = None) -> torch.Tensor:
         """(B,) Q(s, a): the smaller of the critics (one critic: its value)."""
         sa = torch.cat([s, a], -1)
         return torch.stack([c(sa)[:, 0] for c in (self.critics if critics is None else critics)]).min(0).values
 
-    def update(self, batch: list[torch.Tensor], gen: torch.Generator) -> tuple[float, float | None]:
-        """One critic step (and every ``policy_delay``-th: an actor step and the soft target updates); the losses."""
+    def update(self, batch: list[torch.Tensor], gen: torch.Generator, demo_rows: int = 0,
+               target_range: tuple[float, float] | None = None) -> tuple[float, float | None]:
+        """One critic step (and every ``policy_delay``-th: an actor step and the soft target updates); the losses.
+
+        The actor's loss is -Q(s, pi(s)) plus ``action_l2`` * mean(pi(s)^2). ``demo_rows``: the batch's last rows
+        are demonstrations; that loss is then divided by mean|Q| (scale-free, as TD3+BC) and ``bc_weight`` times
+        the squared error to the demonstrated actions is added, where the critic rates them above the actor's (the
+        Q-filter, Nair et al. 2018). ``target_range``: the targets are clipped to it (the binary reward's
+        [-1 / (1 - gamma), 0], as HER's)."""
         s, a, r, s2, d = batch
         cfg = self.cfg
         with torch.no_grad():
@@ -176,6 +199,8 @@ class Agent:
                                                                                       cfg.noise_clip)
                 a2 = (a2 + noise).clamp(-1.0, 1.0)
             y = r + cfg.gamma * (1.0 - d) * self.value(s2, a2, self.critic_target)
+            if target_range is not None:
+                y = y.clamp(*target_range)
         sa = torch.cat([s, a], -1)
         critic_loss = sum(nn.functional.mse_loss(c(sa)[:, 0], y) for c in self.critics)
         self.critic_optim.zero_grad()
@@ -184,7 +209,19 @@ class Agent:
         self.updates += 1
         if self.updates % cfg.policy_delay:
             return critic_loss.item(), None
-        actor_loss = -self.critics[0](torch.cat([s, self.actor.act(s)], -1)).mean()  # (TD3: the first critic)
+        pi = self.actor.act(s)
+        q_pi = self.critics[0](torch.cat([s, pi], -1))[:, 0]  # (TD3: the first critic)
+        actor_loss = -q_pi.mean()
+        if cfg.action_l2:
+            actor_loss = actor_loss + cfg.action_l2 * pi.square().mean()
+        if demo_rows:
+            with torch.no_grad():
+                keep = torch.ones(demo_rows)
+                if cfg.q_filter:
+                    keep = (self.critics[0](sa[-demo_rows:])[:, 0] > q_pi[-demo_rows:]).float()
+            bc = (keep * (pi[-demo_rows:] - a[-demo_rows:]).square().sum(-1)).mean()
+            actor_loss = actor_loss / q_pi.abs().mean().detach().clamp(min=1e-6) + cfg.bc_weight * bc
+            self.stats = {"bc_loss": bc.item(), "q_filter": float(keep.mean())}
         self.actor_optim.zero_grad()
         actor_loss.backward()
         self.actor_optim.step()

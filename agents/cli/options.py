@@ -30,6 +30,17 @@ def _integer(minimum: int):
 POSITIVE, NON_NEGATIVE = _integer(1), _integer(0)
 
 
+def NON_NEGATIVE_FLOAT(text: str) -> float:  # noqa: N802 (an argparse type, named as the others)
+    """An argparse type: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not 0.0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {value}")
+    return value
+
+
 def setting(text: str) -> tuple[str, object]:
     """An argparse type: ``KEY=VALUE``, the value a Python literal (``0.02``, ``20``, ``True``) or else a string."""
     key, sep, value = text.partition("=")

@@ -12,7 +12,7 @@ import inspect
 from dataclasses import dataclass, fields
 from typing import ClassVar, Literal
 
-from .options import NON_NEGATIVE, POSITIVE, add_options, flag, option, setting
+from .options import NON_NEGATIVE, NON_NEGATIVE_FLOAT, POSITIVE, add_options, flag, option, setting
 
 Mix = Literal["free", "obstacles", "obstacles2", "obstacles3", "failures"]  # agents.train.goal_setter_dagger.TASKS
 MIX_HELP = ("one env per entry and size: free space, one sphere in the way (obstacles2 / obstacles3: two / three), "
@@ -335,6 +335,21 @@ class TD3(Recipe):
                  "with probability eps = 1/max(1, Q(s, pi(s))) (the humanoid study's rule, on the progress reward's "
                  "Q as it is: a predicted gain, as the study's)")
     save_every: int | None = option(None, "also write a checkpoint every K env steps", type=POSITIVE, metavar="K")
+    reward: Literal["progress", "sparse"] | None = option(
+        None, "progress: 10 per metre gained, 1 at the goal (400-step episodes); sparse: the binary reward, 0 within "
+              "tolerance else -1, in --episode-length episodes (default: sparse with --her, --demonstrations or "
+              "--curiosity, else progress)")
+    her: bool = option(False, "hindsight experience replay, future strategy, --her-goals goals per transition "
+                              "(the Fetch study's; the binary reward)")
+    her_goals: int = option(4, "HER's k: a sampled goal is relabelled with probability k / (k + 1)", type=POSITIVE,
+                            metavar="K")
+    demonstrations: int = option(0, "K episodes of the classical IK reference (agents/experts/ik.py, the model's "
+                                    "teacher) in a demonstration buffer: behaviour-cloning loss with the Q-filter",
+                                 type=NON_NEGATIVE, metavar="K")
+    curiosity: float = option(0.0, "weight eta of the forward model's bonus eta / 2 * ||s2_hat - s2||^2 (0: none)",
+                              type=NON_NEGATIVE_FLOAT, metavar="WEIGHT")
+    episode_length: int = option(50, "the binary reward's episodes: env steps each", type=POSITIVE, metavar="T")
+    updates: int = option(1, "gradient steps per env step", type=POSITIVE)
 
 
 @dataclass

@@ -288,13 +288,17 @@ def flat_td3(args: recipes.TD3) -> int:
 
     log_dir = args.log_dir or f"runs/{args.what}_{args.exploration}_n{args.num_segments}"
     trained = recipe.train(args.num_segments, args.what, args.exploration, args.seed, args.env_steps, args.num_envs,
-                           log_dir, save_every=args.save_every)
+                           log_dir, save_every=args.save_every, reward=args.reward, updates=args.updates,
+                           her=args.her_goals if args.her else 0, demonstrations=args.demonstrations,
+                           curiosity=args.curiosity, episode_length=args.episode_length)
     result = {"checkpoint": trained["checkpoint"], "wall_time_s": trained["wall_time_s"],
               "last": trained["history"][-1]}
     tags = [f"{args.what}/{k}" for k in ("success_rate", "mean_return", "epsilon", "q", "critic_loss")]
+    extras = [s for s, on in (("HER", args.her), (f"{args.demonstrations} demonstrations", args.demonstrations),
+                              (f"curiosity {args.curiosity}", args.curiosity)) if on]
     return finish(args, result, result["checkpoint"], "flat", log_dir, tags,
-                  f"flat {args.what.upper()} ({args.exploration} exploration), {args.num_segments} segments, "
-                  f"seed {args.seed}", ship_as="flat" if args.ship else None)
+                  f"flat {args.what.upper()} ({', '.join([f'{args.exploration} exploration', *extras])}), "
+                  f"{args.num_segments} segments, seed {args.seed}", ship_as="flat" if args.ship else None)
 
 
 RUN = {"local": local, "goal-setter": goal_setter, "goal-setter-dqn": goal_setter_dqn,

@@ -20,7 +20,7 @@ from segmented_arm_env.views.vec_env import FlatArmVecEnv, LocalSegmentsVecEnv
 
 from ..checkpoints import checkpoint_kind, is_goal_setter, load_checkpoint, policy_from_checkpoint
 from ..experts.ik import IKPlanner
-from ..policies.flat import greedy_actor
+from ..policies.flat import flat_label, greedy_actor
 from ..policies.goal_setter import load_net
 from ..policies.ik_step import IKStepDQN, continuous_observation, step_size
 from ..policies.local import local_actions
@@ -173,7 +173,7 @@ def _flat(checkpoint, kind: str, num_arms: int, seed: int, num_segments: int | N
         act = lambda obs: greedy(obs["policy"])  # noqa: E731
     _check_trained(n, num_segments)
     env = FlatArmVecEnv(num_arms, num_segments=n, device=device, seed=seed, **{**trained_cfg, **env_cfg})
-    controller = meta.get("algo", "flat-ppo") if kind == "flat" else "flat-dqn"  # (flat checkpoints: PPO, TD3, ...)
+    controller = flat_label(meta.get("algo", "ppo") if kind == "flat" else "dqn")  # (flat checkpoints: PPO, TD3, ...)
     return {"task": "reach", "num_segments": n, "seed": seed, "controller": controller, **flat_episodes(env, act)}
 
 

@@ -11,6 +11,7 @@ from segmented_arm_env.views.multiagent import COORDINATOR
 
 from .. import load
 from ..checkpoints import checkpoint_kind
+from ..policies.flat import flat_label
 from ..policies.goal_setter import LearnedGoalSetter
 from ..policies.hierarchical import LINE_LOCAL, avoiding, ik_hierarchy, scripted, teacher
 from ..policies.local import LocalController
@@ -180,7 +181,7 @@ def reach_controller(checkpoint: str, num_segments: int, local: str | None = Non
         controller = load(checkpoint, "flat", n)
         cycles = int(controller.env_cfg.get("max_cycles", 200))
         return ((lambda env: controller), {"max_cycles": cycles},
-                {"coordinator": None, "controller": f"flat-{controller.algo}", "max_cycles": cycles})
+                {"coordinator": None, "controller": flat_label(controller.algo), "max_cycles": cycles})
     if kind == "marl":  # MAPPO / IPPO: the shared segment policy on the goal, no sub-goals
         controller = load(checkpoint, "marl", n)
         cycles = int(controller.env_cfg.get("max_cycles", 200))

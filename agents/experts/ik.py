@@ -64,6 +64,14 @@ class IKPlanner:
         delta = solve_ik(self.kin, goal, q) - q
         return q + delta / max(1.0, float(np.abs(delta).max()) / max_step)
 
+    def joint_actions(self, env) -> torch.Tensor:
+        """(B, 6N) actions of the flat view ``env``: every arm's joints a step of ``max_joint_step`` (at most)
+        toward the DLS-IK solution for its goal, in action units ([-1, 1]); the recorded demonstrations'."""
+        f, step = env.fields(), env.cfg.max_joint_step
+        q, goal = f.q.reshape(f.q.shape[0], -1).double().cpu().numpy(), f.goal.double().cpu().numpy()
+        plans = np.stack([self.plan_angles(qi, gi, step) for qi, gi in zip(q, goal, strict=True)])
+        return torch.as_tensor((plans - q) / step, dtype=torch.float32, device=env.device).clamp(-1.0, 1.0)
+
     def targets(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) tips of the arm at ``q`` in the world frame, and each in its own segment's base frame of that
         configuration (so that every segment can reach its own independently of the others): the env's oracle's."""

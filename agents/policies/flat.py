@@ -39,6 +39,11 @@ def greedy_actor(checkpoint: str | Path, device: str = "cpu"):
     return (lambda x: table[qnet(x).argmax(-1)]), data
 
 
+def flat_label(algo: str) -> str:
+    """How evaluation names a flat controller of ``algo``: ``flat-ppo``, ``flat-td3``, ``flat-dagger``, ..."""
+    return algo if algo.startswith("flat-") else f"flat-{algo}"
+
+
 class FlatController:
     """A flat policy (PPO or DQN: one network for all 6N joints) playing a ``parallel_env`` of its N segments.
 
@@ -54,7 +59,8 @@ class FlatController:
             trained, self.env_cfg, self.algo = int(data["num_segments"]), data["env_cfg"], "dqn"
         else:
             policy, meta = policy_from_checkpoint(checkpoint, device, "flat", num_segments)
-            trained, self.env_cfg, self.algo = int(meta["num_segments_trained"]), meta["env_cfg"], "ppo"
+            trained, self.env_cfg = int(meta["num_segments_trained"]), meta["env_cfg"]
+            self.algo = meta.get("algo", "ppo")  # (rsl-rl's flat format: PPO, TD3, DDPG, the flat DAgger student)
             self._act = lambda x: policy(TensorDict({"policy": x}, batch_size=[x.shape[0]])).clamp(-1.0, 1.0)
         if num_segments != trained:
             raise ValueError(f"num_segments: this flat policy commands {6 * trained} joints ({trained} segments); "

@@ -21,8 +21,9 @@ class SegmentedArmReachEnv(gym.Env):
 
     ``observation``: joint angles (6N), every tip position (3N, world frame), then the obstacle slots and health
     flags where the env has them (:meth:`segmented_arm_env.engine.record.Shape.flat`); ``achieved_goal``: the end
-    effector; ``desired_goal``: the global goal. Rewards are the task's reward terms on the goal, as in the
-    multi-agent env.
+    effector; ``desired_goal``: the global goal. ``observation_mode="pixels"``: ``observation`` is the joint angles
+    alone, and ``pixels`` (and ``depth``) the three cameras' images (:mod:`segmented_arm_env.views.pixels`). Rewards
+    are the task's reward terms on the goal, as in the multi-agent env.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
@@ -38,8 +39,15 @@ class SegmentedArmReachEnv(gym.Env):
         self._engine = self._arm.engine
         limits = record.bounds(cfg.arm)
         goal = record.box(record.FLAT[1:2], 1, limits)
-        self.observation_space = spaces.Dict({"observation": record.space(record.Shape.of(cfg).flat(), n, limits),
-                                              "achieved_goal": goal, "desired_goal": goal})
+        self._pixels = cfg.observation_mode == "pixels"
+        if self._pixels:  # (the joint angles alone, and the cameras' images)
+            from .pixels import pixel_spaces
+
+            observation, extra = record.space(((record.FLAT[:1], 1),), n, limits), pixel_spaces(cfg)
+        else:
+            observation, extra = record.space(record.Shape.of(cfg).flat(), n, limits), {}
+        self.observation_space = spaces.Dict({"observation": observation, "achieved_goal": goal,
+                                              "desired_goal": goal, **extra})
         self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), dtype=np.float32)
 
     def compute_reward(self, achieved_goal, desired_goal, info=None) -> np.ndarray | float:
@@ -87,11 +95,13 @@ class SegmentedArmReachEnv(gym.Env):
 
     def _obs(self) -> dict:
         e = self._engine
-        return {
-            "observation": e.record[0].take(e.layout.flat_obs).astype(np.float32),
+        obs = {
+            "observation": self._arm.joint_angles() if self._pixels else
+            e.record[0].take(e.layout.flat_obs).astype(np.float32),
             "achieved_goal": e.tips[0, -1].astype(np.float32),
             "desired_goal": e.goal[0].astype(np.float32),
         }
+        return {**obs, **self._arm.pixels()} if self._pixels else obs
 
     def render(self):
         return self._arm.render()

@@ -60,8 +60,14 @@ class SegmentedArmParallelEnv(ParallelEnv):
         limits, shape = record.bounds(cfg.arm, cfg.subgoal_frame, local), record.Shape.of(cfg)
         segment_obs = record.space(shape.segment(), 1, limits)
         self.observation_spaces, self.action_spaces = {}, {}
+        self._pixels = cfg.observation_mode == "pixels"
         if self._coordinator:
             self.observation_spaces[COORDINATOR] = record.space(shape.coordinator(), n, limits)
+            if self._pixels:  # (the joint angles alone, and the cameras' images)
+                from .pixels import pixel_spaces
+
+                self.observation_spaces[COORDINATOR] = spaces.Dict(
+                    {"observation": record.space(((record.FLAT[:1], 1),), n, limits), **pixel_spaces(cfg)})
             self.action_spaces[COORDINATOR] = (
                 spaces.Discrete(len(self._engine.directions)) if cfg.coordinator_action == "discrete"
                 else spaces.Box(-self._coord_reach, self._coord_reach, self._coord_shape, dtype=np.float32))
@@ -170,7 +176,8 @@ class SegmentedArmParallelEnv(ParallelEnv):
         segments, coordinator = self._engine.observations_one()
         obs = dict(zip(self.segment_agents, segments, strict=True))
         if self._coordinator:
-            obs[COORDINATOR] = coordinator
+            obs[COORDINATOR] = {"observation": self._arm.joint_angles(), **self._arm.pixels()} if self._pixels \
+                else coordinator
         return obs
 
     def _infos(self, out: OneStep | None) -> dict:

@@ -38,6 +38,7 @@ class NumpyArm:
         self.engine = ArmEngine(cfg, 1, np, np.zeros(1), self.fk.frames_and_local, self.fk.segment_frames,
                                 self.uniform, backend, subgoals=subgoals)
         self.renderer = None
+        self.rig = None  # (the pixels observation's cameras, views/pixels.py)
         self._framed = True  # (whether the camera is aimed at this episode: at its first frame)
         self._probe: ArmKinematics | None = None  # IK for the reachability of a goal given to reset
 
@@ -170,7 +171,25 @@ class NumpyArm:
         return self.renderer.render(e.q[0], e.goal[0], e.subgoal_world[0] if e.subgoals else None, obstacles,
                                     bool(hz.collision[0]))
 
+    def joint_angles(self) -> np.ndarray:
+        """(6N,) float32 joint angles, segment-major: the pixels mode's ``"observation"``."""
+        e = self.engine
+        return e.record[0].take(e.layout.flat_obs[: 6 * self.cfg.num_segments]).astype(np.float32)
+
+    def pixels(self) -> dict[str, np.ndarray]:
+        """The cameras' images of the current pose, goal and obstacles (:class:`~.pixels.CameraRig`)."""
+        if self.rig is None:
+            from .pixels import CameraRig
+
+            self.rig = CameraRig(self.cfg.arm, self.cfg.pixel_size, self.cfg.pixel_depth)
+        e, hz = self.engine, self.engine.hazards
+        obstacles = hz.spheres[0][hz.sphere_present[0] > 0] if e.cfg.max_obstacles else None
+        return self.rig.images(e.q[0], e.goal[0], obstacles)
+
     def close(self) -> None:
         if self.renderer is not None:
             self.renderer.close()
             self.renderer = None
+        if self.rig is not None:
+            self.rig.close()
+            self.rig = None

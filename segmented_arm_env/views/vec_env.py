@@ -112,6 +112,9 @@ class ArmVecEnv(VecEnv):
 
     def __init__(self, num_envs: int, num_segments: int, device, seed: int, subgoals: bool, **cfg):
         self.cfg: EnvConfig = make_config(num_segments=num_segments, **cfg)
+        if self.cfg.observation_mode != "state":
+            raise ValueError(f"observation_mode: the batched views observe states ('state'), got "
+                             f"{self.cfg.observation_mode!r}; images come from the Gymnasium and PettingZoo views")
         self.num_arms, self.num_segments = num_envs, self.cfg.num_segments
         self.num_envs = num_envs  # rows: one per arm (the local view has one per segment)
         self.device = _usable_device(device)
