@@ -19,7 +19,6 @@ the plot alone.
 """
 
 import argparse
-import csv
 import tempfile
 import time
 from pathlib import Path
@@ -27,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.curves import write_rows
+from agents.curves import read_rows, write_rows
 from agents.evaluation import evaluate_batched
 from agents.train.td3 import train
 
@@ -57,19 +56,6 @@ def run(args, n: int, variant: str, seed: int) -> tuple[list[dict], dict]:
              "greedy_success": ev["success_rate"], "greedy_final_error": ev["mean_final_error"],
              "wall_time_s": result["wall_time_s"]}
     return rows, final
-
-
-def read_rows(path: Path) -> list[dict]:
-    def value(text: str):
-        for kind in (int, float):
-            try:
-                return kind(text)
-            except ValueError:
-                pass
-        return text
-
-    with open(path) as f:
-        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def order(row: dict) -> tuple[int, str]:

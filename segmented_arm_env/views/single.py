@@ -160,16 +160,19 @@ class NumpyArm:
 
             self.renderer = ArmRenderer(self.cfg.arm, self.cfg.render_width, self.cfg.render_height,
                                         self.cfg.render_mode)
-        e = self.engine
-        hz = e.hazards
-        obstacles = hz.spheres[0][hz.sphere_present[0] > 0] if e.cfg.max_obstacles else None
+        e, obstacles = self.engine, self.obstacles()
         if not self._framed:
             points = e.chain_frames_fn(e.q.reshape(1, -1), joints=True)[2].reshape(-1, 3)  # (the starting pose)
             scene = np.concatenate([points, np.zeros((1, 3)), e.goal[:1]])
             self.renderer.frame(scene, obstacles, e.goal[0] - points[-1])
             self._framed = True
         return self.renderer.render(e.q[0], e.goal[0], e.subgoal_world[0] if e.subgoals else None, obstacles,
-                                    bool(hz.collision[0]))
+                                    bool(e.hazards.collision[0]))
+
+    def obstacles(self) -> np.ndarray | None:
+        """(M, 4) the obstacles present (x, y, z, r), or None where the env has no obstacle slots: what is drawn."""
+        hz = self.engine.hazards
+        return hz.spheres[0][hz.sphere_present[0] > 0] if self.cfg.max_obstacles else None
 
     def joint_angles(self) -> np.ndarray:
         """(6N,) float32 joint angles, segment-major: the pixels mode's ``"observation"``."""
@@ -182,9 +185,8 @@ class NumpyArm:
             from .pixels import CameraRig
 
             self.rig = CameraRig(self.cfg.arm, self.cfg.pixel_size, self.cfg.pixel_depth)
-        e, hz = self.engine, self.engine.hazards
-        obstacles = hz.spheres[0][hz.sphere_present[0] > 0] if e.cfg.max_obstacles else None
-        return self.rig.images(e.q[0], e.goal[0], obstacles)
+        e = self.engine
+        return self.rig.images(e.q[0], e.goal[0], self.obstacles())
 
     def close(self) -> None:
         if self.renderer is not None:
